@@ -1,0 +1,10 @@
+"""cgb: the ChangingGrounding benchmark and the Mem-ChangingGrounder agent.
+
+3D visual grounding in changing indoor scenes: a robot remembers an earlier
+scan of a room (RGB-D frames + poses), objects have moved since, and it must
+box the object a query describes in today's room while paying for every look.
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"

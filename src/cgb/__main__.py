@@ -1,0 +1,3 @@
+from cgb.cli import main
+
+main()

@@ -1,0 +1,1 @@
+"""Benchmark construction: relations, descriptions, memory frames, test samples."""

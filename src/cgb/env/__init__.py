@@ -1,0 +1,1 @@
+"""The grounding environment and its cost accounting."""

@@ -1,0 +1,1 @@
+"""Evaluation: metrics, the resumable runner, the results store and reports."""

@@ -1,0 +1,1 @@
+"""Grounding methods: VLM-Grounder core, baselines and Mem-ChangingGrounder."""

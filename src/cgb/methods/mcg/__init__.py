@@ -1,0 +1,1 @@
+"""Mem-ChangingGrounder (MCG)."""

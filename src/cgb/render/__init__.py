@@ -1,0 +1,1 @@
+"""Headless RGB-D rendering of scan meshes (moderngl + EGL)."""
