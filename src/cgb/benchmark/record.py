@@ -117,3 +117,16 @@ class Sample:
         if not isinstance(d, dict):
             raise RecordError(f"{where}: expected a JSON object")
         return cls.from_dict(d, where)
+
+
+#: Words used for each relation in utterances (ReferIt3D's vocabulary). The
+#: description templates draw from these and the oracle's query parser reads them.
+RELATION_PHRASES: dict[str, tuple[str, ...]] = {
+    "supported_by": ("on", "on top of", "lying on", "placed on"),
+    "supporting": ("supporting", "holding up", "under and supporting"),
+    "above": ("above", "over"),
+    "below": ("below", "under", "beneath"),
+    "closest": ("closest to", "nearest to"),
+    "farthest": ("farthest from", "furthest from"),
+    "between": ("between",),
+}

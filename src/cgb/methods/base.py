@@ -1,0 +1,90 @@
+"""The method protocol: ``Method.run(env) -> Prediction``, with a trace of what it did.
+
+A method gets a ``GroundingEnv`` (query, free memory frames, start pose,
+``observe``) and a ``Perception`` bundle at construction. It never sees the
+scan, its objects or the target; the evaluator scores its ``Prediction`` and
+reads its ``Trace`` for module diagnostics.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+from cgb.geometry import Box3D
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from cgb.env.environment import GroundingEnv
+
+
+@dataclass
+class Trace:
+    """What a method did in one episode, for reports and module diagnostics.
+
+    ``events`` are JSON-serialisable dicts in order, each with at least
+    ``module`` (e.g. "query_analysis", "memory_retrieval", "projection") and
+    whatever that module decided (chosen frame ids, answers, 2D boxes ...).
+    """
+
+    events: list[dict[str, Any]] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    """Wall seconds per module, summed."""
+    vlm_calls: int = 0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    cost_usd: float = 0.0
+
+    def log(self, module: str, **data: Any) -> None:
+        self.events.append({"module": module, **data})
+
+    @contextmanager
+    def timed(self, module: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[module] = self.timings.get(module, 0.0) + time.perf_counter() - t0
+
+    def add_usage(self, answer: Any) -> None:
+        """Count a perception ``Answer``'s usage (calls, tokens, USD)."""
+        u = getattr(answer, "usage", None)
+        if u is None:
+            self.vlm_calls += 1
+            return
+        self.vlm_calls += u.calls
+        self.prompt_tokens += u.prompt_tokens
+        self.completion_tokens += u.completion_tokens
+        self.cost_usd += u.cost_usd
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "events": self.events,
+            "timings": self.timings,
+            "vlm_calls": self.vlm_calls,
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
+            "cost_usd": self.cost_usd,
+        }
+
+
+@dataclass
+class Prediction:
+    """A method's answer for one sample: a box (or none) and its trace."""
+
+    box: Box3D | None
+    """Predicted axis-aligned box in the standardized frame; None = no answer (IoU 0)."""
+    trace: Trace = field(default_factory=Trace)
+
+
+@runtime_checkable
+class Method(Protocol):
+    """A grounding method. Construct with its config and a ``Perception``; run per sample."""
+
+    name: str
+    """Short name recorded with results (e.g. ``mcg``, ``wg``)."""
+
+    def run(self, env: GroundingEnv) -> Prediction: ...
