@@ -115,8 +115,9 @@ class Pose:
     def yaw(self) -> float:
         """Heading of the optical axis in the x-y plane, radians CCW from +x."""
         f = self._m[:3, 2]
-        if math.hypot(f[0], f[1]) < 1e-9:  # looking straight up/down: use camera up
-            f = -self._m[:3, 1] * np.sign(f[2])
+        if math.hypot(f[0], f[1]) < 1e-9:
+            # Straight up/down: the heading is where the image bottom (up) or top (down) points.
+            f = self._m[:3, 1] * np.sign(f[2])
         return math.atan2(f[1], f[0])
 
     @property
@@ -147,8 +148,9 @@ class Pose:
 
     def pitched(self, angle: float) -> Pose:
         """Tilt about the camera's own x axis; positive ``angle`` (rad) looks up."""
-        # OpenCV y points down, so a right-handed turn about +x by -angle tilts up.
-        return Pose.from_rt(self._m[:3, :3] @ rot_x(-angle), self._m[:3, 3])
+        # OpenCV y points down: a right-handed turn about +x moves the optical axis
+        # towards -y, i.e. up in the image.
+        return Pose.from_rt(self._m[:3, :3] @ rot_x(angle), self._m[:3, 3])
 
     def rotated_local(self, rotation: np.ndarray) -> Pose:
         """Right-multiply by a (3, 3) rotation expressed in camera axes."""
