@@ -1,0 +1,208 @@
+"""``GroundingEnv``: what a method may see and do in one benchmark episode.
+
+A method gets the query, the free memory frames of the previous scan S_p, the
+start pose, the poses of S_c's own scan sequence (the Wandering route), and
+``observe(pose)``, which renders the current scan S_c and charges the move.
+Nothing reachable from the environment's attributes leads to the scan, its
+objects, the target or the sample: the renderer and the pre-rendered sequence
+live in closures, and scoring happens outside (``cgb.eval.tasks``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cgb.env.cost import Cost, CostMeter
+from cgb.frame import Frame
+from cgb.geometry import Box3D, Pose, pose_from_yaw_pitch
+
+if TYPE_CHECKING:
+    from cgb.benchmark.memory import MemoryStore
+    from cgb.benchmark.record import Sample
+    from cgb.render import Renderer
+
+#: Robot start pose in T_s: (0, 0, 1.40) m, looking horizontally along +y.
+START_POSITION = (0.0, 0.0, 1.40)
+START_YAW = math.pi / 2
+
+
+def default_start_pose() -> Pose:
+    """The benchmark's start pose (DESIGN.md)."""
+    return pose_from_yaw_pitch(START_POSITION, START_YAW, 0.0)
+
+
+class BudgetExceeded(RuntimeError):
+    """``observe`` was called more often than the episode's observation budget allows."""
+
+
+class EpisodeOver(RuntimeError):
+    """``observe`` or ``submit`` after the box was submitted."""
+
+
+def validate_pose(pose: Any) -> Pose:
+    """Check an observation pose: a ``Pose`` or a 4x4 matrix, finite, orthonormal rotation."""
+    if isinstance(pose, Pose):
+        m = pose.matrix
+    else:
+        m = np.asarray(pose, dtype=np.float64)
+        if m.shape != (4, 4):
+            raise ValueError(f"observe: pose must be a Pose or a 4x4 matrix, got shape {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError("observe: pose has non-finite entries")
+    r = m[:3, :3]
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-4) or np.linalg.det(r) <= 0:
+        raise ValueError("observe: pose rotation is not orthonormal with det +1")
+    return pose if isinstance(pose, Pose) else Pose.from_matrix(m)
+
+
+def _lazy(obj_or_factory: Any, attr: str) -> Callable[[], Any]:
+    """A getter that builds the object on first use when given a zero-argument factory."""
+    box: list[Any] = []
+    if obj_or_factory is None or hasattr(obj_or_factory, attr):
+        box.append(obj_or_factory)
+
+    def get() -> Any:
+        if not box:
+            box.append(obj_or_factory())
+        return box[0]
+
+    return get
+
+
+def _sequence_lookup(get_sequence: Callable[[], MemoryStore | None]) -> Callable[[Pose], int | None]:
+    """Index of the pre-rendered sequence frame at exactly ``pose`` (1e-9 tolerance), else None."""
+    cache: list[np.ndarray] = []
+
+    def find(pose: Pose) -> int | None:
+        seq = get_sequence()
+        if seq is None or len(seq) == 0:
+            return None
+        if not cache:
+            cache.append(np.stack([p.matrix for p in seq.poses]))
+        d = np.abs(cache[0] - pose.matrix[None]).reshape(len(cache[0]), -1).max(axis=1)
+        i = int(np.argmin(d))
+        return i if d[i] <= 1e-9 else None
+
+    return find
+
+
+class GroundingEnv:
+    """One episode of grounding in a changed scene.
+
+    ``sample``: the benchmark sample (only its utterance is kept) or the query.
+    ``memory``: the S_p memory frames (or a zero-argument factory, loaded on
+    first access). ``renderer``: renders S_c (or a factory, created on the first
+    observation that needs it). ``sequence``: S_c's own scan sequence, pre-
+    rendered; observing exactly one of ``sequence_poses`` serves that frame
+    (same pixels, no rendering). ``budget``: maximum number of observations.
+    """
+
+    def __init__(
+        self,
+        sample: Sample | str,
+        *,
+        memory: MemoryStore | Callable[[], MemoryStore],
+        renderer: Renderer | Callable[[], Renderer],
+        sequence: MemoryStore | Callable[[], MemoryStore] | None = None,
+        budget: int | None = None,
+        start_pose: Pose | None = None,
+        horizontal_cost: bool = True,
+    ) -> None:
+        if budget is not None and budget < 0:
+            raise ValueError(f"GroundingEnv: budget must be >= 0, got {budget}")
+        # Only the utterance is kept: the sample (target, ground truth) stays with the evaluator.
+        query = sample if isinstance(sample, str) else sample.utterance
+        self.query: str = query
+        """The description D_c of the target."""
+        self.start_pose: Pose = start_pose if start_pose is not None else default_start_pose()
+        """Where the robot stands when the episode begins."""
+        self.budget: int | None = budget
+        """Maximum number of observations, or None for no limit."""
+        self._get_memory = _lazy(memory, "poses")
+        self._get_sequence = _lazy(sequence, "poses")
+        self._render = self._make_render(_lazy(renderer, "render"), self._get_sequence)
+        self._meter = CostMeter(self.start_pose, horizontal=horizontal_cost)
+        self._observations: list[Frame] = []
+        self._submitted: list[Box3D | None] = []
+
+    @staticmethod
+    def _make_render(
+        get_renderer: Callable[[], Renderer], get_sequence: Callable[[], MemoryStore | None]
+    ) -> Callable[[Pose, int], tuple[Frame, bool]]:
+        find = _sequence_lookup(get_sequence)
+
+        def render(pose: Pose, index: int) -> tuple[Frame, bool]:
+            i = find(pose)
+            if i is not None:
+                f = get_sequence()[i]
+                served = True
+            else:
+                f = get_renderer().render(pose)
+                served = False
+            return Frame(f.rgb, f.depth, pose, f.intrinsics, f.truth, index, f.scan_id), served
+
+        return render
+
+    # -- what a method reads ------------------------------------------------
+    @property
+    def memory(self) -> MemoryStore:
+        """Frames of the previous scan S_p with their poses; reading them is free."""
+        return self._get_memory()
+
+    @property
+    def sequence_poses(self) -> list[Pose]:
+        """Camera poses of S_c's own scan sequence (poses only; observe them to see)."""
+        seq = self._get_sequence()
+        return [] if seq is None else list(seq.poses)
+
+    @property
+    def observations(self) -> list[Frame]:
+        """Frames observed so far, in order."""
+        return list(self._observations)
+
+    @property
+    def trajectory(self) -> list[Pose]:
+        """Start pose followed by every observation pose."""
+        return [self.start_pose, *(f.pose for f in self._observations)]
+
+    @property
+    def cost(self) -> Cost:
+        """Exploration cost so far."""
+        return self._meter.cost
+
+    @property
+    def submitted(self) -> Box3D | None:
+        """The box given to ``submit``, if any."""
+        return self._submitted[0] if self._submitted else None
+
+    @property
+    def done(self) -> bool:
+        return bool(self._submitted)
+
+    # -- what a method does ---------------------------------------------------
+    def observe(self, pose: Pose | np.ndarray) -> Frame:
+        """Look from ``pose`` in the current scan: one action, paid for by the move."""
+        if self._submitted:
+            raise EpisodeOver("observe: the episode is over (a box was submitted)")
+        pose = validate_pose(pose)
+        if self.budget is not None and len(self._observations) >= self.budget:
+            raise BudgetExceeded(f"observe: observation budget of {self.budget} exhausted")
+        frame, _ = self._render(pose, len(self._observations))
+        self._meter.add(pose)
+        self._observations.append(frame)
+        return frame
+
+    def submit(self, box: Box3D | None) -> None:
+        """Give the final answer (None = no answer); ends the episode."""
+        if self._submitted:
+            raise EpisodeOver("submit: a box was already submitted")
+        if box is not None and not isinstance(box, Box3D):
+            raise TypeError(f"submit: expected a Box3D or None, got {type(box).__name__}")
+        self._submitted.append(box)
+
+    def __repr__(self) -> str:
+        return f"GroundingEnv(query={self.query!r}, observations={len(self._observations)})"
