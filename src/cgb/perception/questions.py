@@ -55,6 +55,9 @@ class Question:
     answer_type: ClassVar[type[Answer]] = Answer
     feedback: str | None = None
     """Feedback from a previous invalid answer, shown to the model on a re-ask."""
+    repeat: int = 0
+    """Ensemble member index: asking the same question with another ``repeat`` is a distinct
+    call (its own response-cache entry, its own oracle noise draw)."""
 
 
 @dataclass(kw_only=True)
@@ -113,6 +116,8 @@ class ImageChoiceAnswer(Answer):
     """Chosen id, or None when no image fits."""
     found: bool = False
     reason: str = ""
+    description: str = ""
+    """The model's description of the chosen object (appearance and place in the image)."""
 
 
 @dataclass(kw_only=True)
@@ -268,6 +273,10 @@ class GoodViews(ImageQuestion):
     target_point: np.ndarray | None = None
     """(3,) world point the ring looks at (centre of the reference cloud), metres."""
     max_views: int = 4
+    reference: Frame | None = None
+    """The image in which the object was found, shown first with ``reference_box`` drawn."""
+    reference_box: np.ndarray | None = None
+    """(4,) xyxy pixels of the object in ``reference``."""
 
 
 @dataclass(kw_only=True)
@@ -280,6 +289,9 @@ class BoxChoice(Question):
     target_class: str
     image: Frame
     detections: Detections2D
+    anchor_class: str = ""
+    description: str = ""
+    """Description of the target from the step that chose the image (colour, place in the image)."""
 
 
 @dataclass(kw_only=True)
@@ -331,6 +343,14 @@ ALL_QUESTIONS: tuple[type[Question], ...] = (
     ImageSelection,
     CategoryJudge,
 )
+
+
+class VLMError(RuntimeError):
+    """A VLM backend could not answer at all (authentication, retries exhausted, bad request).
+
+    Distinct from an invalid answer, which callers re-ask with feedback; runners
+    record it as a per-sample failure. Messages never contain API keys.
+    """
 
 
 @runtime_checkable
