@@ -21,6 +21,13 @@ if TYPE_CHECKING:
     from cgb.env.environment import GroundingEnv
 
 
+def frame_key(frame: Any) -> str:
+    """``"<scan_id>/<frame_id>"``: names a memory frame (scan S_p, memory index) or an
+    observation (scan S_c, index in the episode's observations) in trace events, so the
+    evaluator can look the frame up again for module diagnostics."""
+    return f"{frame.scan_id}/{frame.frame_id}"
+
+
 @dataclass
 class Trace:
     """What a method did in one episode, for reports and module diagnostics.

@@ -1,0 +1,274 @@
+"""The VLM-Grounder core: from a set of RGB-D frames and a query to a 3D box.
+
+Pipeline (Xu et al., VLM-Grounder; the baselines and MCG reuse its pieces):
+query analysis -> view pre-selection (frames where the detector finds the
+target class, labels confirmed by the category judge) -> stitched image
+selection by the VLM (re-asked with feedback on invalid ids, at most 3 tries)
+-> detection in the chosen image and box choice by the VLM on an annotated image
+(skipped with a single box) -> SAM mask (eroded, 2 largest components) ->
+denoised back-projection -> an ensemble over up to 7 frames that see the same
+object -> axis-aligned box of the fused, cleaned cloud.
+
+Every step uses only the frames it is given and the ``Perception`` bundle; the
+trace records what each step decided so the evaluator can score modules.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cgb.frame import Frame
+from cgb.geometry import Box3D
+from cgb.methods import projection as proj
+from cgb.methods.base import Trace, frame_key
+from cgb.perception.base import Perception
+from cgb.perception.detections import Detections2D
+from cgb.perception.questions import (
+    BoxChoice,
+    CategoryJudge,
+    ImageSelection,
+    QueryAnalysis,
+    QueryAnalysisAnswer,
+    ask_with_feedback,
+)
+
+
+@dataclass
+class GrounderConfig:
+    """Settings of the VLM-Grounder pipeline."""
+
+    score_threshold: float = 0.25
+    """Detections below this confidence are ignored."""
+    max_box_fraction: float = 0.75
+    """Detections covering more than this share of the image are dropped (whole-image boxes)."""
+    max_tries: int = 3
+    """VLM re-asks with feedback on invalid answers."""
+    ensemble: int = 7
+    """Frames fused with the chosen one (VLM-Grounder's N = 7)."""
+    preselect: bool = True
+    """Keep only frames where the detector finds the target class."""
+    max_views: int = 162
+    """Most frames shown to the VLM at once (VLM-Grounder's largest grid); evenly subsampled beyond."""
+    seed: int = 0
+    """Seed of the point-cloud downsampling."""
+
+
+@dataclass
+class TargetView:
+    """A target located in one frame: the frame, its 2D box, mask and back-projected cloud."""
+
+    frame: Frame
+    box: np.ndarray
+    """(4,) xyxy pixels."""
+    mask: np.ndarray
+    """(H, W) bool."""
+    points: np.ndarray
+    """(N, 3) float32 world points, metres (may be empty)."""
+
+
+def analyse_query(perception: Perception, query: str, trace: Trace) -> QueryAnalysisAnswer | None:
+    """Ask the VLM for target class, anchor classes and relation; None when it cannot say."""
+    with trace.timed("query_analysis"):
+        ans = ask_with_feedback(perception.vlm, QueryAnalysis(query=query))
+    trace.add_usage(ans)
+    trace.log(
+        "query_analysis", valid=ans.valid, target_class=getattr(ans, "target_class", ""),
+        anchor_classes=getattr(ans, "anchor_classes", []), relation=getattr(ans, "relation", ""),
+    )
+    if not ans.valid or not ans.target_class:
+        return None
+    return ans  # type: ignore[return-value]
+
+
+def filter_detections(dets: Detections2D, frame: Frame, cfg: GrounderConfig) -> Detections2D:
+    """Drop low-confidence and whole-image boxes."""
+    if len(dets) == 0:
+        return dets
+    h, w = frame.shape
+    keep = (dets.scores >= cfg.score_threshold) & (dets.area <= cfg.max_box_fraction * h * w)
+    return dets.filter(keep)
+
+
+def detect_class(
+    perception: Perception, frame: Frame, phrase: str, cfg: GrounderConfig,
+    accepted: set[str] | None = None,
+) -> Detections2D:
+    """Detections of ``phrase`` in ``frame`` after filtering; ``accepted`` limits labels."""
+    dets = filter_detections(perception.detector.detect(frame, [phrase]), frame, cfg)
+    if accepted is not None and len(dets):
+        dets = dets.filter(np.array([lab in accepted for lab in dets.labels]))
+    return dets
+
+
+def preselect_views(
+    perception: Perception, frames: list[Frame], phrase: str, cfg: GrounderConfig, trace: Trace,
+    module: str = "preselection",
+) -> list[int]:
+    """Indices of frames in which the detector finds ``phrase`` (labels confirmed by the category judge)."""
+    with trace.timed(module):
+        per_frame = [filter_detections(perception.detector.detect(f, [phrase]), f, cfg) for f in frames]
+        labels = sorted({lab for d in per_frame for lab in d.labels})
+        accepted = set(labels)
+        if any(lab != phrase for lab in labels):  # only ask when the detector used other words
+            ans = perception.vlm.ask(CategoryJudge(target_class=phrase, candidates=labels))
+            trace.add_usage(ans)
+            if ans.valid:
+                accepted = set(ans.matching) & set(labels)
+        keep = [i for i, d in enumerate(per_frame) if any(lab in accepted for lab in d.labels)]
+    trace.log(module, phrase=phrase, kept=[frame_key(frames[i]) for i in keep], total=len(frames))
+    return keep
+
+
+def image_ids(frames: list[Frame]) -> list[int]:
+    """Ids to draw on frames for the VLM: their own ``frame_id`` when unique and set, else positions."""
+    ids = [f.frame_id for f in frames]
+    if len(set(ids)) == len(ids) and min(ids, default=0) >= 0:
+        return ids
+    return list(range(len(frames)))
+
+
+def subsample(indices: list[int], limit: int) -> list[int]:
+    """At most ``limit`` indices, evenly spread, order kept."""
+    if len(indices) <= limit:
+        return list(indices)
+    pick = np.linspace(0, len(indices) - 1, limit).round().astype(int)
+    return [indices[i] for i in pick]
+
+
+def select_image(
+    perception: Perception, query: str, analysis: QueryAnalysisAnswer, frames: list[Frame],
+    cfg: GrounderConfig, trace: Trace,
+) -> int | None:
+    """VLM-Grounder's target-image selection: index into ``frames`` or None."""
+    if not frames:
+        return None
+    ids = image_ids(frames)
+    q = ImageSelection(
+        images=frames, image_ids=ids, query=query, target_class=analysis.target_class,
+        anchor_classes=list(analysis.anchor_classes),
+    )
+    with trace.timed("image_selection"):
+        ans = ask_with_feedback(perception.vlm, q, cfg.max_tries)
+    trace.add_usage(ans)
+    chosen = ans.image_id if ans.valid else None  # type: ignore[attr-defined]
+    index = ids.index(chosen) if chosen is not None and chosen in ids else None
+    trace.log(
+        "image_selection", valid=ans.valid, image_id=chosen, n_candidates=len(ids),
+        frame=None if index is None else frame_key(frames[index]),
+    )
+    return index
+
+
+def choose_box(
+    perception: Perception, query: str, target_class: str, frame: Frame, cfg: GrounderConfig,
+    trace: Trace, module: str = "box_choice",
+) -> np.ndarray | None:
+    """Detect the target class in ``frame`` and let the VLM pick the box (skip with one box)."""
+    with trace.timed(module):
+        dets = detect_class(perception, frame, target_class, cfg)
+        if len(dets) == 0:
+            trace.log(module, n_boxes=0, frame=frame_key(frame), box=None)
+            return None
+        index = 0
+        if len(dets) > 1:
+            ans = ask_with_feedback(
+                perception.vlm,
+                BoxChoice(query=query, target_class=target_class, image=frame, detections=dets),
+                cfg.max_tries,
+            )
+            trace.add_usage(ans)
+            index = ans.box_index if ans.valid else None  # type: ignore[attr-defined]
+            if index is None or not 0 <= index < len(dets):
+                trace.log(module, n_boxes=len(dets), frame=frame_key(frame), box=None,
+                          boxes=dets.xyxy.round(1).tolist())
+                return None
+    box = dets.xyxy[index]
+    trace.log(
+        module, n_boxes=len(dets), frame=frame_key(frame), box=[float(v) for v in box],
+        boxes=dets.xyxy.round(1).tolist(),
+    )
+    return box
+
+
+def segment_target(perception: Perception, frame: Frame, box: np.ndarray) -> TargetView:
+    """SAM with the box and its centre as a positive point -> refined mask -> world points."""
+    centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2], dtype=np.float32)
+    raw = perception.segmenter.segment(frame, box, centre)
+    mask = proj.refine_mask(raw, erode_px=_erode_px(frame))
+    if not mask.any():  # erosion ate a thin object: keep the raw mask
+        mask = raw.astype(bool)
+    points = proj.mask_to_points(frame, mask)
+    return TargetView(frame, np.asarray(box, np.float32), mask, points)
+
+
+def _erode_px(frame: Frame) -> int:
+    """VLM-Grounder erodes with 15 px at 1296x968; scale with the image width."""
+    return max(1, int(round(15 * frame.shape[1] / 1296)))
+
+
+def best_mask_for_cloud(
+    perception: Perception, frame: Frame, target_class: str, ref_points: np.ndarray, cfg: GrounderConfig
+) -> TargetView | None:
+    """The detection in ``frame`` whose mask covers most of the reference cloud's projection."""
+    dets = detect_class(perception, frame, target_class, cfg)
+    if len(dets) == 0 or len(ref_points) == 0:
+        return None
+    uv, z = frame.intrinsics.project(ref_points, frame.pose)
+    ok = frame.intrinsics.in_image(uv, z)
+    if not ok.any():
+        return None
+    px = np.round(uv[ok]).astype(int)
+    best, best_hits = None, 0
+    for box in dets.xyxy:
+        view = segment_target(perception, frame, box)
+        hits = int(view.mask[px[:, 1], px[:, 0]].sum())
+        if hits > best_hits:
+            best, best_hits = view, hits
+    return best
+
+
+def ground_in_frames(
+    perception: Perception, query: str, frames: list[Frame], trace: Trace,
+    cfg: GrounderConfig | None = None, analysis: QueryAnalysisAnswer | None = None,
+) -> Box3D | None:
+    """The whole VLM-Grounder pipeline over ``frames``; returns the fused box or None."""
+    cfg = cfg or GrounderConfig()
+    if analysis is None:
+        analysis = analyse_query(perception, query, trace)
+        if analysis is None:
+            return None
+    idx = list(range(len(frames)))
+    if cfg.preselect:
+        idx = preselect_views(perception, frames, analysis.target_class, cfg, trace)
+        if not idx:
+            return None
+    idx = subsample(idx, cfg.max_views)
+    candidates = [frames[i] for i in idx]
+    chosen = select_image(perception, query, analysis, candidates, cfg, trace)
+    if chosen is None:
+        return None
+    target_frame = candidates[chosen]
+    box2d = choose_box(perception, query, analysis.target_class, target_frame, cfg, trace)
+    if box2d is None:
+        return None
+    with trace.timed("projection"):
+        ref = segment_target(perception, target_frame, box2d)
+        if len(ref.points) == 0:
+            trace.log("projection", points=0, box=None)
+            return None
+        others = [f for f in candidates if f is not target_frame]
+        picked = proj.select_ensemble_frames(ref.points, others, max_frames=cfg.ensemble - 1)
+        clouds = [ref.points]
+        for j in picked:
+            view = best_mask_for_cloud(perception, others[j], analysis.target_class, ref.points, cfg)
+            if view is not None and len(view.points):
+                clouds.append(view.points)
+        fused = proj.clean_cloud(np.concatenate(clouds), seed=cfg.seed)
+        box = proj.box_of(fused if len(fused) else ref.points)
+    trace.log(
+        "projection", frame=frame_key(target_frame), ensemble=[frame_key(others[j]) for j in picked],
+        points=int(len(fused)), box=None if box is None else box.to_list(),
+    )
+    return box

@@ -1,0 +1,93 @@
+"""Mem-ChangingGrounder: classify the query, retrieve from memory, explore where
+needed (OSS / SRAS), fall back, then fuse multi-view evidence into a box."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+from cgb.methods.base import Prediction, Trace, frame_key
+from cgb.methods.grounder import GrounderConfig, analyse_query
+from cgb.methods.mcg.context import Episode, MCGConfig
+from cgb.methods.mcg.multiview import project_target
+from cgb.methods.mcg.retrieval import fallback, ground_unverifiable, ground_verifiable
+from cgb.methods.mcg.space import FreeSpace
+from cgb.perception.base import Perception
+from cgb.perception.questions import QueryClassification, RelationParsing
+
+if TYPE_CHECKING:
+    from cgb.env.environment import GroundingEnv
+
+
+def _wandering_order(env: GroundingEnv) -> list:
+    """The Wandering route: start at the sequence pose nearest the start, then onwards, wrapping."""
+    from cgb.methods.baselines import wandering_route
+
+    return wandering_route(env.start_pose, list(env.sequence_poses))
+
+
+class MemChangingGrounder:
+    """MCG (Method protocol). Options are ``MCGConfig`` fields (``--method-option``)."""
+
+    name = "mcg"
+
+    def __init__(self, perception: Perception, **options: Any) -> None:
+        grounder_keys = {f.name for f in dataclasses.fields(GrounderConfig)}
+        g = {k: options.pop(k) for k in list(options) if k in grounder_keys}
+        self.cfg = MCGConfig(**options, grounder=GrounderConfig(**g))
+        self.perception = perception
+        suffix = []
+        if not self.cfg.use_memory:
+            suffix.append("no-memory")
+        if not self.cfg.use_fallback:
+            suffix.append("no-fallback")
+        if self.cfg.projection != "ring+filter":
+            suffix.append(f"proj-{self.cfg.projection}")
+        self.name = "mcg" + "".join(f"[{s}]" for s in suffix)
+
+    def _memory(self, env: GroundingEnv, trace: Trace) -> list:
+        if self.cfg.use_memory:
+            return [env.memory[i] for i in range(len(env.memory))]
+        route = _wandering_order(env)[:: self.cfg.no_memory_stride]
+        with trace.timed("observe:no_memory"):
+            frames = [env.observe(p) for p in route]
+        trace.log("observe", purpose="no_memory", count=len(frames))
+        return frames
+
+    def run(self, env: GroundingEnv) -> Prediction:
+        trace = Trace()
+        analysis = analyse_query(self.perception, env.query, trace)
+        if analysis is None:
+            return Prediction(None, trace)
+        memory = self._memory(env, trace)
+        try:
+            space = FreeSpace.from_frames(memory)
+        except ValueError:
+            space = None
+        ep = Episode(
+            env=env, perception=self.perception, cfg=self.cfg, trace=trace, memory=memory, space=space,
+            query=env.query, target_class=analysis.target_class,
+            anchor_class=(analysis.anchor_classes or [""])[0], anchor_classes=list(analysis.anchor_classes),
+        )
+        cls = ep.ask(QueryClassification(query=env.query), "query_classification")
+        ep.verifiable = bool(cls.valid and cls.verifiable)  # type: ignore[attr-defined]
+        rel = ep.ask(RelationParsing(query=env.query), "relation_parsing")
+        ep.direction = rel.direction if rel.valid else "near"  # type: ignore[attr-defined]
+        trace.log("classification", verifiable=ep.verifiable, direction=ep.direction)
+        if not ep.anchor_class:
+            target, clear_id = None, None
+        elif ep.verifiable:
+            target, clear_id = ground_verifiable(ep)
+        else:
+            target, clear_id = ground_unverifiable(ep)
+        used_fallback = False
+        if target is None and self.cfg.use_fallback:
+            used_fallback = True
+            target = fallback(ep, clear_id)
+        trace.log(
+            "target_image", found=target is not None, fallback=used_fallback,
+            frame=None if target is None else frame_key(target),
+        )
+        if target is None:
+            return Prediction(None, trace)
+        return Prediction(project_target(ep, target), trace)

@@ -1,0 +1,101 @@
+"""Free space as remembered: the room's extent and furniture footprints from memory depth.
+
+MCG's action policies generate poses (back-offs, moves toward the room centre,
+rings around a target). A robot can only take poses it can physically reach,
+so every generated pose is checked against what memory shows:
+
+* the room is the x-y region covered by memory points (2nd..98th percentile,
+  shrunk by ``wall_margin``), the floor at the 1st height percentile;
+* an occupancy grid (``cell`` metres) marks cells where memory saw points
+  between ``obstacle_low`` and ``obstacle_high`` above the floor (furniture;
+  walls fall outside the shrunk extent);
+* a position is valid when it lies inside the room and its cell is free.
+  ``make_valid`` pulls an invalid position toward the room centre along a
+  straight line until it is valid (or returns the centre).
+
+Only memory frames (free to read) are used; the current scene may differ, which
+is the point of the benchmark.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cgb.frame import Frame
+from cgb.geometry import Pose
+
+
+@dataclass
+class FreeSpace:
+    """Room extent and occupancy estimated from memory."""
+
+    lo: np.ndarray
+    """(2,) lower x-y corner of the walkable room, metres."""
+    hi: np.ndarray
+    """(2,) upper x-y corner of the walkable room, metres."""
+    occupied: np.ndarray
+    """(nx, ny) bool occupancy grid over [lo, hi]."""
+    cell: float
+    """Grid cell size, metres."""
+    floor_z: float = 0.0
+    """Floor height, metres."""
+
+    @property
+    def centre(self) -> np.ndarray:
+        """(2,) x-y centre of the room."""
+        return (self.lo + self.hi) / 2
+
+    def is_free(self, xy: np.ndarray) -> bool:
+        xy = np.asarray(xy, float)[:2]
+        if np.any(xy < self.lo) or np.any(xy > self.hi):
+            return False
+        ij = np.minimum(((xy - self.lo) / self.cell).astype(int), np.array(self.occupied.shape) - 1)
+        return not bool(self.occupied[ij[0], ij[1]])
+
+    def make_valid(self, position: np.ndarray, steps: int = 20) -> np.ndarray:
+        """The first valid point on the segment from ``position`` to the centre (z kept)."""
+        p = np.asarray(position, float).copy()
+        c = self.centre
+        for t in np.linspace(0, 1, steps + 1):
+            xy = (1 - t) * p[:2] + t * c
+            if self.is_free(xy):
+                return np.r_[xy, p[2]]
+        return np.r_[c, p[2]]
+
+    def valid_pose(self, pose: Pose) -> Pose:
+        """``pose`` moved to a valid position (orientation kept)."""
+        pos = pose.position
+        return pose if self.is_free(pos[:2]) else pose.moved_to(self.make_valid(pos))
+
+    @classmethod
+    def from_frames(
+        cls, frames: list[Frame], *, cell: float = 0.2, wall_margin: float = 0.3,
+        obstacle_low: float = 0.15, obstacle_high: float = 1.9, stride: int = 8,
+    ) -> FreeSpace:
+        """Estimate from memory frames' depth (every ``stride``-th pixel for speed)."""
+        pts = []
+        for f in frames:
+            d = f.depth[::stride, ::stride]
+            intr = f.intrinsics.scaled(d.shape[1], d.shape[0])
+            pts.append(intr.backproject(np.ascontiguousarray(d), f.pose))
+        if not pts or sum(len(p) for p in pts) < 10:
+            raise ValueError("FreeSpace: memory has too few depth points to estimate the room")
+        p = np.concatenate(pts)
+        floor = float(np.percentile(p[:, 2], 1))
+        lo = np.percentile(p[:, :2], 2, axis=0) + wall_margin
+        hi = np.percentile(p[:, :2], 98, axis=0) - wall_margin
+        if np.any(hi <= lo):
+            mid = (lo + hi) / 2
+            lo, hi = mid - 0.1, mid + 0.1
+        shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)
+        h = p[:, 2] - floor
+        obst = p[(h > obstacle_low) & (h < obstacle_high)][:, :2]
+        inside = np.all((obst >= lo) & (obst <= hi), axis=1)
+        ij = ((obst[inside] - lo) / cell).astype(int)
+        ij = np.minimum(ij, shape - 1)
+        counts = np.zeros(shape, int)
+        np.add.at(counts, (ij[:, 0], ij[:, 1]), 1)
+        occ = counts >= 3  # a few points: not a stray pixel
+        return cls(lo, hi, occ, cell, floor)
