@@ -1,0 +1,367 @@
+"""Reader for roots in the 3RScan layout (real 3RScan or our synthetic rooms).
+
+Layout (see REFERENCE.md "3RScan format")::
+
+    ROOT/3RScan.json      scenes: reference scan, rescans with rescan->reference
+                          transforms (16 numbers, column-major) and the rigid /
+                          removed / nonrigid instance lists
+    ROOT/objects.json     per scan: objects (id, global_id, label, attributes;
+                          ours add front_yaw, radians in the scan's native frame)
+    ROOT/<scan>/semseg.v2.json                    segGroups: objectId, label, obb
+    ROOT/<scan>/labels.instances.annotated.v2.ply per vertex objectId (+ rgb ...)
+    ROOT/<scan>/mesh.refined.v2.obj               mesh; mesh.refined.mtl and
+                                                  mesh.refined_0.png when textured
+    ROOT/<scan>/sequence/                         RGB-D frames (``cgb.scenes.sequence``)
+
+Everything is returned in the standardized frame T_s of each scene's
+reference scan (``cgb.scenes.standardize``); ``Scan.to_standard`` maps a scan's
+native file coordinates to T_s (rescan: ``T_ref_std @ T_rescan2ref``).
+
+Bad input raises ``DatasetError`` naming the file and field. With
+``load_root(..., skip_bad=True)`` a scan that fails is left out (a bad
+reference scan drops its whole scene), a ``warnings.warn`` is issued and the
+error is appended to the optional ``report`` list.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cgb.geometry.boxes import OrientedBox
+from cgb.scenes.errors import DatasetError
+from cgb.scenes.model import (
+    STRUCTURE_LABELS,
+    ChangeStatus,
+    Mesh,
+    ObjectInstance,
+    Scan,
+    SceneHistory,
+)
+from cgb.scenes.objio import read_mtl_texture, read_obj
+from cgb.scenes.plyio import read_ply
+from cgb.scenes.sequence import load_sequence_frame, read_sequence, read_sequence_info
+from cgb.scenes.standardize import standardizing_transform, z_yaw
+
+INDEX_FILE = "3RScan.json"
+OBJECTS_FILE = "objects.json"
+MESH_FILE = "mesh.refined.v2.obj"
+LABELS_FILE = "labels.instances.annotated.v2.ply"
+SEMSEG_FILE = "semseg.v2.json"
+
+STATIC_TRANSLATION = 0.01
+"""A rigid entry moving less than this (metres) and ..."""
+STATIC_ROTATION = math.radians(1.0)
+"""... rotating less than this (radians) counts as static."""
+
+__all__ = [
+    "DatasetError", "load_root", "read_scan", "parse_transform", "validate_scan_id",
+    "read_sequence", "read_sequence_info", "load_sequence_frame", "is_identity",
+]
+
+
+def validate_scan_id(scan_id: object, where: str | Path, field: str) -> str:
+    """Return ``scan_id`` if it is safe as a folder name, else raise ``DatasetError``."""
+    if not isinstance(scan_id, str) or not scan_id.strip():
+        raise DatasetError(where, field, f"scan id must be a non-empty string, got {scan_id!r}")
+    if "/" in scan_id or "\\" in scan_id or "\0" in scan_id or ".." in scan_id or scan_id in (".",):
+        raise DatasetError(where, field, f"unsafe scan id {scan_id!r} (path separators or '..')")
+    return scan_id
+
+
+def load_json(path: Path) -> object:
+    """Parse a JSON file; missing or truncated files raise ``DatasetError``."""
+    if not path.is_file():
+        raise DatasetError(path, "", "missing file")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise DatasetError(path, f"line {e.lineno} column {e.colno}", f"invalid or truncated JSON ({e.msg})") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(path, "", f"cannot read file ({e})") from e
+
+
+def parse_transform(values: object, path: str | Path, field: str) -> np.ndarray:
+    """(4, 4) float64 from 3RScan's 16 column-major numbers (``reshape(4, 4).T``)."""
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise DatasetError(path, field, f"transform must be 16 numbers ({e})") from e
+    if a.shape != (16,) or not np.all(np.isfinite(a)):
+        raise DatasetError(path, field, f"transform must be 16 finite numbers, got {np.shape(values)} {values!r:.80}")
+    m = a.reshape(4, 4).T
+    if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+        raise DatasetError(path, field, f"transform's last row must be 0 0 0 1 (column-major), got {m[3].tolist()}")
+    return m
+
+
+def is_identity(m: np.ndarray) -> bool:
+    """True when a rigid 4x4 transform moves by < 1 cm and turns by < 1 degree."""
+    c = (np.trace(m[:3, :3]) - 1.0) / 2.0
+    return bool(np.linalg.norm(m[:3, 3]) < STATIC_TRANSLATION and math.acos(np.clip(c, -1, 1)) < STATIC_ROTATION)
+
+
+def _category(label: str) -> str:
+    try:
+        from cgb.scenes.categories import category_of
+    except ImportError:
+        return label.strip().lower()
+    return category_of(label)
+
+
+@dataclass
+class _ObjectMeta:
+    label: str | None
+    global_id: int | None
+    attributes: dict
+    front_yaw: float | None
+
+
+def _read_objects_index(root: Path) -> dict[str, dict[int, _ObjectMeta]]:
+    path = root / OBJECTS_FILE
+    data = load_json(path)
+    scans = data.get("scans") if isinstance(data, dict) else None
+    if not isinstance(scans, list):
+        raise DatasetError(path, "scans", "expected a list")
+    out: dict[str, dict[int, _ObjectMeta]] = {}
+    for i, s in enumerate(scans):
+        try:
+            meta = {}
+            for o in s.get("objects", []):
+                gid = o.get("global_id")
+                yaw = o.get("front_yaw")
+                meta[int(o["id"])] = _ObjectMeta(
+                    o.get("label"), int(gid) if gid not in (None, "") else None,
+                    dict(o.get("attributes") or {}), float(yaw) if yaw is not None else None,
+                )
+            out[str(s["scan"])] = meta
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise DatasetError(path, f"scans[{i}]", f"bad object entry ({e!r})") from e
+    return out
+
+
+def _obb(group: dict, to_std: np.ndarray, path: Path, field: str) -> OrientedBox | None:
+    """3RScan obb (centroid, axesLengths, normalizedAxes rows) -> OrientedBox about z in T_s."""
+    obb = group.get("obb")
+    if obb is None:
+        return None
+    try:
+        c = np.asarray(obb["centroid"], float).reshape(3)
+        lengths = np.asarray(obb["axesLengths"], float).reshape(3)
+        axes = np.asarray(obb["normalizedAxes"], float).reshape(3, 3)  # row i = axis i
+    except (KeyError, TypeError, ValueError) as e:
+        raise DatasetError(path, f"{field}.obb", f"needs centroid (3), axesLengths (3), normalizedAxes (9): {e!r}") from e
+    axes_s = axes @ to_std[:3, :3].T
+    up = int(np.argmax(np.abs(axes_s[:, 2])))
+    horiz = [i for i in range(3) if i != up]
+    a = axes_s[horiz[0]]
+    yaw = math.atan2(a[1], a[0])
+    center = to_std[:3, :3] @ c + to_std[:3, 3]
+    return OrientedBox(center, [lengths[horiz[0]], lengths[horiz[1]], lengths[up]], yaw)
+
+
+@dataclass
+class _Native:
+    """A scan's files parsed, still in native coordinates."""
+
+    obj_vertices: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray | None
+    face_uv: np.ndarray | None
+    texture: np.ndarray | None
+    vertex_ids: np.ndarray
+    groups: dict[int, dict]
+
+
+def _read_native(folder: Path) -> _Native:
+    semseg_path = folder / SEMSEG_FILE
+    semseg = load_json(semseg_path)
+    raw_groups = semseg.get("segGroups") if isinstance(semseg, dict) else None
+    if not isinstance(raw_groups, list):
+        raise DatasetError(semseg_path, "segGroups", "expected a list")
+    groups: dict[int, dict] = {}
+    for i, g in enumerate(raw_groups):
+        try:
+            groups[int(g["objectId"] if "objectId" in g else g["id"])] = g
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(semseg_path, f"segGroups[{i}].objectId", f"missing or not an integer ({e!r})") from e
+
+    mesh_path, ply_path = folder / MESH_FILE, folder / LABELS_FILE
+    for p in (mesh_path, ply_path):
+        if not p.is_file():
+            raise DatasetError(p, "", "missing file")
+    obj = read_obj(mesh_path)
+    ply = read_ply(ply_path)
+    if "objectId" not in ply.vertex:
+        raise DatasetError(ply_path, "objectId", "vertex property missing")
+    ids = ply.vertex["objectId"].astype(np.int32)
+    unknown = sorted(set(np.unique(ids).tolist()) - set(groups) - {0})
+    if unknown:
+        raise DatasetError(ply_path, "objectId", f"ids {unknown[:10]} are not in {SEMSEG_FILE} segGroups")
+    if len(ids) != len(obj.vertices):
+        # Different vertex sets: carry each OBJ vertex the id of the nearest PLY vertex.
+        from scipy.spatial import cKDTree
+
+        pts = np.stack([ply.vertex[k] for k in ("x", "y", "z")], axis=1)
+        warnings.warn(f"{ply_path}: {len(ids)} vertices vs {len(obj.vertices)} in {MESH_FILE}; "
+                      "mapping objectIds by nearest vertex", stacklevel=3)
+        ids = ids[cKDTree(pts).query(obj.vertices)[1]]
+
+    colors, texture, face_uv = obj.colors, None, None
+    if obj.face_uv is not None and obj.mtllib:
+        mtl = folder / obj.mtllib
+        tex_name = read_mtl_texture(mtl) if mtl.is_file() else None
+        if tex_name and (folder / tex_name).is_file():
+            from PIL import Image
+
+            with Image.open(folder / tex_name) as im:
+                texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
+            face_uv = obj.face_uv
+    if texture is None and colors is None:
+        if all(k in ply.vertex for k in ("red", "green", "blue")) and len(ply.vertex["red"]) == len(obj.vertices):
+            colors = np.stack([ply.vertex[k] for k in ("red", "green", "blue")], axis=1).astype(np.uint8)
+        else:
+            colors = np.full((len(obj.vertices), 3), 200, dtype=np.uint8)  # no colour anywhere: plain grey
+    return _Native(obj.vertices, obj.faces, colors, face_uv, texture, ids, groups)
+
+
+def _build_scan(scan_id: str, scene_id: str, folder: Path, native: _Native, to_std: np.ndarray,
+                meta: dict[int, _ObjectMeta]) -> Scan:
+    v = native.obj_vertices @ to_std[:3, :3].T + to_std[:3, 3]
+    mesh = Mesh(v.astype(np.float32), native.faces, native.colors, native.vertex_ids,
+                native.face_uv, native.texture, source=str(folder / MESH_FILE))
+    yaw0 = z_yaw(to_std)
+    semseg_path = folder / SEMSEG_FILE
+    order = np.argsort(native.vertex_ids, kind="stable")
+    sorted_ids = native.vertex_ids[order]
+    objects: dict[int, ObjectInstance] = {}
+    for oid, g in sorted(native.groups.items()):
+        lo, hi = np.searchsorted(sorted_ids, [oid, oid + 1])
+        if oid <= 0 or hi == lo:
+            continue  # annotated but no geometry: nothing to ground
+        m = meta.get(oid)
+        label = str(g.get("label") or (m.label if m else "") or "unknown")
+        objects[oid] = ObjectInstance(
+            id=oid, label=label, category=_category(label), vertices=mesh.vertices[order[lo:hi]],
+            obb=_obb(g, to_std, semseg_path, f"segGroups[objectId={oid}]"),
+            front_yaw=(m.front_yaw + yaw0) if m and m.front_yaw is not None else None,
+            global_id=m.global_id if m else None, attributes=dict(m.attributes) if m else {},
+        )
+    return Scan(scan_id, scene_id, mesh, objects, to_std, folder)
+
+
+def read_scan(root: str | Path, scan_id: str, to_standard: np.ndarray | None = None,
+              *, scene_id: str | None = None) -> Scan:
+    """Read one scan folder; ``to_standard`` defaults to its own standardizing transform."""
+    root = Path(root)
+    validate_scan_id(scan_id, root, "scan id")
+    native = _read_native(root / scan_id)
+    if to_standard is None:
+        to_standard = standardizing_transform(native.obj_vertices, native.faces)
+    meta = _read_objects_index(root).get(scan_id, {}) if (root / OBJECTS_FILE).is_file() else {}
+    return _build_scan(scan_id, scene_id or scan_id, root / scan_id, native, to_standard, meta)
+
+
+def annotated_changes(entry: dict, reference: Scan, rescan: Scan, path: Path, field: str) -> dict[int, ChangeStatus]:
+    """Change status per non-structure object from a 3RScan rescan entry and object presence.
+
+    Not in the rescan: removed; only in the rescan: added; a rigid entry with a
+    non-identity transform, or a nonrigid entry: moved; otherwise static.
+    """
+    moved: set[int] = set()
+    for j, r in enumerate(entry.get("rigid") or []):
+        try:
+            oid = int(r["instance_reference"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(path, f"{field}.rigid[{j}].instance_reference", f"missing or not an integer ({e!r})") from e
+        if "transform" in r and not is_identity(parse_transform(r["transform"], path, f"{field}.rigid[{j}].transform")):
+            moved.add(oid)
+    try:
+        moved |= {int(i) for i in entry.get("nonrigid") or []}
+    except (TypeError, ValueError) as e:
+        raise DatasetError(path, f"{field}.nonrigid", f"expected object ids ({e!r})") from e
+
+    def keep(o: ObjectInstance) -> bool:
+        return not (o.is_structure or o.label in STRUCTURE_LABELS)
+
+    a = {i for i, o in reference.objects.items() if keep(o)}
+    b = {i for i, o in rescan.objects.items() if keep(o)}
+    out: dict[int, ChangeStatus] = {}
+    for oid in sorted(a | b):
+        if oid not in b:
+            out[oid] = ChangeStatus.REMOVED
+        elif oid not in a:
+            out[oid] = ChangeStatus.ADDED
+        else:
+            out[oid] = ChangeStatus.MOVED if oid in moved else ChangeStatus.STATIC
+    return out
+
+
+def _scene_entries(root: Path) -> list[dict]:
+    path = root / INDEX_FILE
+    data = load_json(path)
+    if not isinstance(data, list):
+        raise DatasetError(path, "", "expected a list of scenes")
+    return data
+
+
+def _load_scene(root: Path, i: int, entry: object, meta: dict, skip_bad: bool,
+                report: list | None) -> SceneHistory:
+    index = root / INDEX_FILE
+    if not isinstance(entry, dict):
+        raise DatasetError(index, f"[{i}]", "scene entry must be an object")
+    ref_id = validate_scan_id(entry.get("reference"), index, f"[{i}].reference")
+    native = _read_native(root / ref_id)
+    t_std = standardizing_transform(native.obj_vertices, native.faces)
+    reference = _build_scan(ref_id, ref_id, root / ref_id, native, t_std, meta.get(ref_id, {}))
+    rescans, annotated = [], {}
+    for j, s in enumerate(entry.get("scans") or []):
+        field = f"[{i}].scans[{j}]"
+        try:
+            if not isinstance(s, dict):
+                raise DatasetError(index, field, "rescan entry must be an object")
+            sid = validate_scan_id(s.get("reference"), index, f"{field}.reference")
+            t = parse_transform(s.get("transform"), index, f"{field}.transform")
+            scan = _build_scan(sid, ref_id, root / sid, _read_native(root / sid), t_std @ t, meta.get(sid, {}))
+            annotated[sid] = annotated_changes(s, reference, scan, index, field)
+        except DatasetError as e:
+            if not skip_bad:
+                raise
+            _report(e, report)
+            continue
+        rescans.append(scan)
+    return SceneHistory(reference, rescans, annotated)
+
+
+def _report(e: DatasetError, report: list | None) -> None:
+    warnings.warn(f"skipping bad scan: {e}", stacklevel=4)
+    if report is not None:
+        report.append(e)
+
+
+def load_root(path: str | Path, *, skip_bad: bool = False, report: list | None = None) -> list[SceneHistory]:
+    """Read every scene of a 3RScan-layout root, in ``3RScan.json`` order.
+
+    ``skip_bad``: leave out scans (and scenes whose reference scan) fail to
+    read, warn, and append each ``DatasetError`` to ``report`` if given.
+    Root-level files (``3RScan.json``, ``objects.json``) must always be valid.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise DatasetError(root, "", "root folder does not exist")
+    entries = _scene_entries(root)
+    meta = _read_objects_index(root)
+    scenes = []
+    for i, entry in enumerate(entries):
+        try:
+            scenes.append(_load_scene(root, i, entry, meta, skip_bad, report))
+        except DatasetError as e:
+            if not skip_bad:
+                raise
+            _report(e, report)
+    return scenes
