@@ -114,6 +114,15 @@ def _shrink(img: Image.Image, w: int, h: int) -> Image.Image:
     return img.resize((w, h), Image.BILINEAR)
 
 
+def shrink_to(image: ImageLike, long_side: int) -> Image.Image:
+    """``image`` with its longer side shrunk to at most ``long_side`` (aspect kept, never enlarged)."""
+    img = to_image(image)
+    scale = long_side / max(img.size)
+    if scale >= 1:
+        return img
+    return _shrink(img, max(1, int(img.width * scale)), max(1, int(img.height * scale)))
+
+
 def _label(draw: ImageDraw.ImageDraw, xy: tuple[int, int], text: str, size: int,
            fg: str = "white", bg: str = "black", anchor_centre: bool = False) -> None:
     """Text on a filled box; ``xy`` is the box's upper-left corner or, with ``anchor_centre``, its centre."""
