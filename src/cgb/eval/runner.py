@@ -1,0 +1,216 @@
+"""The resumable evaluation run: samples -> tasks -> executor -> ``RUN/results.sqlite``.
+
+``run(cfg)`` reads the benchmark's samples, drops those with an ``ok`` row
+for this method and config hash (resume; ``failed`` rows are retried), writes
+the resolved config to ``RUN/config.json`` and stores each row the moment it
+arrives. Interrupting (Ctrl-C) loses no stored row; re-running continues.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cgb
+from cgb.benchmark.record import Sample
+from cgb.eval.executors import Executor, make_executor
+from cgb.eval.metrics import row_iou
+from cgb.eval.store import ResultStore
+from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
+
+
+@dataclass
+class RunConfig:
+    """A run of one method (with one perception config) over a benchmark."""
+
+    bench: Path
+    """Benchmark root."""
+    out: Path
+    """Run root: ``results.sqlite``, ``config.json``, ``report/``."""
+    method: str
+    """Method name or ``module:Class``."""
+    method_options: dict[str, Any] = field(default_factory=dict)
+    perception: Any = None
+    """Perception config for the factory."""
+    perception_factory: str = DEFAULT_PERCEPTION_FACTORY
+    seed: int = 0
+    workers: int = 2
+    """Worker processes (0 = run inline in this process)."""
+    executor: str = "local"
+    """``local`` or ``ray``."""
+    ray_address: str | None = None
+    limit: int | None = None
+    """Run at most this many samples (the first ones in file order)."""
+    samples: list[str] | None = None
+    """Only these sample ids."""
+    budget: int | None = None
+    """Observation budget per episode."""
+    render_size: tuple[int, int] | None = None
+    """Observation resolution (width, height); None = the benchmark frames' own."""
+
+    @property
+    def hash(self) -> str:
+        return config_hash(
+            self.method, self.method_options, self.perception,
+            seed=self.seed, budget=self.budget, render_size=self.render_size,
+            perception_factory=self.perception_factory,
+        )
+
+    def resolved(self) -> dict[str, Any]:
+        """What ``config.json`` holds."""
+        return {
+            "config_hash": self.hash,
+            "bench": str(Path(self.bench).resolve()),
+            "method": self.method,
+            "method_options": config_dict(self.method_options),
+            "perception": config_dict(self.perception),
+            "perception_factory": self.perception_factory,
+            "seed": self.seed,
+            "budget": self.budget,
+            "render_size": list(self.render_size) if self.render_size else None,
+            "executor": self.executor,
+            "workers": self.workers,
+            "limit": self.limit,
+            "samples": self.samples,
+            "code_version": code_version(),
+        }
+
+
+@dataclass
+class RunOutcome:
+    """What a run did."""
+
+    selected: int = 0
+    """Samples selected by --limit / --samples."""
+    skipped: int = 0
+    """Already completed (resume)."""
+    done: int = 0
+    """Rows stored in this run."""
+    failed: int = 0
+    interrupted: bool = False
+    seconds: float = 0.0
+
+
+def code_version() -> str:
+    """Package version plus the git commit of the source tree when there is one."""
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(cgb.__file__).parent,
+            capture_output=True, text=True, timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"{cgb.__version__}+{sha}" if sha else cgb.__version__
+
+
+def read_samples(bench: Path) -> list[Sample]:
+    """``BENCH/samples.jsonl`` (through the benchmark's reader when available)."""
+    path = Path(bench) / "samples.jsonl"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no samples file")
+    try:
+        from cgb.benchmark.samples import read_samples as _read
+    except ImportError:
+        _read = None
+    if _read is not None:
+        return list(_read(path))
+    out = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if line.strip():
+            out.append(Sample.from_json(line, where=f"{path}:{n}"))
+    return out
+
+
+def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> list[Sample]:
+    if ids is not None:
+        known = {s.sample_id for s in samples}
+        unknown = [i for i in ids if i not in known]
+        if unknown:
+            raise KeyError(f"unknown sample id(s): {', '.join(unknown[:5])}")
+        wanted = set(ids)
+        samples = [s for s in samples if s.sample_id in wanted]
+    return samples[:limit] if limit is not None else samples
+
+
+def write_config(cfg: RunConfig) -> None:
+    """Write ``RUN/config.json``; refuse a run folder that holds another config."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "config.json"
+    new = cfg.resolved()
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("config_hash") not in (None, new["config_hash"]):
+            raise ValueError(
+                f"{path}: the run folder holds config {old.get('config_hash')} "
+                f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
+            )
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(new, indent=2, sort_keys=True, default=str))
+    os.replace(tmp, path)
+
+
+def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
+    h = cfg.hash
+    bench = str(Path(cfg.bench).resolve())
+    return [
+        Task(
+            bench=bench, sample=json.loads(s.to_json()), method=cfg.method,
+            method_options=dict(cfg.method_options), perception=cfg.perception,
+            perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
+            budget=cfg.budget, render_size=cfg.render_size,
+        )
+        for s in samples
+    ]
+
+
+def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = True) -> RunOutcome:
+    """Evaluate ``cfg.method`` on the selected samples, resuming a previous run in ``cfg.out``."""
+    t0 = time.time()
+    samples = select(read_samples(Path(cfg.bench)), cfg.samples, cfg.limit)
+    write_config(cfg)
+    outcome = RunOutcome(selected=len(samples))
+    with ResultStore(Path(cfg.out) / "results.sqlite") as store:
+        done = store.completed(cfg.method, cfg.hash)
+        todo = [s for s in samples if s.sample_id not in done]
+        outcome.skipped = len(samples) - len(todo)
+        if not todo:
+            outcome.seconds = time.time() - t0
+            return outcome
+        executor = executor or make_executor(cfg.executor, cfg.workers, address=cfg.ray_address)
+        bar = _progress(len(todo), progress)
+        hits = actions = 0.0
+        try:
+            for row in executor.run(make_tasks(cfg, todo)):
+                store.put(row)
+                outcome.done += 1
+                outcome.failed += row.get("status") != "ok"
+                hits += row_iou(row) >= 0.25
+                actions += float(row.get("actions") or 0)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(acc25=f"{100 * hits / outcome.done:.1f}%",
+                                    C_a=f"{actions / outcome.done:.2f}", failed=outcome.failed)
+        except KeyboardInterrupt:
+            outcome.interrupted = True
+        finally:
+            if bar is not None:
+                bar.close()
+    outcome.seconds = time.time() - t0
+    return outcome
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="sample", dynamic_ncols=True)

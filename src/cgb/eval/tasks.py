@@ -1,0 +1,317 @@
+"""The per-sample task: ``run_one(task) -> row``, the same function for every executor.
+
+A task names the benchmark root, one sample, the method with its options and
+the perception config; ``run_one`` loads what it needs through a per-process
+cache (scenes, memory stores and one renderer per scan, so a worker that gets
+many samples of one scene loads it once), builds the perception with the
+labels of S_c and S_p (the evaluator knows them; the method never sees them),
+runs the method in a ``GroundingEnv``, scores it and returns a row for
+``ResultStore``. Any exception inside becomes a ``failed`` row with its
+message and traceback; only ``KeyboardInterrupt``/``SystemExit`` escape.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import os
+import socket
+import time
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cgb.benchmark.record import Sample
+from cgb.env.cost import trajectory_cost
+from cgb.env.environment import GroundingEnv
+from cgb.eval.metrics import anchor_group
+from cgb.geometry import Intrinsics, iou_3d
+
+DEFAULT_PERCEPTION_FACTORY = "cgb.perception.factory:build_perception"
+
+
+@dataclass(frozen=True)
+class Task:
+    """Everything one sample's evaluation needs; picklable, sent to workers."""
+
+    bench: str
+    """Benchmark root (``manifest.json``, ``samples.jsonl``, ``memory/``)."""
+    sample: dict[str, Any]
+    """The sample as a JSON dict (``Sample.to_json``)."""
+    method: str
+    """Method name or ``module:Class`` (``cgb.methods.factory``)."""
+    method_options: dict[str, Any] = field(default_factory=dict)
+    """Keyword options of the method."""
+    perception: Any = None
+    """Perception config (``cgb.perception.factory.PerceptionConfig``) passed to the factory."""
+    perception_factory: str = DEFAULT_PERCEPTION_FACTORY
+    """``module:function`` with signature ``(cfg, *, labels, seed) -> Perception``."""
+    config_hash: str = ""
+    """Hash of the result-changing config (``config_hash``)."""
+    seed: int = 0
+    """Run seed; the perception gets ``sample_seed(seed, sample_id)``."""
+    budget: int | None = None
+    """Observation budget per episode (None = unlimited)."""
+    render_size: tuple[int, int] | None = None
+    """(width, height) of observations; None = the resolution of the benchmark's frames."""
+
+
+def sample_seed(seed: int, sample_id: str) -> int:
+    """A stable per-sample seed (independent of Python's hash randomisation)."""
+    h = hashlib.sha256(f"{seed}:{sample_id}".encode()).digest()
+    return int.from_bytes(h[:4], "little")
+
+
+def config_dict(obj: Any) -> Any:
+    """A JSON-able view of a config (dataclass, mapping or plain value)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return config_dict(dataclasses.asdict(obj))
+    if isinstance(obj, dict):
+        return {str(k): config_dict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [config_dict(v) for v in obj]
+    if hasattr(obj, "to_dict"):
+        return config_dict(obj.to_dict())
+    return obj
+
+
+def config_hash(method: str, method_options: dict[str, Any], perception: Any, **extra: Any) -> str:
+    """12 hex digits over everything that changes a result (not workers or executor)."""
+    payload = {
+        "method": method,
+        "method_options": config_dict(method_options),
+        "perception": config_dict(perception),
+        **{k: config_dict(v) for k, v in extra.items()},
+    }
+    text = json.dumps(payload, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def import_object(spec: str) -> Any:
+    """``package.module:name`` -> the object."""
+    module, _, name = spec.rpartition(":")
+    if not module:
+        raise ValueError(f"expected 'module:name', got {spec!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+class _LRU(OrderedDict):
+    """Tiny LRU dict; ``on_evict`` releases what falls out (renderers hold GL memory)."""
+
+    def __init__(self, size: int, on_evict: Any = None) -> None:
+        super().__init__()
+        self.size, self.on_evict = size, on_evict
+
+    def get_or(self, key: Any, make: Any) -> Any:
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = self[key] = make()
+        while len(self) > self.size:
+            _, old = self.popitem(last=False)
+            if self.on_evict is not None:
+                self.on_evict(old)
+        return value
+
+
+def _release(renderer: Any) -> None:
+    release = getattr(renderer, "release", None)
+    if release is not None:
+        release()
+
+
+class WorkerCache:
+    """What one process keeps between tasks: manifests, scenes, memory stores, renderers."""
+
+    def __init__(self, scenes: int = 2, renderers: int = 1, stores: int = 16) -> None:
+        self.manifests: dict[str, dict[str, Any]] = {}
+        self.scenes = _LRU(scenes)
+        self.stores = _LRU(stores)
+        self.renderers = _LRU(renderers, _release)
+
+    def scene_root(self, bench: str) -> Path:
+        """The scene root named by ``BENCH/manifest.json`` (key ``root``; relative to BENCH)."""
+        if bench not in self.manifests:
+            path = Path(bench) / "manifest.json"
+            try:
+                self.manifests[bench] = json.loads(path.read_text())
+            except FileNotFoundError:
+                raise FileNotFoundError(f"{path}: benchmark manifest not found") from None
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{path}: invalid JSON ({e.msg})") from None
+        m = self.manifests[bench]
+        if "root" not in m:
+            raise ValueError(f"{Path(bench) / 'manifest.json'}: missing field 'root' (scene root)")
+        root = Path(m["root"])
+        return root if root.is_absolute() else (Path(bench) / root)
+
+    def scene(self, root: Path, scene_id: str) -> Any:
+        """The ``SceneHistory`` of ``scene_id`` (only that scene is read when the reader allows)."""
+        return self.scenes.get_or((str(root), scene_id), lambda: load_scene(root, scene_id))
+
+    def store(self, bench: str, scan_id: str, required: bool = True) -> Any:
+        """``MemoryStore`` of ``BENCH/memory/<scan_id>`` (None when absent and not required)."""
+        d = Path(bench) / "memory" / scan_id
+        if not d.is_dir():
+            if required:
+                raise FileNotFoundError(f"{d}: no memory frames for scan {scan_id!r}")
+            return None
+        from cgb.benchmark.memory import MemoryStore
+
+        return self.stores.get_or(str(d), lambda: MemoryStore(d))
+
+    def renderer(self, scan: Any, intrinsics: Intrinsics) -> Any:
+        from cgb.render import Renderer
+
+        key = (scan.id, intrinsics)
+        return self.renderers.get_or(key, lambda: Renderer(scan, intrinsics))
+
+
+def load_scene(root: Path, scene_id: str) -> Any:
+    """Read one scene; uses the reader's single-scene loader when it has one."""
+    from cgb.scenes import rscan
+
+    one = getattr(rscan, "load_scene", None)
+    if one is not None:
+        return one(root, scene_id)
+    # No public single-scene reader yet: read just this entry with the reader's own steps
+    # (a whole-root load per worker would read every mesh of the root).
+    steps = ("_scene_entries", "_read_objects_index", "_load_scene")
+    if all(hasattr(rscan, s) for s in steps):
+        for i, entry in enumerate(rscan._scene_entries(Path(root))):
+            if isinstance(entry, dict) and entry.get("reference") == scene_id:
+                meta = rscan._read_objects_index(Path(root))
+                return rscan._load_scene(Path(root), i, entry, meta, False, None)
+        raise KeyError(f"{root}: no scene {scene_id!r} in 3RScan.json")
+    for h in rscan.load_root(root):
+        if h.id == scene_id:
+            return h
+    raise KeyError(f"{root}: no scene {scene_id!r}")
+
+
+_CACHE = WorkerCache()
+
+
+def _meta(s: Sample) -> dict[str, Any]:
+    return {
+        "sample_id": s.sample_id,
+        "scene_id": s.scene_id,
+        "current_scan": s.current_scan,
+        "previous_scan": s.previous_scan,
+        "relation": s.relation,
+        "coarse_type": s.coarse_type,
+        "unique": s.unique,
+        "unique_target": s.unique,
+        "target_label": s.target_label,
+        "target_status": s.target_status,
+        "anchor_status": anchor_group(s.anchor_status),
+        "anchor_statuses": list(s.anchor_status),
+        "gt_box": s.gt_box.to_list(),
+    }
+
+
+def _labels(history: Any, *scan_ids: str) -> dict[str, dict[int, str]]:
+    return {sid: {oid: o.category for oid, o in history.scan(sid).objects.items()} for sid in scan_ids}
+
+
+def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
+    """Evaluate one sample; never raises for a failure of the sample (returns a failed row)."""
+    cache = cache or _CACHE
+    t0 = time.time()
+    timings: dict[str, float] = {}
+    row: dict[str, Any] = {
+        "sample_id": str(task.sample.get("sample_id", "?")),
+        "method": task.method,
+        "perception": "unknown",  # until the worker has built it
+        "config_hash": task.config_hash,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "started": t0,
+    }
+    env: GroundingEnv | None = None
+    try:
+        sample = Sample.from_dict(task.sample, where=f"{task.bench}/samples.jsonl")
+        row.update(_meta(sample))
+        tl = time.perf_counter()
+        history = cache.scene(cache.scene_root(task.bench), sample.scene_id)
+        current = history.scan(sample.current_scan)
+        labels = _labels(history, sample.current_scan, sample.previous_scan)
+        memory = cache.store(task.bench, sample.previous_scan)
+        sequence = cache.store(task.bench, sample.current_scan, required=False)
+        if task.render_size is not None:
+            intr = Intrinsics.scannet().scaled(*task.render_size)
+        else:
+            intr = (sequence if sequence is not None else memory).intrinsics
+        timings["load_s"] = time.perf_counter() - tl
+
+        tp = time.perf_counter()
+        factory = import_object(task.perception_factory)
+        perception = factory(task.perception, labels=labels, seed=sample_seed(task.seed, sample.sample_id))
+        row["perception"] = perception.name
+        from cgb.methods.factory import make_method
+
+        method = make_method(task.method, perception, dict(task.method_options))
+        timings["setup_s"] = time.perf_counter() - tp
+
+        env = GroundingEnv(
+            sample,
+            memory=memory,
+            renderer=lambda: cache.renderer(current, intr),
+            sequence=sequence,
+            budget=task.budget,
+        )
+        tm = time.perf_counter()
+        prediction = method.run(env)
+        timings["method_s"] = time.perf_counter() - tm
+        box = prediction.box if prediction.box is not None else env.submitted
+        trace = prediction.trace
+        row.update(
+            status="ok",
+            pred_box=None if box is None else box.to_list(),
+            iou=0.0 if box is None else iou_3d(box, sample.gt_box),
+            trace=trace.to_dict(),
+            vlm_calls=trace.vlm_calls,
+            prompt_tokens=trace.prompt_tokens,
+            completion_tokens=trace.completion_tokens,
+            cost_usd=trace.cost_usd,
+        )
+    except Exception as e:  # the sample fails, the run goes on
+        row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+    if env is not None:
+        traj = env.trajectory
+        row.update(env.cost.to_dict())
+        row["trans3d_s"] = trajectory_cost(traj[0], traj[1:], horizontal=False).trans_s
+        row["trajectory"] = [p.to_list() for p in traj]
+    else:
+        row.update(actions=0, trans_s=0.0, rot_s=0.0, total_s=0.0, trans3d_s=0.0, trajectory=[])
+    row["finished"] = time.time()
+    timings["total_s"] = row["finished"] - t0
+    row["timings"] = timings
+    return row
+
+
+def failure_row(task: Task, error: str, tb: str = "") -> dict[str, Any]:
+    """A failed row for a task whose worker could not return one (a dead process, a lost node)."""
+    row: dict[str, Any] = {
+        "sample_id": str(task.sample.get("sample_id", "?")),
+        "method": task.method,
+        "perception": "unknown",
+        "config_hash": task.config_hash,
+        "status": "failed",
+        "iou": 0.0,
+        "error": error,
+        "traceback": tb,
+        "actions": 0,
+        "trans_s": 0.0,
+        "rot_s": 0.0,
+        "total_s": 0.0,
+        "finished": time.time(),
+    }
+    try:
+        row.update(_meta(Sample.from_dict(task.sample)))
+    except Exception:  # a malformed sample still gets its failure recorded
+        pass
+    return row
