@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from bench_layouts import box, box_points
+from tests.benchmark.bench_layouts import box, box_points
 
 from cgb.benchmark import relations as R
 

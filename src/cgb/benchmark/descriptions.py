@@ -1,0 +1,306 @@
+"""Templated spatial descriptions ("the chair farthest from the cabinet") of every scan.
+
+For each scan, every (target, relation, anchor) that the Sr3D rules make
+unambiguous becomes a ``Description``:
+
+- target classes: classes present in at least ``min_scenes_per_class`` scenes
+  of the root, plus every class with an object that changes between two scans
+  of its scene; a target needs at most ``max_distractors`` same-class
+  distractors in its scan;
+- anchor classes: the target classes plus ``LARGE_CATEGORIES``; an anchor is
+  the only instance of its class in the scan and differs from the target class;
+  excluded anchors per relation family; structure and vague classes never;
+- one description per (target class, anchor class(es), direction) in a scan,
+  where direction groups relations a reader could confuse (on/above: up,
+  supporting/below: down; closest, farthest and between are their own).
+
+Utterances come from ``cgb.benchmark.utterances``. ``descriptions.csv`` has the
+ReferIt3D/Sr3D columns (list fields as JSON) plus ours (scene_id, relation,
+verifiable, target_status, anchor_status).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cgb.benchmark import relations as rel
+from cgb.benchmark.record import COARSE_TYPE, RELATIONS, VERIFIABLE, RecordError
+from cgb.benchmark.utterances import make_utterance
+from cgb.scenes.categories import (
+    EXCLUDED_ANCHORS_HORIZONTAL,
+    EXCLUDED_ANCHORS_VERTICAL,
+    LARGE_CATEGORIES,
+    referable,
+)
+from cgb.scenes.model import ChangeStatus, ObjectInstance, Scan, SceneHistory
+
+#: Direction groups for the uniqueness rule (see module docstring).
+DIRECTION = {
+    "closest": "closest", "farthest": "farthest", "between": "between",
+    "supported_by": "up", "above": "up", "supporting": "down", "below": "down",
+}
+
+
+@dataclass
+class Description:
+    """One referential description of a target in one scan (a row of descriptions.csv)."""
+
+    scan_id: str
+    scene_id: str
+    target_id: int
+    target_label: str
+    """Target category (ReferIt3D's ``instance_type``)."""
+    relation: str
+    """Fine relation, one of ``RELATIONS``."""
+    anchor_ids: list[int]
+    anchor_labels: list[str]
+    """Anchor categories (ReferIt3D's ``anchors_types``), same order as ``anchor_ids``."""
+    utterance: str
+    distractor_ids: list[int] = field(default_factory=list)
+    target_status: str = ChangeStatus.STATIC.value
+    """Change of the target across the scene's other scans (see ``scan_change_status``)."""
+    anchor_status: list[str] = field(default_factory=list)
+
+    @property
+    def coarse_type(self) -> str:
+        return COARSE_TYPE[self.relation]
+
+    @property
+    def verifiable(self) -> bool:
+        return VERIFIABLE[self.relation]
+
+    @property
+    def instance_type(self) -> str:
+        return self.target_label
+
+    @property
+    def stimulus_id(self) -> str:
+        """ReferIt3D form: scan-class-#instances-target-distractors..."""
+        parts = [self.scan_id, self.target_label.replace(" ", "_"),
+                 str(1 + len(self.distractor_ids)), str(self.target_id)]
+        return "-".join(parts + [str(d) for d in self.distractor_ids])
+
+    @property
+    def key(self) -> tuple:
+        """Identity of the description within a benchmark."""
+        return (self.scan_id, self.target_id, self.relation, tuple(self.anchor_ids))
+
+
+@dataclass
+class Classes:
+    """Which categories may be targets and anchors in a root."""
+
+    targets: frozenset[str]
+    anchors: frozenset[str]
+
+
+def class_sets(scenes: list[SceneHistory], min_scenes_per_class: int = 4) -> Classes:
+    """Target classes (frequent or changing) and anchor classes (targets + large ones)."""
+    scenes_with: dict[str, set[str]] = defaultdict(set)
+    changing: set[str] = set()
+    for scene in scenes:
+        for scan in scene.scans:
+            for o in scan.non_structure().values():
+                scenes_with[o.category].add(scene.id)
+        for other in scene.rescans:
+            cats = {**{i: o.category for i, o in scene.reference.non_structure().items()},
+                    **{i: o.category for i, o in other.non_structure().items()}}
+            for oid, st in scene.status(other.id, scene.reference.id).items():
+                if st != ChangeStatus.STATIC:
+                    changing.add(cats[oid])
+    targets = {c for c, s in scenes_with.items() if len(s) >= min_scenes_per_class} | changing
+    targets = frozenset(c for c in targets if referable(c))
+    anchors = frozenset(c for c in targets | LARGE_CATEGORIES if referable(c))
+    return Classes(targets, anchors)
+
+
+def scan_change_status(scene: SceneHistory, scan_id: str) -> dict[int, str]:
+    """Per object of a scan: ``moved`` if it moved w.r.t. any other scan of the
+    scene, else ``added`` if some other scan lacks it, else ``static``."""
+    scan = scene.scan(scan_id)
+    out = {oid: ChangeStatus.STATIC.value for oid in scan.non_structure()}
+    for other in scene.scans:
+        if other.id == scan_id:
+            continue
+        for oid, st in scene.status(other.id, scan_id).items():
+            if oid not in out or st == ChangeStatus.STATIC:
+                continue
+            if st == ChangeStatus.MOVED or out[oid] == ChangeStatus.STATIC.value:
+                out[oid] = st.value
+    return out
+
+
+def _horizontal(targets: list[ObjectInstance], anchor: ObjectInstance) -> list[tuple[str, ObjectInstance]]:
+    if len(targets) < 2:
+        return []
+    dist = {t.id: rel.min_distance(t.vertices, anchor.vertices) for t in targets}
+    by_id = {t.id: t for t in targets}
+    out = []
+    for mode in ("closest", "farthest"):
+        win = rel.choose_extreme(dist, mode)
+        if win is not None:
+            out.append((mode, by_id[win]))
+    return out
+
+
+def _vertical(targets: list[ObjectInstance], anchor: ObjectInstance) -> list[tuple[str, ObjectInstance]]:
+    found: dict[str, list[tuple[str, ObjectInstance]]] = defaultdict(list)
+    for t in targets:
+        r = rel.vertical_relation(t.box, anchor.box, t.category, anchor.category)
+        if r is not None:
+            found[DIRECTION[r]].append((r, t))
+    # One instance per direction, else "the pillow on the bed" would be ambiguous.
+    return [hits[0] for hits in found.values() if len(hits) == 1]
+
+
+def _between(targets: list[ObjectInstance], a: ObjectInstance, b: ObjectInstance) -> ObjectInstance | None:
+    verdicts = {t.id: rel.between(t.box, a.box, b.box) for t in targets}
+    if any(v is None for v in verdicts.values()):
+        return None  # an ambiguous instance spoils the combination
+    hits = [t for t in targets if verdicts[t.id]]
+    if len(hits) != 1:
+        return None
+    others = [t.box for t in targets if t.id != hits[0].id]
+    return hits[0] if rel.far_from_distractors(hits[0].box, others) else None
+
+
+def scan_descriptions(
+    scene: SceneHistory, scan: Scan, classes: Classes, *, max_distractors: int = 6, seed: int = 0
+) -> list[Description]:
+    """Every valid description of one scan, in a deterministic order."""
+    objs = scan.non_structure()
+    by_cat: dict[str, list[ObjectInstance]] = defaultdict(list)
+    for oid in sorted(objs):
+        by_cat[objs[oid].category].append(objs[oid])
+    anchors = sorted((c for c, v in by_cat.items() if len(v) == 1 and c in classes.anchors))
+    status = scan_change_status(scene, scan.id)
+    found: list[tuple[str, ObjectInstance, list[ObjectInstance]]] = []
+    for cat in sorted(c for c in by_cat if c in classes.targets):
+        targets = by_cat[cat]
+        if len(targets) - 1 > max_distractors:
+            continue
+        stacked = rel.heavily_intersecting([t.box for t in targets])
+        for acat in anchors:
+            if acat == cat:
+                continue
+            anchor = by_cat[acat][0]
+            if acat not in EXCLUDED_ANCHORS_HORIZONTAL:
+                found += [(r, t, [anchor]) for r, t in _horizontal(targets, anchor)]
+            if acat not in EXCLUDED_ANCHORS_VERTICAL and not stacked:
+                found += [(r, t, [anchor]) for r, t in _vertical(targets, anchor)]
+        pair_classes = [a for a in anchors if a != cat and a not in EXCLUDED_ANCHORS_HORIZONTAL]
+        for ca, cb in itertools.combinations(pair_classes, 2):
+            a, b = by_cat[ca][0], by_cat[cb][0]
+            t = _between(targets, a, b)
+            if t is not None:
+                found.append(("between", t, [a, b]))
+    out = []
+    for r, t, anc in found:
+        distractors = [o.id for o in by_cat[t.category] if o.id != t.id]
+        labels = [a.category for a in anc]
+        utt = make_utterance(r, t.category, labels, seed=seed, key=f"{scan.id}:{t.id}:{r}:{[a.id for a in anc]}")
+        out.append(Description(
+            scan_id=scan.id, scene_id=scene.id, target_id=t.id, target_label=t.category,
+            relation=r, anchor_ids=[a.id for a in anc], anchor_labels=labels, utterance=utt,
+            distractor_ids=distractors, target_status=status.get(t.id, "static"),
+            anchor_status=[status.get(a.id, "static") for a in anc],
+        ))
+    return out
+
+
+def generate_descriptions(
+    scenes: list[SceneHistory], *, min_scenes_per_class: int = 4, max_distractors: int = 6, seed: int = 0,
+    classes: Classes | None = None,
+) -> list[Description]:
+    """Descriptions of every scan of every scene (see the module docstring for the rules).
+
+    ``classes`` overrides the target/anchor classes derived from ``scenes``
+    (a parallel build computes them once over the whole root).
+    """
+    classes = classes or class_sets(scenes, min_scenes_per_class)
+    out: list[Description] = []
+    for scene in scenes:
+        for scan in scene.scans:
+            out += scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
+    return out
+
+
+# --- descriptions.csv --------------------------------------------------------------------
+
+#: ReferIt3D/Sr3D columns, then ours.
+CSV_COLUMNS = (
+    "scan_id", "target_id", "distractor_ids", "utterance", "stimulus_id", "coarse_reference_type",
+    "reference_type", "instance_type", "anchors_types", "anchor_ids",
+    "scene_id", "relation", "verifiable", "target_status", "anchor_status",
+)
+
+
+def _row(d: Description) -> dict[str, str]:
+    return {
+        "scan_id": d.scan_id, "target_id": str(d.target_id),
+        "distractor_ids": json.dumps(d.distractor_ids), "utterance": d.utterance,
+        "stimulus_id": d.stimulus_id, "coarse_reference_type": d.coarse_type,
+        "reference_type": d.relation.replace("_", "-"), "instance_type": d.instance_type,
+        "anchors_types": json.dumps(d.anchor_labels), "anchor_ids": json.dumps(d.anchor_ids),
+        "scene_id": d.scene_id, "relation": d.relation, "verifiable": str(d.verifiable).lower(),
+        "target_status": d.target_status, "anchor_status": json.dumps(d.anchor_status),
+    }
+
+
+def write_descriptions_csv(path: str | Path, descs: list[Description]) -> None:
+    """Write ``descriptions.csv`` atomically (temp file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for d in descs:
+            w.writerow(_row(d))
+    os.replace(tmp, path)
+
+
+def read_descriptions_csv(path: str | Path) -> list[Description]:
+    """Read ``descriptions.csv``; a bad row raises ``RecordError`` naming file, line and field."""
+    path = Path(path)
+    out: list[Description] = []
+    with path.open("r", encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        missing = set(CSV_COLUMNS) - set(reader.fieldnames or ())
+        if missing:
+            raise RecordError(f"{path}: missing columns {sorted(missing)}")
+        for line, row in enumerate(reader, start=2):
+            where = f"{path}: line {line}"
+            field_name = ""
+            try:
+                field_name = "relation"
+                if row["relation"] not in RELATIONS:
+                    raise ValueError(f"unknown relation {row['relation']!r}")
+                field_name = "target_id"
+                tid = int(row["target_id"])
+                lists = {}
+                for field_name in ("distractor_ids", "anchors_types", "anchor_ids", "anchor_status"):
+                    v = json.loads(row[field_name])
+                    if not isinstance(v, list):
+                        raise ValueError("expected a JSON list")
+                    lists[field_name] = v
+                field_name = "anchor_ids"
+                anchor_ids = [int(x) for x in lists["anchor_ids"]]
+                if len(anchor_ids) != len(lists["anchors_types"]):
+                    raise ValueError("anchor_ids and anchors_types differ in length")
+            except (ValueError, TypeError) as e:
+                raise RecordError(f"{where}: field {field_name!r}: {e}") from None
+            out.append(Description(
+                scan_id=row["scan_id"], scene_id=row["scene_id"], target_id=tid,
+                target_label=row["instance_type"], relation=row["relation"], anchor_ids=anchor_ids,
+                anchor_labels=[str(x) for x in lists["anchors_types"]], utterance=row["utterance"],
+                distractor_ids=[int(x) for x in lists["distractor_ids"]],
+                target_status=row["target_status"], anchor_status=[str(x) for x in lists["anchor_status"]],
+            ))
+    return out
