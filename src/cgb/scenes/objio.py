@@ -10,6 +10,8 @@ Numbers are parsed in bulk with numpy, not line by line.
 from __future__ import annotations
 
 import io
+import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,19 +36,21 @@ class ObjData:
     """Material library file named by ``mtllib``, if any."""
 
 
-def _numbers(rows: list[str], path: Path, field: str) -> np.ndarray:
-    try:
-        return np.array(" ".join(rows).split(), dtype=np.float64)
-    except ValueError as e:
-        raise DatasetError(path, field, f"non-numeric value ({e})") from e
+_ROWS = {k: re.compile(rf"^{k}[ \t]([^\n]*)", re.M) for k in ("v", "vt", "f", "mtllib")}
 
 
-def _index(tokens: np.ndarray, count: int, path: Path, field: str) -> np.ndarray:
+def _numbers(rows: list[str], path: Path, field: str, dtype: type = np.float64) -> np.ndarray:
+    joined = " ".join(rows)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # partial parse is detected below
+        vals = np.fromstring(joined, dtype=dtype, sep=" ")
+    if len(vals) != len(joined.split()):
+        raise DatasetError(path, field, "non-numeric value")
+    return vals
+
+
+def _check_index(idx: np.ndarray, count: int, path: Path, field: str) -> np.ndarray:
     """One-based (or negative, relative) OBJ indices -> zero-based int32, range-checked."""
-    try:
-        idx = tokens.astype(np.int64)
-    except ValueError as e:
-        raise DatasetError(path, field, f"non-integer index ({e})") from e
     idx = np.where(idx < 0, idx + count, idx - 1)
     if len(idx) and (idx.min() < 0 or idx.max() >= count):
         raise DatasetError(path, field, f"index out of range 1..{count}")
@@ -60,11 +64,8 @@ def read_obj(path: str | Path) -> ObjData:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise DatasetError(path, "", f"cannot read file ({e.strerror or e})") from e
-    lines = text.splitlines()
-    v_rows = [ln[2:] for ln in lines if ln.startswith("v ")]
-    vt_rows = [ln[3:] for ln in lines if ln.startswith("vt ")]
-    f_rows = [ln[2:].split() for ln in lines if ln.startswith("f ")]
-    mtllib = next((ln.split(maxsplit=1)[1].strip() for ln in lines if ln.startswith("mtllib ")), None)
+    v_rows, vt_rows, f_rows, mtl = (_ROWS[k].findall(text) for k in ("v", "vt", "f", "mtllib"))
+    mtllib = mtl[0].strip() if mtl else None
     if not v_rows:
         raise DatasetError(path, "v", "no vertices")
     if not f_rows:
@@ -90,33 +91,43 @@ def read_obj(path: str | Path) -> ObjData:
             raise DatasetError(path, "vt", "texture lines must all have the same 2 or 3 numbers")
         uv_table = vt_vals.reshape(len(vt_rows), vt_cols)[:, :2].astype(np.float32)
 
-    nv = len(vertices)
-    corners = np.array([len(r) for r in f_rows])
-    if np.any(corners < 3):
-        raise DatasetError(path, "f", "a face has fewer than 3 corners")
-    if np.all(corners == 3):
-        flat = [c for r in f_rows for c in r]
-        tri_corner = np.arange(len(flat)).reshape(-1, 3)
-    else:  # fan-triangulate polygons
-        flat, tris, start = [], [], 0
-        for r in f_rows:
-            flat.extend(r)
-            tris.extend((start, start + k, start + k + 1) for k in range(1, len(r) - 1))
-            start += len(r)
-        tri_corner = np.asarray(tris, dtype=np.int64)
-    parts = np.char.partition(np.asarray(flat), "/")  # (C, 3): v, '/', rest
-    v_idx = _index(parts[:, 0], nv, path, "f")
-    faces = v_idx[tri_corner]
-
+    v_idx, vt_idx, tri_corner = _face_indices(f_rows, path)
+    faces = _check_index(v_idx, len(vertices), path, "f")[tri_corner]
     face_uv = None
-    if uv_table is not None:
-        rest = np.char.partition(parts[:, 2], "/")[:, 0]  # the vt part, '' when absent
-        if np.all(rest != ""):
-            vt_idx = _index(rest, len(uv_table), path, "f (vt)")
-            face_uv = uv_table[vt_idx[tri_corner]]
-        elif np.any(rest != ""):
-            raise DatasetError(path, "f", "some faces have texture indices and some do not")
+    if uv_table is not None and vt_idx is not None:
+        face_uv = uv_table[_check_index(vt_idx, len(uv_table), path, "f (vt)")[tri_corner]]
     return ObjData(vertices, faces.astype(np.int32), colors, face_uv, mtllib)
+
+
+def _face_indices(f_rows: list[str], path: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Per corner vertex and texture indices (raw, one-based) and (T, 3) corners of each triangle."""
+    first = f_rows[0].split()[0]
+    k = first.count("/") + 1
+    if "//" not in first:
+        # Fast path: all triangles with uniform corners (v, v/vt or v/vt/vn).
+        flat = _numbers([r.replace("/", " ") for r in f_rows], path, "f", np.int64)
+        if len(flat) == 3 * k * len(f_rows) and all(len(r.split()) == 3 for r in f_rows[:: max(1, len(f_rows) // 64)]):
+            table = flat.reshape(-1, k)
+            return table[:, 0], (table[:, 1] if k > 1 else None), np.arange(len(table)).reshape(-1, 3)
+    # General path: polygons (fan triangulated) and mixed corner styles.
+    v_idx, vt_idx, tris = [], [], []
+    for r in f_rows:
+        corners = r.split()
+        if len(corners) < 3:
+            raise DatasetError(path, "f", f"a face has fewer than 3 corners: {r!r}")
+        start = len(v_idx)
+        for c in corners:
+            parts = c.split("/")
+            try:
+                v_idx.append(int(parts[0]))
+                vt_idx.append(int(parts[1]) if len(parts) > 1 and parts[1] else 0)
+            except ValueError as e:
+                raise DatasetError(path, "f", f"non-integer index in {r!r}") from e
+        tris.extend((start, start + j, start + j + 1) for j in range(1, len(corners) - 1))
+    vt = np.asarray(vt_idx, dtype=np.int64)
+    if np.any(vt == 0) and not np.all(vt == 0):
+        raise DatasetError(path, "f", "some faces have texture indices and some do not")
+    return np.asarray(v_idx, dtype=np.int64), (None if np.all(vt == 0) else vt), np.asarray(tris, dtype=np.int64)
 
 
 def read_mtl_texture(mtl_path: Path) -> str | None:
