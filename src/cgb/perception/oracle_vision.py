@@ -1,0 +1,168 @@
+"""Oracle detector and segmenter: boxes and masks read from ``Frame.truth``.
+
+``OracleDetector.detect(frame, phrases)``: every instance visible in the frame
+(at least 0.05% of the image) whose category, from the label map, equals a
+phrase after normalisation gets a box = the bounding box of its mask (inclusive
+pixel centres), score 0.9, label = the phrase. Noise (``NoiseModel``): a true
+box is dropped with ``miss_rate``; Poisson(``false_positive_rate``) false boxes
+per phrase, each on another visible object, mislabelled with the phrase
+(score 0.3-0.6); Gaussian ``box_jitter_px`` on every coordinate.
+
+``OracleSegmenter.segment(frame, box, point)``: the instance the prompt points
+at: the one under ``point`` when its pixels in the box fit the box at least half
+as well (2D IoU) as the best-fitting instance, else the best-fitting instance
+(``instance_in_box``). Its mask, restricted to the box plus a 3 px margin, is
+eroded by ``mask_erode_px`` and dilated by a seeded 0..2x ``mask_bleed_px`` (into
+whatever lies around it: a real segmenter's bleed into background).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from cgb.frame import Frame
+from cgb.perception.detections import Detections2D, box_iou_2d
+from cgb.perception.oracle_evidence import frame_evidence, require_truth
+from cgb.perception.oracle_noise import NoiseModel, frame_key, question_rng, resolve_noise
+from cgb.perception.oracle_text import normalize_category
+
+TRUE_SCORE = 0.9
+"""Confidence of a true detection."""
+MASK_MARGIN_PX = 3
+"""Masks may extend this many pixels beyond the prompt box."""
+
+
+def _window(box: np.ndarray, shape: tuple[int, int], margin: int) -> tuple[int, int, int, int]:
+    h, w = shape
+    b = np.asarray(box, np.float64).reshape(4)
+    if not np.all(np.isfinite(b)):
+        raise ValueError(f"oracle segmenter: box {b.tolist()} is not finite")
+    x0 = int(np.clip(np.floor(min(b[0], b[2])) - margin, 0, w - 1))
+    y0 = int(np.clip(np.floor(min(b[1], b[3])) - margin, 0, h - 1))
+    x1 = int(np.clip(np.ceil(max(b[0], b[2])) + margin, 0, w - 1))
+    y1 = int(np.clip(np.ceil(max(b[1], b[3])) + margin, 0, h - 1))
+    return x0, y0, x1, y1
+
+
+def instance_in_box(truth: np.ndarray, box: np.ndarray, point: np.ndarray | None = None) -> int:
+    """objectId a box (and optional (u, v) point) prompts for; 0 when the box holds no instance.
+
+    Among the instances with pixels in the box, the best fit is the one whose
+    pixels inside the box have the bounding box of highest IoU with ``box``.
+    """
+    x0, y0, x1, y1 = _window(box, truth.shape, 0)
+    region = truth[y0 : y1 + 1, x0 : x1 + 1]
+    slices = ndimage.find_objects(region)
+    fits: dict[int, float] = {}
+    target = np.asarray(box, np.float64).reshape(1, 4)
+    for i, sl in enumerate(slices):
+        if sl is None:
+            continue
+        sv, su = sl
+        bb = np.array(
+            [[x0 + su.start, y0 + sv.start, x0 + su.stop - 1, y0 + sv.stop - 1]], np.float64
+        )
+        fits[i + 1] = float(box_iou_2d(bb, target)[0, 0])
+    if not fits:
+        return 0
+    best = max(fits, key=lambda k: (fits[k], -k))
+    if point is not None:
+        u, v = (int(round(float(c))) for c in np.asarray(point).reshape(2))
+        if 0 <= v < truth.shape[0] and 0 <= u < truth.shape[1]:
+            at = int(truth[v, u])
+            if at in fits and fits[at] >= 0.5 * fits[best]:
+                return at
+    return best
+
+
+class OracleDetector:
+    """Open-vocabulary detection from the frame's instance image and the label map."""
+
+    def __init__(
+        self, labels: dict[str, dict[int, str]], *, noise: str | NoiseModel = "none", seed: int = 0
+    ) -> None:
+        self.labels = labels
+        self.noise = resolve_noise(noise)
+        self.seed = int(seed)
+        self.name = f"oracle/{self.noise.name}"
+
+    def detect(self, frame: Frame, phrases: list[str]) -> Detections2D:
+        """Boxes of visible instances whose category matches a phrase (labels = the phrase)."""
+        ev = frame_evidence(frame)
+        if frame.scan_id not in self.labels:
+            raise ValueError(
+                f"OracleDetector: no labels for scan {frame.scan_id!r} (frame {frame.frame_id})"
+            )
+        scan_labels = self.labels[frame.scan_id]
+        rng = question_rng(self.seed, "detect", frame_key(frame), list(phrases))
+        nz = self.noise
+        h, w = frame.shape
+        boxes: list[list[float]] = []
+        scores: list[float] = []
+        labels: list[str] = []
+        seen: set[str] = set()
+        ids = sorted(i for i in ev.pixels if i in scan_labels)
+        for phrase in phrases:
+            norm = normalize_category(phrase)
+            if not norm or norm in seen:
+                continue
+            seen.add(norm)
+            matching = [i for i in ids if normalize_category(scan_labels[i]) == norm]
+            for i in matching:
+                if nz.miss_rate and rng.random() < nz.miss_rate:
+                    continue
+                boxes.append(list(map(float, ev.bboxes[i])))
+                scores.append(TRUE_SCORE)
+                labels.append(phrase)
+            others = [i for i in ids if i not in matching]
+            n_false = (
+                int(rng.poisson(nz.false_positive_rate)) if nz.false_positive_rate and others else 0
+            )
+            for _ in range(n_false):
+                i = others[int(rng.integers(len(others)))]
+                boxes.append(list(map(float, ev.bboxes[i])))
+                scores.append(float(rng.uniform(0.3, 0.6)))
+                labels.append(phrase)
+        xyxy = np.array(boxes, np.float32).reshape(-1, 4)
+        if nz.box_jitter_px and len(xyxy):
+            xyxy = xyxy + rng.normal(0, nz.pixels(nz.box_jitter_px, w), xyxy.shape).astype(
+                np.float32
+            )
+            xyxy[:, [0, 2]] = np.clip(np.sort(xyxy[:, [0, 2]], axis=1), 0, w - 1)
+            xyxy[:, [1, 3]] = np.clip(np.sort(xyxy[:, [1, 3]], axis=1), 0, h - 1)
+        return Detections2D(xyxy, np.array(scores, np.float32), labels)
+
+
+class OracleSegmenter:
+    """Promptable segmentation from the frame's instance image."""
+
+    def __init__(self, *, noise: str | NoiseModel = "none", seed: int = 0) -> None:
+        self.noise = resolve_noise(noise)
+        self.seed = int(seed)
+        self.name = f"oracle/{self.noise.name}"
+
+    def segment(self, frame: Frame, box: np.ndarray, point: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) bool mask of the instance the box (and point) prompt for; all False if none."""
+        truth = require_truth(frame)
+        h, w = truth.shape
+        mask = np.zeros((h, w), bool)
+        obj = instance_in_box(truth, box, point)
+        if obj == 0:
+            return mask
+        x0, y0, x1, y1 = _window(box, (h, w), MASK_MARGIN_PX)
+        local = truth[y0 : y1 + 1, x0 : x1 + 1] == obj
+        nz = self.noise
+        erode = int(round(nz.pixels(nz.mask_erode_px, w)))
+        bleed = int(round(nz.pixels(nz.mask_bleed_px, w)))
+        if bleed > 0:  # the amount varies per prompt: 0 .. 2x the preset
+            rng = question_rng(
+                self.seed, "segment", frame_key(frame), np.round(np.asarray(box, float), 1), point
+            )
+            bleed = int(rng.integers(0, 2 * bleed + 1))
+        if erode > 0:
+            local = ndimage.binary_erosion(local, iterations=erode)
+        if bleed > 0:
+            local = ndimage.binary_dilation(local, iterations=bleed)
+        mask[y0 : y1 + 1, x0 : x1 + 1] = local
+        return mask
