@@ -1,0 +1,51 @@
+from __future__ import annotations
+
+import json
+
+from tests.benchmark.bench_layouts import living_room, scene_of
+from typer.testing import CliRunner
+
+from cgb.benchmark import stats as ST
+from cgb.benchmark.descriptions import generate_descriptions, write_descriptions_csv
+from cgb.benchmark.samples import make_samples, write_samples
+from cgb.cli import app
+
+
+def _root(tmp_path):
+    scenes = [scene_of(living_room("r"), living_room("r1", scene_id="r", shift_chair=0.2))]
+    descs = generate_descriptions(scenes, min_scenes_per_class=1)
+    write_descriptions_csv(tmp_path / "descriptions.csv", descs)
+    samples = make_samples(scenes, descs, total=7)
+    write_samples(tmp_path / "samples.jsonl", samples)
+    return descs, samples
+
+
+def test_word_frequencies():
+    f = ST.word_frequencies(["the chair closest to the table", "find the Chair that is on the table"])
+    assert f["chair"] == 2 and f["table"] == 2 and f["closest"] == 1 and "the" not in f
+
+
+def test_benchmark_stats_counts_and_figure(tmp_path):
+    descs, samples = _root(tmp_path)
+    st = ST.benchmark_stats(tmp_path)
+    d = st["descriptions"]
+    assert d["total"] == len(descs) and d["scans"] == 2
+    assert sum(d["relation"].values()) == len(descs)
+    assert d["relation"]["closest"] == sum(x.relation == "closest" for x in descs)
+    assert d["target"].get("changed", 0) == sum(x.target_status != "static" for x in descs)
+    assert sum(d["instance"].values()) == len(descs)
+    assert st["samples"]["total"] == len(samples)
+    png = tmp_path / ST.WORD_FIGURE
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_stats(tmp_path):
+    _root(tmp_path)
+    r = CliRunner().invoke(app, ["stats", str(tmp_path), "--json", "--no-figure"])
+    assert r.exit_code == 0, r.output
+    st = json.loads(r.output)
+    assert st["descriptions"]["total"] > 0 and "word_figure" not in st
+    r = CliRunner().invoke(app, ["stats", str(tmp_path)])
+    assert r.exit_code == 0 and "descriptions" in r.output
+    r = CliRunner().invoke(app, ["stats", str(tmp_path / "nope")])
+    assert r.exit_code != 0 and "missing" in r.output
