@@ -1,0 +1,104 @@
+"""The perception options every command that runs a method shares.
+
+``@with_perception_options`` on a command whose signature ends in
+``**perception_params`` adds ``--vlm --base-url --detail --detector
+--segmenter --noise --vlm-cache`` to it; the command turns what it receives
+into a ``PerceptionConfig`` with ``config_from_options(**perception_params)``
+(a ``ValueError`` naming the option when a value is bad)::
+
+    @app.command("demo")
+    @with_perception_options
+    def demo(bench: Path, **perception_params):
+        cfg = config_from_options(**perception_params)
+"""
+
+from __future__ import annotations
+
+import inspect
+import typing
+from collections.abc import Callable
+from typing import Any
+
+import typer
+
+if typing.TYPE_CHECKING:
+    from cgb.perception.factory import PerceptionConfig
+
+#: The shared options' parameter names, in help order.
+PERCEPTION_OPTIONS = ("vlm", "base_url", "detail", "detector", "segmenter", "noise", "vlm_cache")
+
+
+def _options() -> dict[str, tuple[Any, Any]]:
+    """name -> (type, a fresh typer.Option) of the shared options."""
+    return {
+        "vlm": (str, typer.Option(
+            "oracle", "--vlm", help="Vision-language model: oracle | openai[:MODEL] (default model gpt-4.1).")),
+        "base_url": (str | None, typer.Option(
+            None, "--base-url", help="OpenAI-compatible server URL (vLLM, Ollama); default api.openai.com.")),
+        "detail": (str, typer.Option("high", "--detail", help="Image detail sent to the VLM: low | high.")),
+        "detector": (str, typer.Option(
+            "oracle", "--detector", help="2D detector: oracle | gdino[:PATH] (GroundingDINO, needs the hf extra).")),
+        "segmenter": (str, typer.Option(
+            "oracle", "--segmenter", help="Segmenter: oracle | sam[:PATH] (SAM, needs the hf extra).")),
+        "noise": (str, typer.Option("none", "--noise", help="Oracle noise preset: none | paper.")),
+        "vlm_cache": (str | None, typer.Option(
+            None, "--vlm-cache", help="VLM response cache file, or 'off' (default: the user cache).")),
+    }
+
+
+def config_from_options(
+    vlm: str = "oracle",
+    base_url: str | None = None,
+    detail: str = "high",
+    detector: str = "oracle",
+    segmenter: str = "oracle",
+    noise: str = "none",
+    vlm_cache: str | None = None,
+    seed: int = 0,
+) -> PerceptionConfig:
+    """A validated ``PerceptionConfig``; ``ValueError`` (``PerceptionConfigError``) names the bad option."""
+    from cgb.perception.factory import PerceptionConfig, PerceptionConfigError
+
+    cfg = PerceptionConfig(
+        vlm=vlm, base_url=base_url or None, detail=detail, detector=detector,
+        segmenter=segmenter, noise=noise, cache=vlm_cache or None, seed=seed,
+    )
+    try:
+        return cfg.validate()
+    except PerceptionConfigError as exc:
+        field, sep, rest = str(exc).partition(": ")
+        flag = {"cache": "vlm-cache", "base_url": "base-url"}.get(field, field)
+        raise PerceptionConfigError(f"--{flag}: {rest}" if sep else str(exc)) from exc
+
+
+def with_perception_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Add the shared perception options to a Typer command taking ``**perception_params``.
+
+    The options are appended to the command's parameters (names must not
+    clash with the command's own); their values reach ``func`` through its
+    ``**`` parameter, keyed as in ``PERCEPTION_OPTIONS``.
+    """
+    sig = inspect.signature(func)
+    hints = typing.get_type_hints(func)
+    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    if len(own) == len(sig.parameters):
+        raise TypeError(f"{func.__name__}: needs a **perception_params parameter for the perception options")
+    clash = {p.name for p in own} & set(PERCEPTION_OPTIONS)
+    if clash:
+        raise TypeError(f"{func.__name__}: parameters {sorted(clash)} clash with the perception options")
+    params = [p.replace(annotation=hints.get(p.name, p.annotation)) for p in own]
+    params += [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=typ)
+        for name, (typ, opt) in _options().items()
+    ]
+
+    def command(*args: Any, **kwargs: Any) -> Any:
+        return func(*args, **kwargs)
+
+    command.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    if "return" in hints:
+        command.__annotations__["return"] = hints["return"]
+    for attr in ("__name__", "__qualname__", "__doc__", "__module__"):
+        setattr(command, attr, getattr(func, attr))
+    return command
