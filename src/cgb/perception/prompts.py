@@ -104,6 +104,7 @@ def _unverifiable(question: q.UnverifiableRetrieval, cfg: PromptConfig) -> tuple
     images, ids_line = _views(question, cfg)
     text = (
         "These views were recorded by a camera moving through a room. " + _GRID_NOTE + "\n"
+        f"The robot will later look for \"{question.query}\"; for now it needs good views of the anchor.\n"
         f"The anchor object class is: {question.anchor_class}. Pick the 3 views that show the "
         f"{question.anchor_class} most clearly; when several views are nearly identical keep only the "
         "sharpest of them, so that the 3 views are different. Separately, as an independent question, "

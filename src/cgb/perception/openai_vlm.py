@@ -1,0 +1,246 @@
+"""``OpenAIVLM``: typed questions answered by an OpenAI-compatible chat-completions server.
+
+GPT-4.1 by default (as the paper); any server that speaks the protocol (vLLM,
+Ollama, a proxy) through ``base_url``. Prompts come from
+``cgb.perception.prompts``, answers are read by ``cgb.perception.parsing``;
+unusable output becomes an invalid answer that callers re-ask with feedback
+(``ask_with_feedback``). Transport failures are retried here with exponential
+backoff (429, 5xx, timeouts, connection errors; the client's own retries are
+off so behaviour is deterministic); authentication and other request errors
+raise ``VLMError``. Responses are cached (``cgb.perception.cache``), so a
+re-run sends no request, needs no key and costs nothing.
+
+The API key is read from the environment variable ``api_key_env`` when the
+first request is sent; it is never logged, cached, put in an error or a
+result.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any, Literal
+
+from PIL import Image
+
+from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, image_hash
+from cgb.perception.parsing import parse_answer
+from cgb.perception.pricing import call_cost
+from cgb.perception.prompts import PromptConfig, PromptSpec, render_prompt
+from cgb.perception.questions import Answer, Question, Usage, VLMError
+
+log = logging.getLogger(__name__)
+
+OPENAI_URL = "https://api.openai.com/v1"
+_RETRY_STATUS = {408, 409, 429}
+_DEFAULT = "default"
+
+
+def _import_openai() -> Any:
+    try:
+        import openai
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise VLMError("the OpenAI backend needs the openai package: pip install -e .[openai]") from exc
+    return openai
+
+
+def encode_image(image: Image.Image, fmt: Literal["jpeg", "png"] = "jpeg", quality: int = 90) -> str:
+    """A ``data:`` URL with the base64 JPEG or PNG of ``image``."""
+    buf = io.BytesIO()
+    if fmt == "jpeg":
+        image.convert("RGB").save(buf, format="JPEG", quality=quality)
+    elif fmt == "png":
+        image.save(buf, format="PNG")
+    else:
+        raise ValueError(f"encode_image: format must be 'jpeg' or 'png', got {fmt!r}")
+    return f"data:image/{fmt};base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+class OpenAIVLM:
+    """A ``VisionLanguageModel`` backed by a chat-completions endpoint."""
+
+    def __init__(
+        self,
+        model: str = "gpt-4.1-2025-04-14",
+        *,
+        base_url: str | None = None,
+        api_key_env: str = "OPENAI_API_KEY",
+        detail: Literal["low", "high", "auto"] = "high",
+        temperature: float = 0.1,
+        top_p: float = 0.3,
+        timeout: float = 60.0,
+        max_retries: int = 4,
+        backoff_base: float = 1.0,
+        backoff_max: float = 60.0,
+        cache: ResponseCache | Path | str | None = _DEFAULT,
+        name: str | None = None,
+        image_format: Literal["jpeg", "png"] = "jpeg",
+        max_tokens: int | None = None,
+        json_mode: bool = True,
+        prompt_config: PromptConfig | None = None,
+    ) -> None:
+        if detail not in ("low", "high", "auto"):
+            raise ValueError(f"OpenAIVLM: detail must be low, high or auto, got {detail!r}")
+        if max_retries < 0:
+            raise ValueError(f"OpenAIVLM: max_retries must be >= 0, got {max_retries}")
+        self.model = model
+        self.base_url = base_url.rstrip("/") if base_url else None
+        self.api_key_env = api_key_env
+        self.detail = detail
+        self.temperature = temperature
+        self.top_p = top_p
+        self.timeout = timeout
+        self.max_retries = max_retries
+        self.backoff_base = backoff_base
+        """Seconds before the first retry; doubled each time (tests use ~0)."""
+        self.backoff_max = backoff_max
+        self.image_format = image_format
+        self.max_tokens = max_tokens
+        self.json_mode = json_mode
+        self.prompt_config = prompt_config or PromptConfig()
+        self.name = name or f"openai:{model}/{detail}"
+        if cache == _DEFAULT:
+            cache = default_cache_path()
+        self.cache: ResponseCache | None = (
+            cache if isinstance(cache, ResponseCache) or cache is None else ResponseCache(cache)
+        )
+        self._client: Any = None
+        self._key: str | None = None
+        self._warned_price = False
+
+    # -- public ----------------------------------------------------------------
+
+    def ask(self, question: Question) -> Answer:
+        """Render, look up the cache, else call the server (with retries); parse into the typed answer."""
+        spec = render_prompt(question, self.prompt_config)
+        key = cache_key(
+            model=self.model,
+            base_url=self.base_url or OPENAI_URL,
+            params=self._params(question),
+            system=spec.system,
+            text=spec.text,
+            image_hashes=[image_hash(im) for im in spec.images],
+        )
+        hit = self.cache.get(key) if self.cache is not None else None
+        if hit is not None:
+            answer = parse_answer(question, hit.text)
+            answer.usage = Usage(
+                prompt_tokens=hit.prompt_tokens, completion_tokens=hit.completion_tokens, cost_usd=0.0, cached=True
+            )
+            return answer
+        urls = [encode_image(im, self.image_format) for im in spec.images]
+        text, prompt_tokens, completion_tokens = self._complete(self._messages(spec, urls))
+        if self.cache is not None:
+            self.cache.put(key, text, model=self.model, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens)
+        cost, note = call_cost(self.model, prompt_tokens, completion_tokens)
+        if note and not self._warned_price:
+            log.warning("%s", note)
+            self._warned_price = True
+        answer = parse_answer(question, text)
+        answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
+        return answer
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Workers rebuild the client (and re-read the key) themselves.
+        state = dict(self.__dict__)
+        state["_client"] = None
+        state["_key"] = None
+        return state
+
+    def __repr__(self) -> str:
+        return f"OpenAIVLM(model={self.model!r}, base_url={self.base_url!r}, detail={self.detail!r})"
+
+    # -- request -----------------------------------------------------------------
+
+    def _params(self, question: Question) -> dict[str, Any]:
+        """What goes into the cache key besides the prompt (never the key)."""
+        return {
+            "temperature": self.temperature,
+            "top_p": self.top_p,
+            "detail": self.detail,
+            "image_format": self.image_format,
+            "max_tokens": self.max_tokens,
+            "json_mode": self.json_mode,
+            "repeat": question.repeat,
+        }
+
+    def _messages(self, spec: PromptSpec, urls: list[str]) -> list[dict[str, Any]]:
+        content: list[dict[str, Any]] = [{"type": "text", "text": spec.text}]
+        content += [{"type": "image_url", "image_url": {"url": u, "detail": self.detail}} for u in urls]
+        return [{"role": "system", "content": spec.system}, {"role": "user", "content": content}]
+
+    def _scrub(self, text: str) -> str:
+        return text.replace(self._key, "***") if self._key else text
+
+    def _where(self) -> str:
+        return f"{self.model} at {self.base_url or OPENAI_URL}"
+
+    def _get_client(self) -> Any:
+        if self._client is None:
+            openai = _import_openai()
+            key = os.environ.get(self.api_key_env, "").strip()
+            if not key:
+                if self.base_url is None:
+                    raise VLMError(
+                        f"{self._where()}: no API key; set the environment variable {self.api_key_env}"
+                    )
+                key = "not-needed"  # local OpenAI-compatible servers often take any key
+            self._key = key
+            self._client = openai.OpenAI(
+                api_key=key, base_url=self.base_url or OPENAI_URL, timeout=self.timeout, max_retries=0
+            )
+        return self._client
+
+    def _complete(self, messages: list[dict[str, Any]]) -> tuple[str, int, int]:
+        """(text, prompt tokens, completion tokens) of one chat completion, retrying transient errors."""
+        openai = _import_openai()
+        client = self._get_client()
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "messages": messages,
+            "temperature": self.temperature,
+            "top_p": self.top_p,
+        }
+        if self.json_mode:
+            kwargs["response_format"] = {"type": "json_object"}
+        if self.max_tokens is not None:
+            kwargs["max_tokens"] = self.max_tokens
+        last = ""
+        for attempt in range(self.max_retries + 1):
+            try:
+                resp = client.chat.completions.create(**kwargs)
+            except (openai.AuthenticationError, openai.PermissionDeniedError) as exc:
+                raise VLMError(
+                    f"{self._where()}: the server refused the API key (HTTP {exc.status_code}); "
+                    f"check the environment variable {self.api_key_env}"
+                ) from None
+            except openai.APIStatusError as exc:
+                if exc.status_code not in _RETRY_STATUS and exc.status_code < 500:
+                    raise VLMError(
+                        f"{self._where()}: request rejected (HTTP {exc.status_code}): {self._scrub(str(exc.message))[:300]}"
+                    ) from None
+                last = f"HTTP {exc.status_code}"
+            except openai.APITimeoutError:
+                last = f"timeout after {self.timeout:g} s"
+            except openai.APIConnectionError as exc:
+                last = f"connection error ({self._scrub(str(exc))[:200]})"
+            else:
+                return self._read(resp)
+            if attempt < self.max_retries:
+                delay = min(self.backoff_max, self.backoff_base * 2**attempt)
+                log.warning("%s: %s; retry %d/%d in %.2f s", self._where(), last, attempt + 1, self.max_retries, delay)
+                time.sleep(delay)
+        raise VLMError(f"{self._where()}: failed after {self.max_retries + 1} attempts (last: {last})")
+
+    def _read(self, resp: Any) -> tuple[str, int, int]:
+        choices = getattr(resp, "choices", None) or []
+        message = choices[0].message if choices else None
+        text = (getattr(message, "content", None) or "") if message is not None else ""
+        usage = getattr(resp, "usage", None)
+        prompt = int(getattr(usage, "prompt_tokens", 0) or 0) if usage is not None else 0
+        completion = int(getattr(usage, "completion_tokens", 0) or 0) if usage is not None else 0
+        return text, prompt, completion

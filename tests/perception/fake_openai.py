@@ -1,0 +1,166 @@
+"""A real local chat-completions server for tests: scripted answers, recorded requests.
+
+Usage::
+
+    from tests.perception.fake_openai import FakeOpenAIServer, scripted
+
+    with FakeOpenAIServer(scripted('{"object_id": 1}')) as server:
+        vlm = OpenAIVLM(base_url=server.base_url, cache=None, backoff_base=0)
+        answer = vlm.ask(question)
+        assert server.requests[0].body["model"] == "gpt-4.1-2025-04-14"
+
+A responder is called with the request's JSON body and returns either the
+assistant's text (wrapped into a chat.completion with token usage), or
+``(status, body)`` / ``(status, body, headers)`` for any HTTP reply (``body``
+a dict is sent as JSON, a str as is). It may sleep to simulate a slow server.
+The server listens on 127.0.0.1 at a random port, in a daemon thread.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+Reply = str | tuple[int, Any] | tuple[int, Any, dict[str, str]]
+Responder = Callable[[dict[str, Any]], Reply]
+
+
+@dataclass
+class Request:
+    """One request the server received."""
+
+    path: str
+    headers: dict[str, str]
+    body: dict[str, Any]
+    time: float = field(default_factory=time.monotonic)
+
+    @property
+    def user_content(self) -> list[dict[str, Any]]:
+        """The content parts of the last user message."""
+        users = [m for m in self.body.get("messages", []) if m.get("role") == "user"]
+        content = users[-1]["content"] if users else []
+        return [{"type": "text", "text": content}] if isinstance(content, str) else content
+
+    @property
+    def text(self) -> str:
+        return "\n".join(p.get("text", "") for p in self.user_content if p.get("type") == "text")
+
+    @property
+    def image_urls(self) -> list[dict[str, Any]]:
+        """The ``image_url`` objects ({"url", "detail"}) of the last user message."""
+        return [p["image_url"] for p in self.user_content if p.get("type") == "image_url"]
+
+
+def completion(text: str, model: str = "fake", prompt_tokens: int = 100, completion_tokens: int = 20) -> dict[str, Any]:
+    """A chat.completion response body carrying ``text``."""
+    return {
+        "id": "chatcmpl-fake",
+        "object": "chat.completion",
+        "created": int(time.time()),
+        "model": model,
+        "choices": [
+            {"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}
+        ],
+        "usage": {
+            "prompt_tokens": prompt_tokens,
+            "completion_tokens": completion_tokens,
+            "total_tokens": prompt_tokens + completion_tokens,
+        },
+    }
+
+
+def error_body(status: int, message: str = "fake error") -> tuple[int, dict[str, Any]]:
+    """An OpenAI-style error reply."""
+    return status, {"error": {"message": message, "type": "fake_error", "code": str(status)}}
+
+
+def scripted(*replies: Reply) -> Responder:
+    """A responder giving ``replies`` in order, then repeating the last one."""
+    lock = threading.Lock()
+    state = {"i": 0}
+
+    def respond(body: dict[str, Any]) -> Reply:
+        with lock:
+            i = min(state["i"], len(replies) - 1)
+            state["i"] += 1
+        return replies[i]
+
+    return respond
+
+
+class FakeOpenAIServer:
+    """Context manager running a chat-completions HTTP server on 127.0.0.1 (random port)."""
+
+    def __init__(self, responder: Responder, *, prompt_tokens: int = 100, completion_tokens: int = 20) -> None:
+        self.responder = responder
+        self.prompt_tokens = prompt_tokens
+        self.completion_tokens = completion_tokens
+        self.requests: list[Request] = []
+        self._lock = threading.Lock()
+        self._httpd: ThreadingHTTPServer | None = None
+        self._thread: threading.Thread | None = None
+
+    @property
+    def base_url(self) -> str:
+        if self._httpd is None:
+            raise RuntimeError("FakeOpenAIServer is not running")
+        return f"http://127.0.0.1:{self._httpd.server_address[1]}/v1"
+
+    def __enter__(self) -> FakeOpenAIServer:
+        server = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:  # keep test output quiet
+                pass
+
+            def do_POST(self) -> None:  # noqa: N802 - http.server's name
+                length = int(self.headers.get("Content-Length") or 0)
+                raw = self.rfile.read(length)
+                try:
+                    body = json.loads(raw or b"{}")
+                except json.JSONDecodeError:
+                    body = {"_raw": raw.decode("utf-8", "replace")}
+                with server._lock:
+                    server.requests.append(Request(self.path, dict(self.headers.items()), body))
+                if not self.path.rstrip("/").endswith("/chat/completions"):
+                    self._send(404, {"error": {"message": f"no route {self.path}"}}, {})
+                    return
+                reply = server.responder(body)
+                if isinstance(reply, str):
+                    self._send(200, completion(reply, body.get("model", "fake"),
+                                               server.prompt_tokens, server.completion_tokens), {})
+                else:
+                    status, payload, *rest = reply
+                    self._send(status, payload, rest[0] if rest else {})
+
+            def _send(self, status: int, payload: Any, headers: dict[str, str]) -> None:
+                data = payload.encode() if isinstance(payload, str) else json.dumps(payload).encode()
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", "application/json")
+                    self.send_header("Content-Length", str(len(data)))
+                    for k, v in headers.items():
+                        self.send_header(k, v)
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client gave up (timeout tests)
+
+        self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self._httpd.daemon_threads = True
+        self._thread = threading.Thread(target=self._httpd.serve_forever, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._httpd is not None:
+            self._httpd.shutdown()
+            self._httpd.server_close()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self._httpd = None
