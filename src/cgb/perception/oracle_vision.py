@@ -154,12 +154,12 @@ class OracleSegmenter:
         local = truth[y0 : y1 + 1, x0 : x1 + 1] == obj
         nz = self.noise
         erode = int(round(nz.pixels(nz.mask_erode_px, w)))
-        bleed = int(round(nz.pixels(nz.mask_bleed_px, w)))
-        if bleed > 0:  # the amount varies per prompt: 0 .. 2x the preset
+        bleed = 0
+        if nz.mask_bleed_px > 0:  # the amount varies per prompt: 0 .. 2x the preset
             rng = question_rng(
                 self.seed, "segment", frame_key(frame), np.round(np.asarray(box, float), 1), point
             )
-            bleed = int(rng.integers(0, 2 * bleed + 1))
+            bleed = int(round(rng.uniform(0, 2 * nz.pixels(nz.mask_bleed_px, w))))
         if erode > 0:
             local = ndimage.binary_erosion(local, iterations=erode)
         if bleed > 0:
