@@ -81,3 +81,9 @@ def make_history(ref_yaw: float = 25.0, rescan_yaw: float = -33.0) -> SceneHisto
 @pytest.fixture
 def history() -> SceneHistory:
     return make_history()
+
+
+@pytest.fixture
+def history_factory():
+    """``make_history(ref_yaw, rescan_yaw)``: the same room seen from other native frames."""
+    return make_history

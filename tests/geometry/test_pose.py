@@ -5,7 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from cgb.geometry import Pose, PoseError, look_at, pose_from_yaw_pitch, rot_x, rot_y, rot_z, rotation_angle
+from cgb.geometry import (
+    Pose,
+    PoseError,
+    look_at,
+    pose_from_yaw_pitch,
+    rot_x,
+    rot_y,
+    rot_z,
+    rotation_angle,
+)
 
 
 def random_pose(rng: np.random.Generator) -> Pose:
