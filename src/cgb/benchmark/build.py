@@ -1,0 +1,234 @@
+"""``cgb build``: a scene root in 3RScan layout -> a benchmark root.
+
+Output (``out``)::
+
+    descriptions.csv      every description of every scan (ReferIt3D columns + ours)
+    samples.jsonl         the test samples (S_c = reference scan, S_p = a rescan)
+    memory/<scan>/        frames of every S_p (the robot's memory) and of every
+                          S_c's own scan sequence (the Wandering baseline)
+    manifest.json         schema, seed, config, code version, counts, problems;
+                          written last, so its presence marks a finished build
+
+Resumable: descriptions and samples are recomputed deterministically and
+replaced atomically; the memory writer skips frames already on disk. Memory
+is rendered per scan in a process pool (each worker reads and renders its own
+scan, so no GL context crosses a fork). Problems that do not stop a build
+(scans that fail to read, scans without descriptions, unknown labels) are
+listed in the manifest and returned.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cgb.benchmark.descriptions import class_sets, scan_descriptions, write_descriptions_csv
+from cgb.benchmark.record import RELATIONS, SCHEMA_VERSION
+from cgb.benchmark.samples import make_samples, sample_mix, write_samples
+from cgb.geometry import Intrinsics
+from cgb.scenes.categories import CATEGORY_VERSION, UNKNOWN
+from cgb.scenes.model import Scan, SceneHistory
+
+MANIFEST = "manifest.json"
+MEMORY_MODES = ("rendered", "real")
+
+
+@dataclass
+class Manifest:
+    """What a build produced (``manifest.json``)."""
+
+    schema_version: int
+    seed: int
+    code_version: str
+    category_version: str
+    root: str
+    config: dict[str, Any]
+    counts: dict[str, Any]
+    memory: dict[str, Any]
+    problems: dict[str, Any] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def write(self, path: str | Path) -> None:
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+
+    @classmethod
+    def read(cls, path: str | Path) -> Manifest:
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+            return cls(**d)
+        except (OSError, json.JSONDecodeError, TypeError) as e:
+            raise ValueError(f"{path}: not a valid benchmark manifest ({e})") from None
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """"648x484" -> (648, 484)."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"memory size must look like WIDTHxHEIGHT, got {text!r}") from None
+    if w < 8 or h < 8:
+        raise ValueError(f"memory size too small: {text!r}")
+    return w, h
+
+
+def _count_frames(d: Path) -> int:
+    return sum(1 for _ in d.glob("frame-*.pose.txt")) if d.is_dir() else 0
+
+
+def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, seed: int, progress: bool) -> int:
+    from cgb.benchmark.memory import trajectory_for, write_memory
+
+    poses = trajectory_for(scan, seed)
+    write_memory(scan, out_dir, poses, intrinsics, progress=progress, mode=mode)
+    return _count_frames(out_dir)
+
+
+def _memory_task(root: str, scan_id: str, scene_id: str, to_standard: list, out_dir: str,
+                 intrinsics: dict, mode: str, seed: int) -> tuple[str, int, float]:
+    """Pool task: read one scan from the root and write its memory frames."""
+    from cgb.scenes.rscan import read_scan
+
+    t0 = time.perf_counter()
+    scan = read_scan(root, scan_id, np.asarray(to_standard, dtype=np.float64), scene_id=scene_id)
+    n = _render_scan(scan, Path(out_dir), Intrinsics.from_dict(intrinsics), mode, seed, progress=False)
+    return scan_id, n, time.perf_counter() - t0
+
+
+def _bar(total: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="scan", disable=not enabled, leave=False)
+
+
+def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, seed: int, progress: bool):
+    descs, empty, no_objects = [], [], []
+    n = sum(len(s.scans) for s in scenes)
+    with _bar(n, "descriptions", progress) as bar:
+        for scene in scenes:
+            for scan in scene.scans:
+                got = scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
+                descs += got
+                if not got:
+                    empty.append(scan.id)
+                if not scan.non_structure():
+                    no_objects.append(scan.id)
+                bar.update(1)
+    return descs, empty, no_objects
+
+
+def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intrinsics, mode: str,
+                   seed: int, workers: int, progress: bool) -> dict[str, int]:
+    frames: dict[str, int] = {}
+    if workers <= 1 or len(jobs) <= 1:
+        for scan in jobs:
+            frames[scan.id] = _render_scan(scan, mem_dir / scan.id, intrinsics, mode, seed, progress)
+        return frames
+    ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, _bar(len(jobs), "memory", progress) as bar:
+        futs = [pool.submit(_memory_task, str(root), s.id, s.scene_id, s.to_standard.tolist(),
+                            str(mem_dir / s.id), intrinsics.to_dict(), mode, seed) for s in jobs]
+        for f in as_completed(futs):
+            sid, n, _ = f.result()
+            frames[sid] = n
+            bar.update(1)
+    return dict(sorted(frames.items()))
+
+
+def build_benchmark(
+    root: str | Path,
+    out: str | Path,
+    *,
+    n_samples: int = 250,
+    per_relation: dict[str, int] | int | None = None,
+    workers: int = 1,
+    seed: int = 0,
+    memory: str = "rendered",
+    min_scenes_per_class: int | None = None,
+    max_distractors: int = 6,
+    max_anchor_distance: float = 1.5,
+    intrinsics: Intrinsics | None = None,
+    progress: bool = True,
+    scenes: list[SceneHistory] | None = None,
+) -> Manifest:
+    """Build (or resume) a benchmark root from a scene root; see the module docstring.
+
+    ``min_scenes_per_class`` None means min(4, number of scenes). ``scenes``
+    may pass the already loaded root (it must be the root's content).
+    """
+    import cgb
+    from cgb.scenes import load_root
+
+    t0 = time.perf_counter()
+    root, out = Path(root), Path(out)
+    if memory not in MEMORY_MODES:
+        raise ValueError(f"memory must be one of {MEMORY_MODES}, not {memory!r}")
+    intrinsics = intrinsics or Intrinsics.scannet()
+    bad: list[str] = []
+    if scenes is None:
+        report: list = []
+        scenes = load_root(root, skip_bad=True, report=report)
+        bad = [str(e) for e in report]
+    if not scenes:
+        raise ValueError(f"{root}: no readable scenes")
+    min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
+    out.mkdir(parents=True, exist_ok=True)
+
+    classes = class_sets(scenes, min_scenes)
+    descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, progress)
+    write_descriptions_csv(out / "descriptions.csv", descs)
+    samples = make_samples(scenes, descs, per_relation=per_relation, total=n_samples,
+                           max_anchor_distance=max_anchor_distance, seed=seed)
+    write_samples(out / "samples.jsonl", samples)
+
+    by_id = {s.id: s for sc in scenes for s in sc.scans}
+    roles: dict[str, list[str]] = {}
+    for s in samples:
+        roles.setdefault(s.previous_scan, []).append("previous")
+        roles.setdefault(s.current_scan, []).append("current")
+    roles = {k: sorted(set(v)) for k, v in sorted(roles.items())}
+    jobs = [by_id[k] for k in roles]
+    if memory == "real":
+        missing = [s.id for s in jobs if s.sequence_dir is None]
+        if missing:
+            raise ValueError(f"--memory real needs each scan's sequence/ folder; missing for {missing}")
+    frames = _render_memory(root, jobs, out / "memory", intrinsics, memory, seed, workers, progress)
+
+    unknown = Counter(o.label for sc in scenes for s in sc.scans for o in s.objects.values()
+                      if o.category == UNKNOWN)
+    manifest = Manifest(
+        schema_version=SCHEMA_VERSION, seed=seed, code_version=cgb.__version__,
+        category_version=CATEGORY_VERSION, root=str(root),
+        config={"n_samples": n_samples, "per_relation": per_relation, "workers": workers,
+                "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,
+                "max_anchor_distance": max_anchor_distance},
+        counts={
+            "scenes": len(scenes), "scans": len(by_id), "descriptions": len(descs),
+            "descriptions_by_relation": {r: sum(d.relation == r for d in descs) for r in RELATIONS},
+            "target_classes": len(classes.targets), "anchor_classes": len(classes.anchors),
+            "samples": len(samples), "sample_mix": sample_mix(samples),
+            "memory_scans": len(frames), "memory_frames": sum(frames.values()),
+        },
+        memory={"mode": memory, "width": intrinsics.width, "height": intrinsics.height,
+                "intrinsics": intrinsics.to_dict(), "dir": "memory", "frames": frames, "roles": roles},
+        problems={"bad_scans": bad, "scans_without_descriptions": empty,
+                  "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items()))},
+        seconds=round(time.perf_counter() - t0, 3),
+    )
+    manifest.write(out / MANIFEST)
+    return manifest

@@ -1,0 +1,60 @@
+"""``cgb build ROOT OUT``: descriptions, test samples, memory frames and a manifest."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cgb.cli._common import fail, print_json
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("build")
+    def build_cmd(
+        root: Path = typer.Argument(..., help="Scene root in 3RScan layout (real or synthetic)."),
+        out: Path = typer.Argument(..., help="Benchmark root to write (resumed when it exists)."),
+        samples: int = typer.Option(250, "--samples", "-n", help="Test samples, balanced over relations."),
+        workers: int = typer.Option(1, "--workers", "-j", help="Processes rendering memory (one scan each)."),
+        seed: int = typer.Option(0, "--seed", help="Seed of S_p choice, sampling, utterances, trajectories."),
+        memory: str = typer.Option("rendered", "--memory", help="rendered | real (3RScan's own frames)."),
+        memory_size: str = typer.Option(None, "--memory-size",
+                                        help="Memory resolution WxH (default ScanNet 1296x968), e.g. 648x484."),
+        min_scenes: int = typer.Option(None, "--min-scenes",
+                                       help="Scenes a target class must appear in (default min(4, #scenes))."),
+        json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    ) -> None:
+        """Build the benchmark from a scene root (resumable)."""
+        from cgb.benchmark.build import MEMORY_MODES, build_benchmark, parse_size
+        from cgb.geometry import Intrinsics
+        from cgb.scenes.errors import DatasetError
+
+        if memory not in MEMORY_MODES:
+            fail(f"--memory must be one of {', '.join(MEMORY_MODES)}, not {memory!r}")
+        intr = Intrinsics.scannet()
+        if memory_size:
+            try:
+                intr = intr.scaled(*parse_size(memory_size))
+            except ValueError as e:
+                fail(str(e))
+        try:
+            m = build_benchmark(root, out, n_samples=samples, workers=workers, seed=seed, memory=memory,
+                                min_scenes_per_class=min_scenes, intrinsics=intr, progress=not quiet)
+        except (DatasetError, ValueError) as e:
+            fail(str(e))
+        if json_out:
+            print_json(m.to_dict())
+            return
+        c, p = m.counts, m.problems
+        typer.echo(f"{out}: {c['descriptions']} descriptions over {c['scans']} scans of {c['scenes']} scenes; "
+                   f"{c['samples']} samples; memory {c['memory_frames']} frames of {c['memory_scans']} scans "
+                   f"at {m.memory['width']}x{m.memory['height']} ({m.seconds:.1f} s)")
+        typer.echo("by relation: " + ", ".join(f"{k} {v}" for k, v in c["descriptions_by_relation"].items()))
+        mix = c["sample_mix"]
+        typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']}")
+        for key, what in (("bad_scans", "unreadable scans"), ("scans_without_descriptions", "scans without descriptions")):
+            if p.get(key):
+                typer.secho(f"{len(p[key])} {what}: {', '.join(map(str, p[key][:10]))}", fg=typer.colors.YELLOW, err=True)
+        if p.get("unknown_labels"):
+            typer.secho(f"unknown labels (category 'unknown'): {p['unknown_labels']}", fg=typer.colors.YELLOW, err=True)
