@@ -55,8 +55,12 @@ class RunConfig:
 
     @property
     def hash(self) -> str:
+        # The VLM response cache location does not change answers: leave it out of the hash.
+        perception = config_dict(self.perception)
+        if isinstance(perception, dict):
+            perception = {k: v for k, v in perception.items() if k != "cache"}
         return config_hash(
-            self.method, self.method_options, self.perception,
+            self.method, self.method_options, perception,
             seed=self.seed, budget=self.budget, render_size=self.render_size,
             perception_factory=self.perception_factory,
         )

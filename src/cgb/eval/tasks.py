@@ -239,12 +239,15 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         history = cache.scene(cache.scene_root(task.bench), sample.scene_id)
         current = history.scan(sample.current_scan)
         labels = _labels(history, sample.current_scan, sample.previous_scan)
-        memory = cache.store(task.bench, sample.previous_scan)
         sequence = cache.store(task.bench, sample.current_scan, required=False)
+
+        def memory() -> Any:  # opened when the method first reads memory
+            return cache.store(task.bench, sample.previous_scan)
+
         if task.render_size is not None:
             intr = Intrinsics.scannet().scaled(*task.render_size)
         else:
-            intr = (sequence if sequence is not None else memory).intrinsics
+            intr = (sequence if sequence is not None else memory()).intrinsics
         timings["load_s"] = time.perf_counter() - tl
 
         tp = time.perf_counter()

@@ -1,7 +1,7 @@
 """Simple honest reference methods that exercise the environment end to end.
 
 ``LookAroundLargest`` (``lookaround``): ask the VLM for the target class, turn
-on the spot at the start pose (18 views, 20 degree steps), detect the target
+on the spot at the start pose (18 views, 20 degree steps, pitched 20 degrees down), detect the target
 class in every view, keep the largest detection, segment it and back-project
 its masked depth to a box. ``NoOp`` (``noop``): looks at nothing and answers
 nothing (zero cost; measures the runner's own overhead).
@@ -36,8 +36,9 @@ class LookAroundConfig:
     """Number of views of the turn on the spot."""
     step_deg: float = 20.0
     """Yaw step between views, degrees (counter-clockwise)."""
-    pitch_deg: float = 0.0
-    """Camera pitch of every view, degrees (positive looks up)."""
+    pitch_deg: float = -20.0
+    """Camera pitch of every view, degrees (positive looks up); slightly down, as MCG's
+    omnidirectional scan, so that furniture below the 1.4 m camera height is in view."""
     min_points: int = 10
     """Fewest back-projected points that make a box."""
 

@@ -1,0 +1,45 @@
+"""``cgb report``: Table 1, per-relation and per-change-status tables and plots of runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cgb.cli._common import fail, print_json
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("report")
+    def report_cmd(
+        runs: list[Path] = typer.Argument(..., help="Run folders (each with results.sqlite)."),
+        json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON instead of tables."),
+        out: Path = typer.Option(None, "--out", "-o", help="Write Markdown, CSV, JSON and PNGs here "
+                                 "(default: RUN/report for a single run)."),
+        plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots."),
+        maps: int = typer.Option(3, "--maps", help="Top-down maps for the first N samples of each run."),
+        map_samples: str = typer.Option(None, "--map-samples", help="Comma-separated sample ids to map."),
+    ) -> None:
+        """Summarise runs in the paper's Table 1 layout (costs: s per sample, paper unit ks beside)."""
+        from cgb.eval import report as R
+
+        try:
+            data = [R.load_run(r) for r in runs]
+        except (FileNotFoundError, ValueError) as e:
+            fail(str(e))
+        items = R.summaries(data)
+        if not items:
+            fail("no result rows in " + ", ".join(map(str, runs)))
+        tables = R.build_tables(items)
+        if json_out:
+            print_json(R.report_json(items))
+        else:
+            for t in tables:
+                R.print_table(t)
+        target = out if out is not None else (runs[0] / "report" if len(runs) == 1 else None)
+        if target is not None:
+            ids = [s for s in map_samples.split(",") if s] if map_samples else None
+            files = R.write_report(items, target, tables, plots=plots, maps=maps, map_samples=ids,
+                                   runs=data)
+            if not json_out:
+                typer.echo(f"wrote {len(files)} files to {target}")

@@ -1,0 +1,93 @@
+"""``cgb run``: evaluate a method on a benchmark, in parallel, resumably."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from cgb.cli._common import fail, print_json
+
+
+def parse_option(text: str) -> tuple[str, Any]:
+    """``key=value`` with the value read as JSON when it parses (numbers, booleans, lists), else text."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"--method-option: expected key=value, got {text!r}")
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
+def register(app: typer.Typer) -> None:
+    from cgb.cli import _perception
+
+    @app.command("run")
+    @_perception.with_perception_options
+    def run_cmd(
+        bench: Path = typer.Argument(..., help="Benchmark root (manifest.json, samples.jsonl, memory/)."),
+        method: str = typer.Option(..., "--method", "-m", help="Method name or module:Class / file.py:Class."),
+        out: Path = typer.Option(..., "--out", "-o", help="Run folder (results.sqlite, config.json)."),
+        workers: int = typer.Option(2, "--workers", "-j", help="Worker processes (0 = inline)."),
+        executor: str = typer.Option("local", "--executor", help="local | ray"),
+        ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (ray executor)."),
+        limit: int = typer.Option(None, "--limit", help="At most this many samples."),
+        samples: str = typer.Option(None, "--samples", help="Comma-separated sample ids."),
+        method_option: list[str] = typer.Option(
+            [], "--method-option", "-O", help="Method option key=value (repeatable)."),
+        seed: int = typer.Option(0, "--seed", help="Run seed (per-sample perception seeds derive from it)."),
+        budget: int = typer.Option(None, "--budget", help="Observation budget per episode."),
+        size: str = typer.Option(None, "--size", help="Observation resolution WxH (default: the benchmark's)."),
+        json_out: bool = typer.Option(False, "--json", help="Print the outcome as JSON."),
+        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+        perception_factory: str = typer.Option(
+            None, "--perception-factory",
+            help="module:function (cfg, *, labels, seed) -> Perception, for custom perception backends."),
+        **perception_params: Any,
+    ) -> None:
+        """Run METHOD on the samples of BENCH into OUT; re-running resumes (failed samples are retried)."""
+        from cgb.eval.runner import RunConfig, run
+        from cgb.methods.factory import MethodError, resolve_method_class
+
+        if executor not in ("local", "ray"):
+            fail(f"--executor must be 'local' or 'ray', got {executor!r}")
+        try:
+            options = dict(parse_option(o) for o in method_option)
+            resolve_method_class(method)
+            render_size = None
+            if size:
+                w, _, h = size.lower().partition("x")
+                render_size = (int(w), int(h))
+            perception = _perception.config_from_options(**perception_params)
+        except (ValueError, MethodError) as e:
+            fail(str(e))
+        cfg = RunConfig(
+            bench=bench, out=out, method=method, method_options=options, perception=perception,
+            seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
+            samples=[s for s in samples.split(",") if s] if samples else None, budget=budget,
+            render_size=render_size,
+        )
+        if perception_factory:
+            cfg.perception_factory = perception_factory
+        try:
+            outcome = run(cfg, progress=not no_progress)
+        except (FileNotFoundError, KeyError, ValueError, ImportError) as e:
+            fail(str(e))
+        summary = {
+            "out": str(out), "config_hash": cfg.hash, "selected": outcome.selected,
+            "skipped": outcome.skipped, "done": outcome.done, "failed": outcome.failed,
+            "interrupted": outcome.interrupted, "seconds": round(outcome.seconds, 2),
+        }
+        if json_out:
+            print_json(summary)
+        else:
+            typer.echo(
+                f"{outcome.done} run ({outcome.failed} failed), {outcome.skipped} already done, "
+                f"of {outcome.selected} selected -> {out}/results.sqlite"
+                + (" [interrupted; re-run to resume]" if outcome.interrupted else "")
+            )
+        if outcome.interrupted:
+            raise typer.Exit(130)

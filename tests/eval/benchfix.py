@@ -1,0 +1,131 @@
+"""A tiny benchmark on disk for runner tests, a test-owned perception factory and test methods.
+
+Importable by worker processes as ``tests.eval.benchfix`` (spawned workers get
+the parent's ``sys.path``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from cgb.benchmark.record import Sample
+from cgb.methods.base import Prediction, Trace
+from cgb.perception.base import Perception
+from cgb.scenes import load_root
+from cgb.scenes.rscan_write import write_root
+from tests.conftest import make_history
+
+FACTORY = "tests.eval.benchfix:oracle_perception"
+SIZE = (96, 72)
+
+# (utterance, target, relation, anchors)
+SPECS = [
+    ("the chair closest to the table", 11, "closest", [10]),
+    ("the chair farthest from the table", 12, "farthest", [10]),
+    ("the lamp closest to the table", 13, "closest", [10]),
+    ("the table closest to the lamp", 10, "closest", [13]),
+    ("the chair closest to the lamp", 12, "closest", [13]),
+    ("the table below the lamp", 10, "below", [13]),
+]
+
+
+def make_bench(path: Path, repeat: int = 1) -> Path:
+    """BENCH with manifest.json (root = a 3RScan-layout root), samples.jsonl; no memory frames."""
+    path.mkdir(parents=True, exist_ok=True)
+    write_root(path / "root", [make_history()])
+    (history,) = load_root(path / "root")
+    cur, prev = history.reference, history.rescans[0]
+    status = history.status(prev.id, cur.id)
+    lines = []
+    for k in range(repeat):
+        for i, (utt, tid, rel, anchors) in enumerate(SPECS):
+            t = cur.objects[tid]
+            distractors = [o for o, ob in cur.objects.items() if ob.category == t.category and o != tid]
+            s = Sample(
+                sample_id=f"s{k:02d}{i:02d}", scene_id=history.id, current_scan=cur.id,
+                previous_scan=prev.id, utterance=utt, target_id=tid, target_label=t.category,
+                anchor_ids=anchors, anchor_labels=[cur.objects[a].category for a in anchors],
+                relation=rel, gt_box=t.box, distractor_ids=distractors,
+                target_status=status[tid].value, anchor_status=[status[a].value for a in anchors],
+            )
+            lines.append(s.to_json())
+    (path / "samples.jsonl").write_text("\n".join(lines) + "\n")
+    (path / "manifest.json").write_text(json.dumps({"schema_version": 1, "root": "root"}))
+    return path
+
+
+def oracle_perception(cfg, *, labels, seed):
+    """Oracle VLM, detector and segmenter with noise preset ``cfg`` (default none)."""
+    from cgb.perception.oracle_vision import OracleDetector, OracleSegmenter
+    from cgb.perception.oracle_vlm import OracleVLM
+
+    noise = (cfg or {}).get("noise", "none") if isinstance(cfg, dict) else "none"
+    return Perception(OracleVLM(labels, noise=noise, seed=seed),
+                      OracleDetector(labels, noise=noise, seed=seed),
+                      OracleSegmenter(noise=noise, seed=seed))
+
+
+class FailOn:
+    """Raises for queries containing ``word``; otherwise looks once and answers nothing."""
+
+    name = "failon"
+
+    def __init__(self, perception, word: str = "farthest") -> None:
+        self.word = word
+
+    def run(self, env):
+        env.observe(env.start_pose)
+        if self.word in env.query:
+            raise RuntimeError(f"planned failure on {env.query!r}")
+        return Prediction(None, Trace())
+
+
+INTERRUPT_AFTER = {"n": None, "seen": 0}
+
+
+class InterruptAfter:
+    """Behaves like ``lookaround`` but raises KeyboardInterrupt on the n-th sample (inline runs)."""
+
+    name = "lookaround"
+
+    def __init__(self, perception, **options) -> None:
+        from cgb.methods.reference import LookAroundLargest
+
+        self.inner = LookAroundLargest(perception, **options)
+
+    def run(self, env):
+        INTERRUPT_AFTER["seen"] += 1
+        if INTERRUPT_AFTER["n"] is not None and INTERRUPT_AFTER["seen"] > INTERRUPT_AFTER["n"]:
+            raise KeyboardInterrupt
+        return self.inner.run(env)
+
+
+class DieOn:
+    """Kills its worker process on queries containing ``word`` (a crash the pool must survive)."""
+
+    name = "dieon"
+
+    def __init__(self, perception, word: str = "lamp closest") -> None:
+        self.word = word
+
+    def run(self, env):
+        if self.word in env.query:
+            os._exit(3)
+        return Prediction(None, Trace())
+
+
+class Slow:
+    """Sleeps, then answers nothing: gives a subprocess run time to be killed mid-way."""
+
+    name = "slow"
+
+    def __init__(self, perception, seconds: float = 0.3) -> None:
+        self.seconds = seconds
+
+    def run(self, env):
+        env.observe(env.start_pose.yawed(0.5))
+        time.sleep(self.seconds)
+        return Prediction(None, Trace())
