@@ -139,7 +139,8 @@ def scan_change_status(scene: SceneHistory, scan_id: str) -> dict[int, str]:
 def _horizontal(targets: list[ObjectInstance], anchor: ObjectInstance) -> list[tuple[str, ObjectInstance]]:
     if len(targets) < 2:
         return []
-    dist = {t.id: rel.min_distance(t.vertices, anchor.vertices) for t in targets}
+    dist = dict(zip((t.id for t in targets), rel.min_distances([t.vertices for t in targets], anchor.vertices),
+                    strict=True))
     by_id = {t.id: t for t in targets}
     out = []
     for mode in ("closest", "farthest"):

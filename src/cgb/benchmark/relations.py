@@ -75,6 +75,21 @@ def min_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(d.min())
 
 
+def min_distances(clouds: Sequence[np.ndarray], anchor: np.ndarray) -> list[float]:
+    """``min_distance`` of each cloud to one anchor cloud (the anchor's tree is built once)."""
+    pa = _thin(anchor)
+    if len(pa) == 0:
+        raise ValueError("min_distances: empty anchor cloud")
+    tree = cKDTree(pa)
+    out = []
+    for c in clouds:
+        pc = _thin(c)
+        if len(pc) == 0:
+            raise ValueError("min_distances: empty point cloud")
+        out.append(float(tree.query(pc, k=1)[0].min()))
+    return out
+
+
 def choose_extreme(distances: dict[int, float], mode: str, margin: float = PROXIMITY_MARGIN) -> int | None:
     """The id that is clearly closest or farthest, else None.
 
@@ -303,7 +318,7 @@ def resolve(relation: str, candidates: dict[int, np.ndarray], anchors: list[np.n
     if not cands or any(len(a) == 0 for a in anchor_pts):
         return None
     if relation in ("closest", "farthest"):
-        dist = {k: min_distance(v, anchor_pts[0]) for k, v in cands.items()}
+        dist = dict(zip(cands, min_distances(list(cands.values()), anchor_pts[0]), strict=True))
         return choose_extreme(dist, relation)
     boxes = {k: Box3D.from_points(v) for k, v in cands.items()}
     anchor_boxes = [Box3D.from_points(a) for a in anchor_pts]
