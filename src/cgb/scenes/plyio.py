@@ -94,16 +94,19 @@ def _read_binary(buf: memoryview, el: _Element, order: str, path: Path) -> tuple
     # General path: variable-length lists, one row at a time.
     pos, tris = 0, []
     data = bytes(buf)
-    for _ in range(el.count):
-        for _name, t, ct, it in el.props:
-            if ct is None:
-                pos += np.dtype(t).itemsize
-                continue
-            n = int(np.frombuffer(data, order + ct, 1, pos)[0])
-            pos += np.dtype(ct).itemsize
-            idx = np.frombuffer(data, order + it, n, pos)
-            pos += n * np.dtype(it).itemsize
-            tris.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, n - 1))
+    try:
+        for _ in range(el.count):
+            for _name, t, ct, it in el.props:
+                if ct is None:
+                    pos += np.dtype(t).itemsize
+                    continue
+                n = int(np.frombuffer(data, order + ct, 1, pos)[0])
+                pos += np.dtype(ct).itemsize
+                idx = np.frombuffer(data, order + it, n, pos)
+                pos += n * np.dtype(it).itemsize
+                tris.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, n - 1))
+    except ValueError as e:  # numpy: buffer is smaller than requested size
+        raise DatasetError(path, el.name, f"truncated: data ends inside {el.count} rows") from e
     return {}, np.asarray(tris, dtype=np.int32).reshape(-1, 3), pos
 
 
