@@ -36,6 +36,7 @@ class Request:
 
     path: str
     headers: dict[str, str]
+    """HTTP headers, names lower-cased (``headers["authorization"]``)."""
     body: dict[str, Any]
     time: float = field(default_factory=time.monotonic)
 
@@ -126,7 +127,8 @@ class FakeOpenAIServer:
                 except json.JSONDecodeError:
                     body = {"_raw": raw.decode("utf-8", "replace")}
                 with server._lock:
-                    server.requests.append(Request(self.path, dict(self.headers.items()), body))
+                    server.requests.append(
+                        Request(self.path, {k.lower(): v for k, v in self.headers.items()}, body))
                 if not self.path.rstrip("/").endswith("/chat/completions"):
                     self._send(404, {"error": {"message": f"no route {self.path}"}}, {})
                     return
@@ -153,7 +155,7 @@ class FakeOpenAIServer:
 
         self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self._httpd.daemon_threads = True
-        self._thread = threading.Thread(target=self._httpd.serve_forever, daemon=True)
+        self._thread = threading.Thread(target=self._httpd.serve_forever, args=(0.02,), daemon=True)
         self._thread.start()
         return self
 
