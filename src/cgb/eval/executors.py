@@ -5,8 +5,9 @@ tests). ``LocalExecutor`` uses a ``ProcessPoolExecutor`` with the ``spawn``
 context, so every worker makes its own GL context and renderer; workers
 ignore SIGINT so that Ctrl-C reaches only the main process, which stops the
 pool. A worker that dies (segfault, OOM kill) breaks the pool: the pool is
-rebuilt and the tasks that were in flight are resubmitted; a task caught in
-``max_attempts`` breaks is recorded failed ("worker process died").
+rebuilt and the tasks that were in flight are rerun one at a time; a task
+that kills its worker ``max_attempts`` times running alone is recorded failed
+("worker process died"), the others complete.
 ``RayExecutor`` runs the same function as a Ray remote task (optional extra
 ``cgb[ray]``); the benchmark root must be on a path every node can read.
 """
@@ -74,18 +75,26 @@ class LocalExecutor:
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
         pending: deque[int] = deque(range(len(tasks)))
-        attempts = [0] * len(tasks)
+        # Tasks in flight when a worker died; each reruns alone, so only the one that kills
+        # its worker again is blamed (and recorded failed after ``max_attempts`` solo deaths).
+        suspects: deque[int] = deque()
+        solo_deaths = [0] * len(tasks)
         window = 2 * self.workers  # bounded in-flight work: quick to stop, little to resubmit
         ctx = mp.get_context(self.start_method)
-        while pending:
+        while pending or suspects:
             pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init)
             inflight: dict[Future, int] = {}
             broken = False
             try:
-                while (pending or inflight) and not broken:
-                    while pending and len(inflight) < window:
-                        i = pending.popleft()
-                        inflight[pool.submit(run_one, tasks[i])] = i
+                while (pending or suspects or inflight) and not broken:
+                    if suspects:
+                        if not inflight:
+                            i = suspects.popleft()
+                            inflight[pool.submit(run_one, tasks[i])] = i
+                    else:
+                        while pending and len(inflight) < window:
+                            i = pending.popleft()
+                            inflight[pool.submit(run_one, tasks[i])] = i
                     done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                     for fut in done:
                         i = inflight.pop(fut)
@@ -93,17 +102,19 @@ class LocalExecutor:
                             yield fut.result()
                         except BrokenProcessPool:
                             broken = True
-                            inflight[fut] = i  # requeued below with the rest
+                            inflight[fut] = i  # handled below with the rest
                         except Exception as e:  # e.g. a task that cannot be pickled
                             yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
                 if broken:
                     self.restarts += 1
-                    for i in sorted(inflight.values()):
-                        attempts[i] += 1
-                        if attempts[i] >= self.max_attempts:
+                    lost = sorted(inflight.values())
+                    if len(lost) == 1:
+                        solo_deaths[lost[0]] += 1
+                    for i in lost:
+                        if solo_deaths[i] >= self.max_attempts:
                             yield failure_row(tasks[i], "worker process died while running this sample")
                         else:
-                            pending.appendleft(i)
+                            suspects.append(i)
             finally:
                 _terminate(pool)
 
