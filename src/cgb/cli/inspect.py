@@ -1,0 +1,121 @@
+"""``cgb inspect ROOT [--json] [--skip-bad]``: what a 3RScan-layout root contains.
+
+JSON output (``--json``), one object:
+
+- ``root``: the root folder as given.
+- ``totals``: ``scenes``, ``scans``, ``objects`` (all scans, structure
+  included), ``categories`` ({category: objects over all scans}).
+- ``scenes``: list, one per scene in ``3RScan.json`` order, each with
+  ``id`` (reference scan id), ``scans`` (ids, reference first),
+  ``reference`` and ``rescans``. A scan entry has ``id``, ``objects``
+  (count), ``categories`` ({category: count}), ``vertices``, ``faces``,
+  ``textured`` (bool). A rescan entry adds ``changes`` (counts of
+  ``static``/``moved``/``removed``/``added`` non-structure objects relative
+  to the reference, from the dataset's annotation) and ``changes_geometric``
+  (the same counts from ``SceneHistory.status``, box geometry).
+- ``skipped``: with ``--skip-bad``, the scans left out: ``path``,
+  ``field``, ``error``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import Counter
+from pathlib import Path
+
+import typer
+
+from cgb.cli._common import fail, print_json
+
+_STATUSES = ("static", "moved", "removed", "added")
+
+
+def _counts(statuses) -> dict[str, int]:
+    c = Counter(s.value for s in statuses)
+    return {k: int(c.get(k, 0)) for k in _STATUSES}
+
+
+def _scan_summary(scan) -> dict:
+    cats = Counter(o.category for o in scan.objects.values())
+    return {
+        "id": scan.id,
+        "objects": len(scan.objects),
+        "categories": dict(sorted(cats.items())),
+        "vertices": len(scan.mesh.vertices),
+        "faces": len(scan.mesh.faces),
+        "textured": scan.mesh.texture is not None,
+    }
+
+
+def summarize(root: Path, scenes, skipped) -> dict:
+    """The ``--json`` document for loaded ``scenes`` (see the module docstring)."""
+    total_cats: Counter = Counter()
+    out_scenes = []
+    n_scans = n_objects = 0
+    for scene in scenes:
+        ref = _scan_summary(scene.reference)
+        rescans = []
+        for r in scene.rescans:
+            entry = _scan_summary(r)
+            geo = scene.status(scene.reference.id, r.id)
+            entry["changes"] = _counts(scene.annotated.get(r.id, geo).values())
+            entry["changes_geometric"] = _counts(geo.values())
+            rescans.append(entry)
+        for s in [ref, *rescans]:
+            total_cats.update(s["categories"])
+            n_objects += s["objects"]
+            n_scans += 1
+        out_scenes.append({"id": scene.id, "scans": [s.id for s in scene.scans], "reference": ref,
+                           "rescans": rescans})
+    return {
+        "root": str(root),
+        "totals": {"scenes": len(out_scenes), "scans": n_scans, "objects": n_objects,
+                   "categories": dict(sorted(total_cats.items()))},
+        "scenes": out_scenes,
+        "skipped": [{"path": e.path, "field": e.field, "error": e.problem} for e in skipped],
+    }
+
+
+def _print_text(doc: dict) -> None:
+    t = doc["totals"]
+    typer.echo(f"{doc['root']}: {t['scenes']} scenes, {t['scans']} scans, {t['objects']} objects, "
+               f"{len(t['categories'])} categories")
+    for sc in doc["scenes"]:
+        ref = sc["reference"]
+        typer.echo(f"scene {sc['id']}: {len(sc['scans'])} scans; reference {ref['objects']} objects, "
+                   f"{ref['vertices']} vertices{' (textured)' if ref['textured'] else ''}")
+        for r in sc["rescans"]:
+            ch = r["changes"]
+            typer.echo(f"  rescan {r['id']}: {r['objects']} objects; " + ", ".join(f"{k} {ch[k]}" for k in _STATUSES))
+    typer.echo("objects per category (all scans):")
+    for cat, n in sorted(t["categories"].items(), key=lambda kv: (-kv[1], kv[0])):
+        typer.echo(f"  {cat:<24} {n}")
+    for s in doc["skipped"]:
+        typer.echo(f"skipped: {s['path']}: {s['field']}: {s['error']}", err=True)
+
+
+def inspect(
+    root: Path = typer.Argument(..., help="Root folder in 3RScan layout (real or synthetic)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one machine-readable JSON document."),
+    skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out scans that fail to read and list them."),
+) -> None:
+    """Scenes, scans, objects per category and changes per rescan of a root."""
+    from cgb.scenes.rscan import DatasetError, load_root
+
+    skipped: list = []
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # skipped scans are listed in the output instead
+            scenes = load_root(root, skip_bad=skip_bad, report=skipped)
+    except DatasetError as e:
+        fail(str(e))
+        return
+    doc = summarize(root, scenes, skipped)
+    if as_json:
+        print_json(doc)
+    else:
+        _print_text(doc)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("inspect")(inspect)

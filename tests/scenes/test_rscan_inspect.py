@@ -1,0 +1,39 @@
+"""``cgb inspect`` on a written root: text, JSON keys, errors and --skip-bad."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from cgb.cli import app
+from cgb.scenes.rscan_write import write_root
+
+
+def test_inspect_json_and_text(tmp_path, history):
+    write_root(tmp_path, [history])
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["totals"]["scenes"] == 1 and doc["totals"]["scans"] == 2 and doc["totals"]["objects"] == 18
+    assert doc["totals"]["categories"]["chair"] == 4
+    [scene] = doc["scenes"]
+    assert scene["scans"] == ["scene0_ref", "scene0_re1"]
+    assert scene["reference"]["objects"] == 9 and not scene["reference"]["textured"]
+    [r] = scene["rescans"]
+    assert r["changes"] == {"static": 2, "moved": 1, "removed": 1, "added": 1} == r["changes_geometric"]
+    assert doc["skipped"] == []
+    text = CliRunner().invoke(app, ["inspect", str(tmp_path)])
+    assert text.exit_code == 0 and "rescan scene0_re1" in text.stdout and "moved 1" in text.stdout
+
+
+def test_inspect_errors_and_skip_bad(tmp_path, history):
+    write_root(tmp_path, [history])
+    (tmp_path / "scene0_re1" / "semseg.v2.json").write_text("{")
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path), "--json"])
+    assert res.exit_code == 2 and "semseg.v2.json" in res.output
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path), "--json", "--skip-bad"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["totals"]["scans"] == 1 and len(doc["skipped"]) == 1
+    assert doc["skipped"][0]["path"].endswith("semseg.v2.json")
