@@ -1,0 +1,360 @@
+"""Room recipes: what furnishes a bedroom, a living room, an office, a kitchen, a dining room.
+
+Each recipe places fixtures first (door, windows with curtains and
+radiators), then large furniture against walls, then groups (chairs round a
+table), then small objects on surfaces and pictures on walls. Counts are
+random within ranges so that some classes occur once (anchors) and others
+two to six times (distractors).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from cgb.scenes import furniture, props
+from cgb.scenes.layout import Layout, Placed, Placer, Room
+from cgb.scenes.shapes import Shape
+
+BUILDERS: dict[str, Callable[..., Shape]] = {**furniture.BUILDERS, **props.BUILDERS}
+
+#: Room kind -> ((width range), (depth range)), metres.
+ROOM_SIZES = {
+    "bedroom": ((3.4, 5.0), (3.6, 5.5)),
+    "living room": ((4.5, 6.0), (4.8, 7.0)),
+    "office": ((3.8, 6.0), (3.8, 6.0)),
+    "kitchen": ((3.2, 5.0), (3.4, 5.2)),
+    "dining room": ((3.8, 5.5), (4.0, 6.0)),
+}
+KINDS = tuple(ROOM_SIZES)
+
+#: Small objects that may rest on surfaces, by room kind (for furnishing and for rescans).
+SMALL = {
+    "bedroom": ("book", "cup", "lamp", "box", "bottle", "vase", "plant"),
+    "living room": ("book", "cup", "vase", "bowl", "plant", "box", "bottle"),
+    "office": ("book", "cup", "box", "plant", "bottle", "laptop"),
+    "kitchen": ("cup", "bowl", "bottle", "vase", "plant", "box"),
+    "dining room": ("cup", "bowl", "bottle", "vase", "plant", "book"),
+}
+#: Floor objects a rescan may bring in.
+FLOOR_ADDS = ("box", "trash can", "plant", "chair", "stool")
+
+
+class Furnisher(Placer):
+    """A ``Placer`` that also builds the shapes it places."""
+
+    def make(self, category: str, **kw: object) -> Shape:
+        if category in ("plant", "lamp") and "floor" not in kw:
+            kw["floor"] = False
+        if category == "book" and "lying" not in kw:
+            kw["lying"] = bool(self.rng.uniform() < 0.3)
+        if category == "box" and "small" not in kw:
+            kw["small"] = True
+        return BUILDERS[category](self.rng, self.detail, **kw)
+
+    def chance(self, p: float) -> bool:
+        return bool(self.rng.uniform() < p)
+
+    def n(self, lo: int, hi: int) -> int:
+        return int(self.rng.integers(lo, hi + 1))
+
+    # -- fixtures --------------------------------------------------------------
+    def door(self) -> Placed | None:
+        shape = self.make("door")
+        d = self.against_wall(shape, mount="wall", corner=0.15, gap=0.0)
+        if d is not None:  # keep the swing in front of the door free
+            inward = np.array([math.cos(d.yaw), math.sin(d.yaw)])
+            ext = np.abs(np.round(inward))
+            reach = ext * 0.55 + (1 - ext) * (shape.size[1] / 2 + 0.1)
+            c = np.array([d.x, d.y]) + inward * 0.55
+            self.layout.keepouts.append((np.r_[c - reach, 0.0], np.r_[c + reach, self.room.height]))
+        return d
+
+    def windows(self, n: int) -> list[Placed]:
+        out: list[Placed] = []
+        for _ in range(n):
+            z = float(self.rng.uniform(0.85, 1.0))
+            height = min(1.4, self.room.height - z - 0.35)
+            win = self.against_wall(self.make("window", height=height), z=z, mount="wall", gap=0.0, corner=0.5)
+            if win is None:
+                continue
+            out.append(win)
+            w, t = win.wall or 0, _along(self.room, win)
+            if self.chance(0.7):
+                rad = self.make("radiator")
+                self.against_wall(rad, walls=[w], t=t, gap=0.04)
+            if self.chance(0.6):
+                ch = self.room.height - 0.2
+                for side in (-1, 1):
+                    cur = self.make("curtain", height=ch - 0.06)
+                    tc = t + side * (win.shape.size[1] / 2 + cur.size[1] / 2 + 0.03)
+                    self.against_wall(cur, walls=[w], t=tc, z=0.03, mount="wall", gap=0.0)
+        return out
+
+    def wall_art(self, n_pictures: int, clock: bool) -> None:
+        for _ in range(n_pictures):
+            pic = self.make("picture")
+            z = float(self.rng.uniform(1.15, max(1.2, self.room.height - 0.5 - pic.size[2])))
+            self.against_wall(pic, z=z, mount="wall", gap=0.0, tries=20)
+        if clock:
+            c = self.make("clock")
+            self.against_wall(c, z=float(self.rng.uniform(1.7, self.room.height - 0.5)), mount="wall", gap=0.0)
+
+    # -- groups ----------------------------------------------------------------
+    def scatter(self, categories: tuple[str, ...], supports: list[Placed], n: int) -> list[Placed]:
+        """Up to ``n`` small objects on random supports."""
+        out: list[Placed] = []
+        if not supports:
+            return out
+        for _ in range(n):
+            cat = categories[int(self.rng.integers(len(categories)))]
+            sup = supports[int(self.rng.integers(len(supports)))]
+            p = self.on(self.make(cat), sup)
+            if p is not None:
+                out.append(p)
+        return out
+
+    def group_on(self, category: str, support: Placed | None, n: int, **kw: object) -> list[Placed]:
+        """``n`` instances of one class on the same support (books on a shelf, cups on a table)."""
+        out: list[Placed] = []
+        if support is None:
+            return out
+        for _ in range(n):
+            p = self.on(self.make(category, **kw), support, yaw_rel=0.0 if category == "book" else None)
+            if p is not None:
+                out.append(p)
+        return out
+
+    def chairs_around(self, table: Placed, n: int, category: str = "chair") -> list[Placed]:
+        """Chairs facing the table, on its long sides first, then its ends."""
+        out: list[Placed] = []
+        sx, sy, _ = table.shape.size
+        slots: list[tuple[float, float, float]] = []  # local (u, v, chair yaw relative to table)
+        per_side = max(1, int(sy // 0.6))
+        for side in (-1, 1):
+            for k in range(per_side):
+                v = -sy / 2 + (k + 0.5) * sy / per_side
+                slots.append((side * (sx / 2 + 0.3), v, math.pi if side > 0 else 0.0))
+        for side in (-1, 1):
+            slots.append((0.0, side * (sy / 2 + 0.3), -side * math.pi / 2))
+        order = self.rng.permutation(len(slots))
+        for i in order:
+            if len(out) >= n:
+                break
+            u, v, rel = slots[i]
+            shape = self.make(category)
+            pull = shape.size[0] / 2 - 0.28 + float(self.rng.uniform(0.02, 0.12))
+            du, dv = (np.sign(u) * pull, 0.0) if u != 0 else (0.0, np.sign(v) * pull)
+            x, y, _ = table.to_world(np.array([u + du, v + dv, 0.0]))
+            yaw = table.yaw + rel + float(self.rng.uniform(-0.15, 0.15))
+            p = self.at(shape, x, y, yaw)
+            if p is not None:
+                out.append(p)
+        return out
+
+    def in_front(self, shape: Shape, of: Placed, gap: float, *, facing: bool = True,
+                 tries: int = 8) -> Placed | None:
+        """``shape`` in front of ``of`` (e.g. a chair at a desk), facing it or facing away."""
+        for k in range(tries):
+            jitter = 0.15 * (1 - k / tries)
+            rel = float(self.rng.uniform(-jitter, jitter))
+            # The rotated footprint's half depth, so that the boxes stay apart.
+            half = (abs(math.cos(rel)) * shape.size[0] + abs(math.sin(rel)) * shape.size[1]) / 2
+            d = of.shape.size[0] / 2 + gap + half + 0.05 * k
+            x, y, _ = of.to_world(np.array([d, float(self.rng.uniform(-0.15, 0.15)) * (1 - k / tries), 0.0]))
+            p = self.at(shape, x, y, of.yaw + (math.pi if facing else 0.0) + rel)
+            if p is not None:
+                return p
+        return None
+
+
+def _along(room: Room, p: Placed) -> float:
+    """Position of a wall-placed object along its wall (inverse of ``wall_point``)."""
+    w = p.wall or 0
+    return {0: p.y, 1: -p.y, 2: -p.x, 3: p.x}[w]
+
+
+def spread(k: int, n: int) -> float:
+    """Fraction along a surface for the k-th of n side-by-side objects (edges first)."""
+    return 0.5 if n == 1 else k / (n - 1)
+
+
+def central_keepout(room: Room, half: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """The start area around the room centre, kept free for the robot."""
+    return np.array([-half, -half, 0.0]), np.array([half, half, room.height])
+
+
+def _common(f: Furnisher, pictures: tuple[int, int], clock: float, plants: tuple[int, int],
+            trash: float) -> None:
+    f.wall_art(f.n(*pictures), f.chance(clock))
+    for _ in range(f.n(*plants)):
+        f.against_wall(f.make("plant", floor=True), gap=0.05) or f.free(f.make("plant", floor=True))
+    if f.chance(trash):
+        f.against_wall(f.make("trash can"), gap=0.05)
+
+
+def bedroom(f: Furnisher) -> None:
+    bed = None
+    for double in (True, False) if f.chance(0.6) else (False,):
+        shape = f.make("bed", double=double)
+        bed = f.against_wall(shape, corner=0.55) or f.against_wall(shape, corner=0.05)
+        if bed is not None:
+            break
+    if bed is not None:
+        for side in (-1, 1):
+            if not f.chance(0.8):
+                continue
+            ns = f.make("nightstand")
+            t = _along(f.room, bed) + side * (bed.shape.size[1] / 2 + ns.size[1] / 2 + 0.05)
+            stand = f.against_wall(ns, walls=[bed.wall or 0], t=t)
+            if stand is not None:
+                if f.chance(0.7):
+                    f.on(f.make("lamp"), stand)
+                f.scatter(("book", "cup", "bottle"), [stand], f.n(0, 2))
+        n_p = max(1, int(bed.shape.size[1] / 0.7))
+        for k in range(n_p):
+            f.on(f.make("pillow"), bed, yaw_rel=0.0, uv=(0.02, spread(k, n_p)))
+    f.against_wall(f.make("wardrobe"), corner=0.1)
+    f.windows(f.n(1, 2))
+    if f.chance(0.6):
+        dsk = f.against_wall(f.make("desk"))
+        if dsk is not None:
+            f.in_front(f.make("chair"), dsk, 0.02)
+            f.scatter(SMALL["bedroom"], [dsk], f.n(1, 3))
+    if f.chance(0.6):
+        sh = f.against_wall(f.make("shelf"))
+        f.group_on("book", sh, f.n(2, 5))
+    if f.chance(0.5):
+        f.free(f.make("rug"), yaw=float(f.rng.choice([0.0, np.pi / 2])))
+    for _ in range(f.n(0, 2)):
+        f.against_wall(f.make("box", small=False), gap=0.05)
+    _common(f, (1, 3), 0.4, (0, 1), 0.5)
+
+
+def living_room(f: Furnisher) -> None:
+    sofa = f.against_wall(f.make("sofa"), corner=0.3)
+    if sofa is not None:
+        ct = f.in_front(f.make("coffee table"), sofa, 0.4, facing=False)
+        n = f.n(2, 4)
+        for k in range(n):
+            pil = f.make("pillow", small=True)
+            f.on(pil, sofa, yaw_rel=0.0, uv=(0.05, spread(k, n))) or f.on(pil, sofa)
+        if ct is not None:
+            f.scatter(SMALL["living room"], [ct], f.n(1, 3))
+    f.windows(f.n(1, 2))
+    for _ in range(f.n(1, 2)):
+        f.against_wall(f.make("armchair"), corner=0.2) or f.free(f.make("armchair"))
+    tvs = f.against_wall(f.make("tv stand"))
+    if tvs is not None:
+        f.on(f.make("tv"), tvs, yaw_rel=0.0, uv=(0.3, 0.5))
+    if f.chance(0.6):
+        fp = f.against_wall(f.make("fireplace"))
+        if fp is not None:
+            f.scatter(("vase", "clock", "bowl", "plant"), [fp], f.n(1, 3))
+    sh = f.against_wall(f.make("shelf"))
+    f.group_on("book", sh, f.n(2, 6))
+    f.scatter(("vase", "box", "plant"), [s for s in [sh] if s is not None], f.n(0, 2))
+    if f.chance(0.5):
+        cab = f.against_wall(f.make("cabinet"))
+        f.scatter(("vase", "bowl", "lamp"), [c for c in [cab] if c is not None], f.n(1, 2))
+    if f.chance(0.7):
+        f.against_wall(f.make("lamp", floor=True), gap=0.1) or f.free(f.make("lamp", floor=True))
+    if f.chance(0.6):
+        f.free(f.make("rug"), yaw=float(f.rng.choice([0.0, np.pi / 2])))
+    _common(f, (1, 3), 0.6, (1, 2), 0.3)
+
+
+def office(f: Furnisher) -> None:
+    desks = []
+    for _ in range(f.n(1, 3)):
+        d = f.against_wall(f.make("desk"), corner=0.1)
+        if d is None:
+            continue
+        desks.append(d)
+        f.on(f.make("monitor"), d, yaw_rel=0.0, uv=(0.05, float(f.rng.uniform(0.3, 0.7))))
+        if f.chance(0.8):
+            f.on(f.make("keyboard"), d, yaw_rel=0.0, uv=(0.7, float(f.rng.uniform(0.3, 0.7))))
+        f.in_front(f.make("chair"), d, 0.02)
+        f.scatter(SMALL["office"], [d], f.n(0, 2))
+    f.windows(f.n(1, 2))
+    for _ in range(f.n(1, 2)):
+        sh = f.against_wall(f.make("shelf"))
+        if sh is not None:
+            f.group_on("book", sh, f.n(1, 3))
+            f.scatter(("box", "plant"), [sh], f.n(0, 2))
+    for _ in range(f.n(0, 2)):
+        cab = f.against_wall(f.make("cabinet"))
+        if cab is not None:
+            f.scatter(("plant", "box", "cup", "bottle"), [cab], f.n(0, 2))
+    for _ in range(f.n(0, 2)):
+        f.free(f.make("box", small=False))
+    _common(f, (0, 2), 0.7, (1, 2), 0.9)
+
+
+def kitchen(f: Furnisher) -> None:
+    counters = []
+    for _ in range(f.n(1, 2)):
+        c = f.against_wall(f.make("counter"), corner=0.0, gap=0.0)
+        if c is not None:
+            counters.append(c)
+            if f.chance(0.5):
+                f.on(f.make("microwave"), c, yaw_rel=0.0, uv=(0.1, float(f.rng.uniform())))
+    f.against_wall(f.make("refrigerator"), corner=0.0)
+    f.against_wall(f.make("oven"), corner=0.2)
+    f.windows(f.n(1, 2))
+    f.scatter(SMALL["kitchen"], counters, f.n(2, 5))
+    shape = f.make("table", size=(f.rng.uniform(0.75, 0.9), f.rng.uniform(1.0, 1.4), 0.75))
+    tb = f.free(shape, yaw=float(f.rng.choice([0.0, np.pi / 2]))) or f.against_wall(shape)
+    if tb is not None:
+        f.chairs_around(tb, f.n(2, 4))
+        f.scatter(("cup", "bowl", "vase", "bottle"), [tb], f.n(1, 3))
+    for _ in range(f.n(0, 2)):
+        f.against_wall(f.make("stool"), gap=0.05) or f.free(f.make("stool"))
+    if f.chance(0.4):
+        cab = f.against_wall(f.make("cabinet"))
+        f.scatter(("bowl", "plant", "bottle"), [c for c in [cab] if c is not None], f.n(1, 2))
+    _common(f, (0, 2), 0.7, (0, 1), 0.9)
+
+
+def dining_room(f: Furnisher) -> None:
+    tb = f.free(f.make("table", size=(f.rng.uniform(0.85, 1.0), f.rng.uniform(1.4, 1.9), 0.75)),
+                yaw=float(f.rng.choice([0.0, np.pi / 2])), margin=1.0)
+    if tb is not None:
+        f.chairs_around(tb, f.n(4, 6))
+        f.scatter(SMALL["dining room"], [tb], f.n(2, 4))
+    f.windows(f.n(1, 2))
+    for _ in range(f.n(1, 2)):
+        cab = f.against_wall(f.make("cabinet"))
+        if cab is not None:
+            f.scatter(("vase", "bowl", "bottle", "lamp"), [cab], f.n(1, 3))
+    if f.chance(0.6):
+        sh = f.against_wall(f.make("shelf"))
+        f.group_on("book", sh, f.n(1, 4))
+        f.scatter(("vase", "bowl", "box"), [s for s in [sh] if s is not None], f.n(0, 2))
+    if f.chance(0.5):
+        f.against_wall(f.make("armchair"))
+    if f.chance(0.5):
+        f.against_wall(f.make("lamp", floor=True), gap=0.1)
+    _common(f, (1, 3), 0.6, (1, 2), 0.3)
+
+
+RECIPES: dict[str, Callable[[Furnisher], None]] = {
+    "bedroom": bedroom, "living room": living_room, "office": office, "kitchen": kitchen,
+    "dining room": dining_room,
+}
+
+
+def furnish(kind: str, rng: np.random.Generator, first_id: int, detail: int = 1) -> tuple[Layout, int]:
+    """A furnished room of ``kind``; returns the layout and the next free object id."""
+    if kind not in RECIPES:
+        raise ValueError(f"unknown room kind {kind!r}; expected one of {sorted(RECIPES)}")
+    (w0, w1), (d0, d1) = ROOM_SIZES[kind]
+    room = Room(kind, round(float(rng.uniform(w0, w1)), 2), round(float(rng.uniform(d0, d1)), 2),
+                round(float(rng.uniform(2.5, 2.8)), 2))
+    layout = Layout(room, keepouts=[central_keepout(room)])
+    f = Furnisher(layout, rng, first_id, detail)
+    f.door()
+    RECIPES[kind](f)
+    return layout, f.next_id

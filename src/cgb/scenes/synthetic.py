@@ -1,0 +1,265 @@
+"""Synthetic changing rooms: entry points of the generator.
+
+``generate_scene(seed)`` furnishes one room (``cgb.scenes.rooms``), derives
+1-3 rescans with realistic changes (``cgb.scenes.changes``) and returns a
+``SceneHistory`` in the standardized frame T_s: z up, metres, walls on the x/y
+axes, origin at the room's x/y centre, floor at z = 0. Each scan also gets a
+random rigid ``to_standard`` (native -> T_s: a yaw within +-40 degrees and an
+offset of a few metres), standing for the scanner's own frame, so that a root
+written by ``cgb.scenes.rscan_write.write_root`` exercises the reader's
+standardization and rescan transforms like real 3RScan data.
+
+Object ids: the room structure is 1 (floor), 2-5 (walls), 6 (ceiling);
+furniture and objects follow from 7 and keep their id in every scan; objects
+a rescan adds get new ids. Same seed, same scenes, same bytes on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cgb.geometry import OrientedBox
+from cgb.scenes.changes import Changes, make_rescan
+from cgb.scenes.layout import Layout, Placed
+from cgb.scenes.model import ChangeStatus, Mesh, ObjectInstance, Scan, SceneHistory
+from cgb.scenes.rooms import KINDS, furnish
+from cgb.scenes.shapes import MeshBuilder, shade
+
+#: Bumped whenever the generator's output changes for a given seed.
+GENERATOR_VERSION = "cgb-synth-1"
+FLOOR_ID, CEILING_ID = 1, 6
+WALL_IDS = (2, 3, 4, 5)
+FIRST_OBJECT_ID = 7
+MAX_YAW = math.radians(40.0)
+"""Largest rotation of a scan's native frame about z (the reader folds walls within 45 degrees)."""
+MARKER = ".complete"
+
+_FLOORS = {
+    "bedroom": (165, 120, 80), "living room": (150, 105, 70), "office": (120, 120, 125),
+    "kitchen": (215, 210, 200), "dining room": (175, 130, 90),
+}
+_WALLS = [(235, 232, 222), (225, 230, 235), (240, 236, 228), (220, 228, 215), (238, 225, 215)]
+
+
+def _structure(layout: Layout, rng: np.random.Generator, detail: int) -> list[tuple[int, str, MeshBuilder]]:
+    """Floor, four walls and ceiling as inward-facing subdivided planes (a closed box)."""
+    room, d = layout.room, max(1, detail)
+    w, dp, h = room.width, room.depth, room.height
+    hx, hy = w / 2, dp / 2
+
+    def cells(length: float, size: float) -> int:
+        return max(1, int(math.ceil(length / (size / d))))
+
+    floor_col = np.asarray(_FLOORS[room.kind], float) * rng.uniform(0.9, 1.1)
+    wall_col = np.asarray(_WALLS[int(rng.integers(len(_WALLS)))], float)
+    parts = []
+    b = MeshBuilder()
+    b.grid((-hx, -hy, 0), (w, 0, 0), (0, dp, 0), cells(w, 0.07), cells(dp, 0.07), floor_col, jitter=0.08, rng=rng)
+    parts.append((FLOOR_ID, "floor", b))
+    walls = (  # origin, u, v: u x v points into the room
+        ((-hx, -hy, 0), (0, dp, 0)), ((hx, hy, 0), (0, -dp, 0)),
+        ((hx, -hy, 0), (-w, 0, 0)), ((-hx, hy, 0), (w, 0, 0)),
+    )
+    for oid, (origin, u) in zip(WALL_IDS, walls, strict=True):
+        b = MeshBuilder()
+        length = float(np.linalg.norm(u))
+        b.grid(origin, u, (0, 0, h), cells(length, 0.15), cells(h, 0.15), wall_col, jitter=0.02, rng=rng)
+        parts.append((oid, "wall", b))
+    b = MeshBuilder()
+    b.grid((-hx, -hy, h), (0, dp, 0), (w, 0, 0), cells(dp, 0.5), cells(w, 0.5), (245, 245, 243), jitter=0.01, rng=rng)
+    parts.append((CEILING_ID, "ceiling", b))
+    return parts
+
+
+def _object_arrays(p: Placed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World vertices (V, 3), faces (F, 3) and shaded colours (V, 3) of a placed object."""
+    m = p.matrix()
+    v = p.shape.vertices @ m[:3, :3].T + m[:3, 3]
+    n = p.shape.normals @ m[:3, :3].T
+    return v, p.shape.faces, shade(p.shape.colors, n)
+
+
+def build_scan(layout: Layout, scan_id: str, scene_id: str, structure: list, to_standard: np.ndarray) -> Scan:
+    """A ``Scan`` (mesh and objects in T_s) of a layout plus the scene's room structure."""
+    verts, faces, cols, ids = [], [], [], []
+    objects: dict[int, ObjectInstance] = {}
+    count = 0
+
+    def append(oid: int, v: np.ndarray, f: np.ndarray, c: np.ndarray) -> np.ndarray:
+        nonlocal count
+        verts.append(v.astype(np.float32))
+        faces.append(f.astype(np.int64) + count)
+        cols.append(c)
+        ids.append(np.full(len(v), oid, np.int32))
+        count += len(v)
+        return verts[-1]
+
+    for oid, label, arrays in structure:
+        v = append(oid, *arrays)
+        attrs = {"room_kind": [layout.room.kind]} if label == "floor" else {}
+        objects[oid] = ObjectInstance(oid, label, label, v, attributes=attrs)
+    for oid in sorted(layout.objects):
+        p = layout.objects[oid]
+        v = append(oid, *_object_arrays(p))
+        attrs: dict = {}
+        if p.mount == "on" and p.support is not None:
+            attrs["support"] = [str(p.support)]
+        elif p.mount == "wall":
+            attrs["mounted"] = ["wall"]
+        sx, sy, sz = p.shape.size
+        obb = OrientedBox((p.x, p.y, p.z + sz / 2), (sx, sy, sz), math.remainder(p.yaw, 2 * math.pi))
+        objects[oid] = ObjectInstance(oid, p.category, p.category, v, obb=obb, front_yaw=obb.yaw,
+                                      attributes=attrs)
+    mesh = Mesh(np.concatenate(verts), np.concatenate(faces).astype(np.int32), np.concatenate(cols),
+                np.concatenate(ids), source=f"synthetic:{scan_id}")
+    return Scan(scan_id, scene_id, mesh, objects, np.asarray(to_standard, np.float64))
+
+
+def native_transform(rng: np.random.Generator) -> np.ndarray:
+    """A random rigid native -> T_s map: yaw in [-40, 40] degrees, x/y offsets of up to 3 m, z up to 1.5 m."""
+    a = float(rng.uniform(-MAX_YAW, MAX_YAW))
+    m = np.eye(4)
+    m[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    m[:3, 3] = [rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-1.5, 1.5)]
+    return m
+
+
+def _status(ch: Changes, reference: Layout, rescan: Layout) -> dict[int, ChangeStatus]:
+    out = {oid: ChangeStatus.STATIC for oid in reference.objects if oid in rescan.objects}
+    out.update({i: ChangeStatus.MOVED for i in ch.moved})
+    out.update({i: ChangeStatus.REMOVED for i in ch.removed})
+    out.update({i: ChangeStatus.ADDED for i in ch.added})
+    return dict(sorted(out.items()))
+
+
+def generate_scene(seed: int, kind: str | None = None, *, detail: int = 1, n_rescans: int | None = None,
+                   name: str | None = None) -> SceneHistory:
+    """One synthetic scene: a furnished room of ``kind`` (random when None) and its rescans.
+
+    ``detail`` (>= 1) multiplies the facets of round parts and the
+    subdivision of floor and walls (~20k triangles per room at 1). Scan ids
+    are ``<name>-ref`` and ``<name>-r1`` ... (``name`` defaults to
+    ``synth-<seed>``); ``annotated`` records the changes the generator made.
+    """
+    if not isinstance(detail, int) or detail < 1:
+        raise ValueError(f"detail must be an integer >= 1, got {detail!r}")
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"unknown room kind {kind!r}; expected one of {list(KINDS)}")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0]))
+    kind = kind or KINDS[int(rng.integers(len(KINDS)))]
+    n = int(rng.integers(1, 4)) if n_rescans is None else int(n_rescans)
+    if not 0 <= n <= 9:
+        raise ValueError(f"n_rescans must be in 0..9, got {n_rescans!r}")
+    name = name or f"synth-{seed:03d}"
+    for attempt in range(1, 9):  # a cramped room may fail to change: furnish it anew
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), attempt]))
+        reference, next_id = furnish(kind, rng, FIRST_OBJECT_ID, detail)
+        try:
+            rescans = []
+            for _ in range(n):
+                lay, ch, next_id = make_rescan(reference, rng, next_id, detail)
+                rescans.append((lay, ch))
+        except RuntimeError:
+            continue
+        break
+    else:
+        raise RuntimeError(f"synthetic scene {name}: could not make {n} rescans of a {kind}")
+    structure = []
+    for oid, label, b in _structure(reference, rng, detail):
+        v, f, c, nrm = b.arrays()
+        structure.append((oid, label, (v, f, shade(c, nrm))))
+    ref_id = f"{name}-ref"
+    ref = build_scan(reference, ref_id, ref_id, structure, native_transform(rng))
+    scans, annotated = [], {}
+    for k, (lay, ch) in enumerate(rescans, start=1):
+        sid = f"{name}-r{k}"
+        scans.append(build_scan(lay, sid, ref_id, structure, native_transform(rng)))
+        annotated[sid] = _status(ch, reference, lay)
+    return SceneHistory(ref, scans, annotated)
+
+
+def scene_seed(seed: int, index: int) -> int:
+    """Seed of scene ``index`` of a root generated with ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
+def generate_scenes(n_scenes: int, seed: int, *, detail: int = 1, n_rescans: int | None = None,
+                    kinds: list[str] | None = None) -> list[SceneHistory]:
+    """``n_scenes`` scenes ``synth-000`` ...; room kinds cycle through ``kinds`` (all kinds by default)."""
+    if n_scenes < 0:
+        raise ValueError(f"n_scenes must be >= 0, got {n_scenes}")
+    kinds = list(kinds or KINDS)
+    return [generate_scene(scene_seed(seed, i), kinds[i % len(kinds)], detail=detail, n_rescans=n_rescans,
+                           name=f"synth-{i:03d}") for i in range(n_scenes)]
+
+
+def generate_root(out: Path, n_scenes: int, seed: int, **kw: object) -> list[str]:
+    """Generate scenes (``generate_scenes`` keywords) and write them as a 3RScan-layout root.
+
+    Returns the reference scan ids. The files depend only on the arguments.
+    """
+    from cgb.scenes.rscan_write import write_root
+
+    scenes = generate_scenes(n_scenes, seed, **kw)  # type: ignore[arg-type]
+    write_root(Path(out), scenes)
+    return [s.id for s in scenes]
+
+
+def room_kind(scene: SceneHistory) -> str:
+    """The room kind recorded on the reference scan's floor (``unknown`` for other data)."""
+    for o in scene.reference.objects.values():
+        if o.label == "floor" and o.attributes.get("room_kind"):
+            v = o.attributes["room_kind"]
+            return str(v[0] if isinstance(v, list | tuple) else v)
+    return "unknown"
+
+
+def summarize(scenes: list[SceneHistory]) -> dict:
+    """Counts of a list of scenes: scans, objects per category, room kinds, changes per rescan."""
+    categories: Counter[str] = Counter()
+    kinds: Counter[str] = Counter()
+    tris, changes, n_objects = [], [], 0
+    for sc in scenes:
+        kinds[room_kind(sc)] += 1
+        objs = sc.reference.non_structure()
+        n_objects += len(objs)
+        categories.update(o.category for o in objs.values())
+        tris.extend(len(s.mesh.faces) for s in sc.scans)
+        for r in sc.rescans:
+            st = Counter(v.value for v in sc.status(sc.reference.id, r.id).values())
+            changes.append({"scene": sc.id, "rescan": r.id, **{k.value: st.get(k.value, 0) for k in ChangeStatus}})
+    return {
+        "scenes": len(scenes),
+        "scans": sum(len(s.scans) for s in scenes),
+        "objects": n_objects,
+        "kinds": dict(sorted(kinds.items())),
+        "categories": dict(sorted(categories.items(), key=lambda kv: (-kv[1], kv[0]))),
+        "triangles_per_scan": {"mean": float(np.mean(tris)) if tris else 0.0, "max": int(max(tris, default=0))},
+        "changes": changes,
+    }
+
+
+def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1) -> Path:
+    """The fixed demo root at ``out``; reused when a complete one with the same settings exists.
+
+    The marker file ``.complete`` is written last, so an interrupted run is
+    regenerated next time.
+    """
+    out = Path(out)
+    settings = {"generator": GENERATOR_VERSION, "scenes": n_scenes, "seed": seed, "detail": detail}
+    marker = out / MARKER
+    if marker.is_file():
+        try:
+            if json.loads(marker.read_text(encoding="utf-8")) == settings:
+                return out
+        except (OSError, ValueError):
+            pass
+        marker.unlink()
+    generate_root(out, n_scenes, seed, detail=detail)
+    marker.write_text(json.dumps(settings, sort_keys=True), encoding="utf-8")
+    return out
