@@ -1,0 +1,100 @@
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cgb.cli import app
+from cgb.eval.report import (
+    build_tables,
+    compact,
+    load_run,
+    summaries,
+    table1,
+    to_csv,
+    to_markdown,
+    write_report,
+)
+from cgb.eval.runner import RunConfig, run
+from cgb.eval.store import ResultStore
+from tests.eval.benchfix import FACTORY, SIZE, make_bench
+
+
+def _put(store, sid, method, iou, unique, relation, actions, trans, rot, status="ok"):
+    store.put({"sample_id": sid, "method": method, "perception": "vlm=x", "config_hash": "h",
+               "status": status, "iou": iou, "unique_target": unique, "relation": relation,
+               "target_status": "moved" if sid == "b" else "static", "anchor_status": "static",
+               "actions": actions, "trans_s": trans, "rot_s": rot, "total_s": trans + rot,
+               "pred_box": [0, 0, 0, 1, 1, 1], "scene_id": "x", "current_scan": "x"})
+
+
+@pytest.fixture
+def run_dir(tmp_path) -> Path:
+    with ResultStore(tmp_path / "results.sqlite") as s:
+        _put(s, "a", "wg", 0.6, True, "closest", 40, 100.0, 20.0)
+        _put(s, "b", "wg", 0.3, False, "above", 50, 200.0, 30.0)
+        _put(s, "c", "wg", 0.0, False, "between", 60, 300.0, 40.0, status="failed")
+        _put(s, "a", "crg", 0.1, True, "closest", 18, 0.0, 6.0)
+    return tmp_path
+
+
+def test_table1_values(run_dir):
+    items = summaries([load_run(run_dir)])
+    t = table1(items)
+    rec = {r["method"]: r for r in t.records()}
+    wg = rec["wg"]
+    assert wg["n"] == 3 and wg["failed"] == 1
+    assert wg["acc25"] == pytest.approx(200 / 3) and wg["acc50"] == pytest.approx(100 / 3)
+    assert wg["acc25_unique"] == 100 and wg["acc25_multiple"] == 50
+    assert wg["C_a"] == pytest.approx(50)
+    assert wg["C_trans_s"] == pytest.approx(200) and wg["C_trans_ks"] == pytest.approx(0.6)
+    assert wg["C_m_s"] == pytest.approx(230) and wg["C_m_ks"] == pytest.approx(0.69)
+    assert rec["crg"]["acc25"] == 0 and rec["crg"]["C_rot_s"] == pytest.approx(6)
+    c = compact(t).records()
+    assert c[0]["C_m s (ks)"] in ("6.0 (0.01)", "230.0 (0.69)")
+    md = to_markdown(compact(t))
+    assert "| wg | vlm=x | 3 | 1 | 66.7 / 100.0 / 50.0 | 33.3 / 100.0 / 0.0 | 50.00 |" in md
+    rows = list(csv.reader(io.StringIO(to_csv(t))))
+    assert rows[0][:3] == ["method", "perception", "n"] and len(rows) == 3
+
+
+def test_group_tables(run_dir):
+    tables = {t.name: t for t in build_tables(summaries([load_run(run_dir)]))}
+    rel = {r["method"]: r for r in tables["relations"].records()}
+    assert rel["wg"]["closest@0.25"] == 100 and rel["wg"]["between@0.25"] == 0
+    assert rel["crg"]["above@0.25"] is None and rel["crg"]["above_n"] == 0
+    st = {r["method"]: r for r in tables["change_status"].records()}
+    assert st["wg"]["target_moved@0.25"] == 100 and st["wg"]["target_static_n"] == 2
+    assert "between" in compact(tables["relations"]).columns
+
+
+def test_write_report_and_maps(tmp_path):
+    bench = make_bench(tmp_path / "bench")
+    out = tmp_path / "run"
+    run(RunConfig(bench=bench, out=out, method="lookaround", perception_factory=FACTORY,
+                  workers=0, render_size=SIZE, limit=2), progress=False)
+    data = [load_run(out)]
+    files = write_report(summaries(data), tmp_path / "rep", maps=2, runs=data)
+    names = {f.name for f in files}
+    assert {"report.md", "table1.csv", "relations.csv", "change_status.csv", "summary.json",
+            "accuracy_vs_cost.png", "relations.png"} <= names
+    maps = [f for f in files if f.parent.name == "maps"]
+    assert len(maps) == 2 and all(f.stat().st_size > 10_000 for f in maps)
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary[0]["method"] == "lookaround" and summary[0]["n"] == 2
+
+
+def test_report_cli(run_dir, tmp_path):
+    r = CliRunner().invoke(app, ["report", str(run_dir), "--json", "--no-plots", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.output)
+    assert {d["method"] for d in data} == {"wg", "crg"}
+    assert (tmp_path / "o" / "table1.csv").is_file()
+    r = CliRunner().invoke(app, ["report", str(run_dir), "--no-plots"])
+    assert r.exit_code == 0 and "Accuracy (%) and exploration cost" in r.output
+    r = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
+    assert r.exit_code == 2
