@@ -77,3 +77,21 @@ def test_kabsch_and_column_major():
     assert np.allclose(kabsch(pts, pts @ m[:3, :3].T + m[:3, 3]), m)
     assert np.allclose(np.array(column_major(m)).reshape(4, 4).T, m)
     assert column_major(m)[12:15] == [1.0, -2.0, 0.5]
+
+
+def test_generated_scenes_round_trip(tmp_path):
+    synthetic = pytest.importorskip("cgb.scenes.synthetic")
+    scenes = synthetic.generate_scenes(2, 3)
+    write_root(tmp_path, scenes)
+    got = load_root(tmp_path)
+    assert [g.id for g in got] == [h.id for h in scenes]
+    for h, g in zip(scenes, got, strict=True):
+        for a, b in zip(h.scans, g.scans, strict=True):
+            assert set(a.objects) == set(b.objects)
+            r = a.to_standard[:3, :3].T @ b.to_standard[:3, :3]
+            assert math.degrees(math.acos(np.clip((np.trace(r) - 1) / 2, -1, 1))) < 0.1
+            for oid, o in a.objects.items():
+                assert np.allclose(o.box.center, b.objects[oid].box.center, atol=1e-3)
+                assert np.allclose(o.box.size, b.objects[oid].box.size, atol=1e-3)
+        for r in h.rescans:
+            assert g.annotated[r.id] == g.status(g.id, r.id) == h.status(h.id, r.id)

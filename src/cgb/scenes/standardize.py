@@ -7,7 +7,7 @@ translation are estimated:
 - yaw: walls rotated onto the x/y axes. Faces whose normal is nearly
   horizontal vote with their area for their normal's heading folded modulo
   90 degrees; the peak of the (circular) histogram is refined with the
-  area-weighted circular mean of the votes near it. The rotation applied is
+  area-weighted circular mean of the votes near it (+-2, then +-0.5 degrees). The rotation applied is
   in [-45, 45) degrees.
 - origin x/y: centre of the rotated mesh's axis-aligned bounding box.
 - origin z: the floor, the area-weighted median height of upward-facing faces
@@ -55,9 +55,14 @@ def wall_yaw(vertices: np.ndarray, faces: np.ndarray) -> float:
     hist, edges = np.histogram(np.mod(folded, 2 * np.pi), bins=bins, range=(0, 2 * np.pi), weights=w)
     smooth = hist + 0.5 * (np.roll(hist, 1) + np.roll(hist, -1))
     peak = (edges[np.argmax(smooth)] + edges[np.argmax(smooth) + 1]) / 2
-    near = np.abs(np.angle(np.exp(1j * (folded - peak)))) < math.radians(8.0)  # +-2 deg unfolded
-    z = np.sum(w[near] * np.exp(1j * folded[near]))
-    angle = float(np.angle(z)) / 4.0  # in (-45, 45] degrees
+    est = peak
+    # Refine: area-weighted circular mean of the votes within +-2, then +-0.5 degrees (unfolded)
+    # of the estimate, so slightly turned furniture does not pull the walls' direction.
+    for half_width_deg in (2.0, 0.5):
+        near = np.abs(np.angle(np.exp(1j * (folded - est)))) < math.radians(4 * half_width_deg)
+        if np.any(near):
+            est = float(np.angle(np.sum(w[near] * np.exp(1j * folded[near]))))
+    angle = est / 4.0  # in (-45, 45] degrees
     return _wrap_quarter(angle)
 
 
