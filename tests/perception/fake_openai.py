@@ -94,6 +94,53 @@ def scripted(*replies: Reply) -> Responder:
     return respond
 
 
+# A phrase only the prompt of each question kind contains (``cgb.perception.prompts``).
+KIND_MARKERS: dict[str, str] = {
+    "query_analysis": '"anchor_classes"',
+    "query_classification": '"verifiable"',
+    "memory_retrieval_unverifiable": '"selected_image_ids"',
+    "memory_retrieval_verifiable": '"find_or_not"',
+    "oss_selection": "turned a full circle",
+    "relation_parsing": "Choose one word",
+    "sras_target_choice": "looked around near",
+    "compare": '"images_same_or_not"',
+    "fallback": '"match_query_id"',
+    "good_views": '"reasoning_process"',
+    "box_choice": '"object_id"',
+    "size_limit": '"cut_off"',
+    "image_selection": "These views were taken in one room",
+    "category_judge": '"matching"',
+}
+
+
+def request_text(body: dict[str, Any]) -> str:
+    """The text parts of a request body's last user message."""
+    return Request("", {}, body).text
+
+
+def kind_of(body: dict[str, Any]) -> str | None:
+    """Which question kind a request body asks (by ``KIND_MARKERS``), or None."""
+    text = request_text(body)
+    hits = [kind for kind, marker in KIND_MARKERS.items() if marker in text]
+    return hits[0] if len(hits) == 1 else None
+
+
+def by_kind(replies: dict[str, Reply | Callable[[dict[str, Any]], Reply]], default: Reply | None = None) -> Responder:
+    """A responder answering each question kind with its entry (a reply, or a function of the body).
+
+    Requests of a kind not in ``replies`` get ``default`` (or a 400 naming the kind).
+    """
+
+    def respond(body: dict[str, Any]) -> Reply:
+        kind = kind_of(body)
+        reply = replies.get(kind, default) if kind is not None else default
+        if reply is None:
+            return error_body(400, f"no scripted reply for question kind {kind!r}")
+        return reply(body) if callable(reply) else reply
+
+    return respond
+
+
 class FakeOpenAIServer:
     """Context manager running a chat-completions HTTP server on 127.0.0.1 (random port)."""
 
@@ -102,6 +149,8 @@ class FakeOpenAIServer:
         self.prompt_tokens = prompt_tokens
         self.completion_tokens = completion_tokens
         self.requests: list[Request] = []
+        self.errors: list[Exception] = []
+        """Exceptions the responder raised (each answered with HTTP 500)."""
         self._lock = threading.Lock()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -132,7 +181,11 @@ class FakeOpenAIServer:
                 if not self.path.rstrip("/").endswith("/chat/completions"):
                     self._send(404, {"error": {"message": f"no route {self.path}"}}, {})
                     return
-                reply = server.responder(body)
+                try:
+                    reply = server.responder(body)
+                except Exception as exc:  # a broken responder shows up as a 500 and in .errors
+                    server.errors.append(exc)
+                    reply = error_body(500, f"responder raised {exc!r}")
                 if isinstance(reply, str):
                     self._send(200, completion(reply, body.get("model", "fake"),
                                                server.prompt_tokens, server.completion_tokens), {})

@@ -17,7 +17,7 @@ from PIL import Image
 from cgb.perception.cache import ResponseCache
 from cgb.perception.openai_vlm import OpenAIVLM
 from cgb.perception.questions import VisionLanguageModel, VLMError, ask_with_feedback
-from tests.perception.fake_openai import FakeOpenAIServer, error_body, scripted
+from tests.perception.fake_openai import FakeOpenAIServer, by_kind, error_body, kind_of, scripted
 from tests.perception.question_samples import KINDS, example
 
 SECRET = "sk-test-SECRET-0123456789abcdef"
@@ -176,6 +176,8 @@ def test_second_identical_call_hits_cache(tmp_path: Path) -> None:
         again = make_vlm(server, tmp_path).ask(example("box_choice"))  # a fresh process would do the same
         assert len(server.requests) == 1
         assert first.box_index == again.box_index == 2
+        assert vlm.total.calls == 1 and first.usage.cost_usd > 0
+        assert vlm.total.cost_usd == pytest.approx(first.usage.cost_usd)
         assert again.usage.cached and again.usage.cost_usd == 0.0 and not first.usage.cached
         # Another ensemble member, detail or model is a distinct call.
         vlm.ask(replace(example("box_choice"), repeat=1))
@@ -269,3 +271,26 @@ def test_key_never_leaks(tmp_path: Path, caplog) -> None:
     for f in tmp_path.iterdir():
         assert SECRET.encode() not in f.read_bytes()
     assert repr(vlm).count("sk-") == 0
+
+
+def test_kind_markers_identify_every_prompt() -> None:
+    replies = {kind: json.dumps(VALID_REPLIES[kind][0]) for kind in KINDS}
+    with FakeOpenAIServer(by_kind(replies)) as server:
+        vlm = make_vlm(server)
+        for kind in KINDS:
+            answer = vlm.ask(example(kind))
+            assert answer.valid, (kind, answer.error)
+        seeker = example("oss_selection")
+        seeker.seek = "anchor"
+        assert make_vlm(server).ask(seeker).valid is False  # no anchor_image_id in the scripted reply
+    assert [kind_of(r.body) for r in server.requests] == [*KINDS, "oss_selection"]
+
+
+def test_broken_responder_is_a_500() -> None:
+    def broken(body):
+        raise RuntimeError("oops")
+
+    with FakeOpenAIServer(broken) as server:
+        with pytest.raises(VLMError, match="2 attempts"):
+            make_vlm(server, max_retries=1).ask(example("compare"))
+    assert len(server.errors) == 2

@@ -108,6 +108,8 @@ class OpenAIVLM:
         self.cache: ResponseCache | None = (
             cache if isinstance(cache, ResponseCache) or cache is None else ResponseCache(cache)
         )
+        self.total = Usage(calls=0)
+        """Usage summed over every ``ask`` of this instance (cached calls count 0 USD)."""
         self._client: Any = None
         self._key: str | None = None
         self._warned_price = False
@@ -131,7 +133,7 @@ class OpenAIVLM:
             answer.usage = Usage(
                 prompt_tokens=hit.prompt_tokens, completion_tokens=hit.completion_tokens, cost_usd=0.0, cached=True
             )
-            return answer
+            return self._count(answer)
         urls = [encode_image(im, self.image_format) for im in spec.images]
         text, prompt_tokens, completion_tokens = self._complete(self._messages(spec, urls))
         if self.cache is not None:
@@ -142,6 +144,15 @@ class OpenAIVLM:
             self._warned_price = True
         answer = parse_answer(question, text)
         answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
+        return self._count(answer)
+
+    def _count(self, answer: Answer) -> Answer:
+        u = answer.usage
+        assert u is not None
+        self.total.calls += 1
+        self.total.prompt_tokens += u.prompt_tokens
+        self.total.completion_tokens += u.completion_tokens
+        self.total.cost_usd += u.cost_usd
         return answer
 
     def __getstate__(self) -> dict[str, Any]:

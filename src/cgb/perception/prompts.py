@@ -374,7 +374,5 @@ def render_prompt(question: q.Question, config: PromptConfig | None = None) -> P
         raise TypeError(f"render_prompt: no prompt for question kind {question.kind!r}")
     text, images = builder(question, config or PromptConfig())
     if question.feedback:
-        text += (
-            "\n\nThis is a second attempt. " + question.feedback.strip()
-        )
+        text += "\n\nThis is a repeated attempt. " + question.feedback.strip()
     return PromptSpec(system=SYSTEM, text=text, images=images)

@@ -221,7 +221,7 @@ def annotate_boxes(
     draw = ImageDraw.Draw(img)
     size = max(12, min(img.size) // 14)
     width = max(1, min(img.size) // 200)
-    palette = ("#ff3b30", "#34c759", "#0a84ff", "#ffcc00", "#af52de", "#ff9500", "#00c7be")
+    palette = ("#ff3b30", "#0a84ff", "#ffcc00", "#af52de", "#ff9500", "#00c7be", "#ff2d55")  # no green: that is the reference box
     for i, (box, centre) in enumerate(zip(detections.xyxy, detections.centers, strict=True)):
         text = str(labels[i] if labels is not None else i)
         if outlines:
