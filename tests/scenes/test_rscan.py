@@ -282,3 +282,26 @@ def test_sequence_poses_and_frames(root):
     fc = load_sequence_frame(scene.reference, 1, resolution="color")
     assert fc.rgb.shape == (48, 64, 3) and 0 < (fc.depth > 0).mean() < 1
     assert np.allclose(fc.depth[fc.depth > 0], 1.5)
+
+
+def test_rigid_entry_including_scan_alignment_is_static(root):
+    path, _, _ = root
+    index = json.loads((path / "3RScan.json").read_text())
+    # Table: reference -> rescan native, i.e. inv(M) for an object that did not move.
+    index[0]["scans"][0]["rigid"][0]["transform"] = np.linalg.inv(M).T.reshape(-1).tolist()
+    (path / "3RScan.json").write_text(json.dumps(index))
+    [scene] = load_root(path)
+    assert scene.annotated[RESCAN][7] == ChangeStatus.STATIC
+    assert scene.annotated[RESCAN][9] == ChangeStatus.MOVED
+
+
+def test_millimetre_translation_is_rescaled(root):
+    path, _, _ = root
+    index = json.loads((path / "3RScan.json").read_text())
+    mm = M.copy()
+    mm[:3, 3] *= 1000
+    index[0]["scans"][0]["transform"] = mm.T.reshape(-1).tolist()
+    (path / "3RScan.json").write_text(json.dumps(index))
+    with pytest.warns(UserWarning, match="millimetres"):
+        [scene] = load_root(path)
+    assert np.allclose(scene.rescans[0].to_standard, scene.reference.to_standard @ M, atol=1e-5)

@@ -54,6 +54,8 @@ MESH_FILE = "mesh.refined.v2.obj"
 LABELS_FILE = "labels.instances.annotated.v2.ply"
 SEMSEG_FILE = "semseg.v2.json"
 
+MILLIMETRE_TRANSLATION = 100.0
+"""A transform translating farther than this (metres) is taken to be in millimetres."""
 STATIC_TRANSLATION = 0.01
 """A rigid entry moving less than this (metres) and ..."""
 STATIC_ROTATION = math.radians(1.0)
@@ -97,6 +99,10 @@ def parse_transform(values: object, path: str | Path, field: str) -> np.ndarray:
     m = a.reshape(4, 4).T
     if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
         raise DatasetError(path, field, f"transform's last row must be 0 0 0 1 (column-major), got {m[3].tolist()}")
+    if np.linalg.norm(m[:3, 3]) > MILLIMETRE_TRANSLATION:
+        # 3RScan's FAQ says some translations are in millimetres; no room is this large in metres.
+        warnings.warn(f"{path}: {field}: translation {m[:3, 3].tolist()} read as millimetres", stacklevel=2)
+        m[:3, 3] *= 1e-3
     return m
 
 
@@ -272,15 +278,21 @@ def annotated_changes(entry: dict, reference: Scan, rescan: Scan, path: Path, fi
 
     Not in the rescan: removed; only in the rescan: added; a rigid entry with a
     non-identity transform, or a nonrigid entry: moved; otherwise static.
+    3RScan's rigid transforms map the instance from the reference to the
+    rescan; whether they include the scan alignment is not documented, so an
+    entry is static if either ``T`` or ``T_rescan2ref @ T`` is the identity.
     """
+    align = parse_transform(entry.get("transform"), path, f"{field}.transform")
     moved: set[int] = set()
     for j, r in enumerate(entry.get("rigid") or []):
         try:
             oid = int(r["instance_reference"])
         except (KeyError, TypeError, ValueError) as e:
             raise DatasetError(path, f"{field}.rigid[{j}].instance_reference", f"missing or not an integer ({e!r})") from e
-        if "transform" in r and not is_identity(parse_transform(r["transform"], path, f"{field}.rigid[{j}].transform")):
-            moved.add(oid)
+        if "transform" in r:
+            t = parse_transform(r["transform"], path, f"{field}.rigid[{j}].transform")
+            if not (is_identity(t) or is_identity(align @ t)):
+                moved.add(oid)
     try:
         moved |= {int(i) for i in entry.get("nonrigid") or []}
     except (TypeError, ValueError) as e:
