@@ -272,27 +272,31 @@ class OracleVLM:
         )
         return q.FallbackAnswer(image_id=question.image_ids[idx], match=match)
 
-    def _good_views(self, question: q.GoodViews) -> q.Answer:
-        ev = self._evidence(question.images)
-        candidates = ev.of_class(question.target_class)
-        inst: Instance | None = None
+    @staticmethod
+    def _good_view_object(ev: Evidence, question: q.GoodViews) -> Instance | None:
+        """The object the ring looks at: re-identified from the reference box, else by position."""
         ref = question.reference
         if ref is not None and question.reference_box is not None and ref.truth is not None:
-            obj = instance_in_box(ref.truth, question.reference_box)
-            inst = ev.instances.get((ref.scan_id, obj))  # the same object seen again
-        if inst is not None:
-            pass
-        elif question.target_point is None:
-            inst = candidates[0] if candidates else None
-        else:
-            p = np.asarray(question.target_point, np.float64).reshape(3)
-            dist = [
-                (float(np.min(np.linalg.norm(c.points - p, axis=1))), c)
-                for c in candidates
-                if len(c.points)
-            ]
-            dist = [dc for dc in dist if dc[0] <= GOOD_VIEW_RADIUS_M]
-            inst = min(dist, key=lambda dc: dc[0])[1] if dist else None
+            same = ev.instances.get(
+                (ref.scan_id, instance_in_box(ref.truth, question.reference_box))
+            )
+            if same is not None:
+                return same
+        candidates = ev.of_class(question.target_class)
+        if question.target_point is None:
+            return candidates[0] if candidates else None
+        p = np.asarray(question.target_point, np.float64).reshape(3)
+        dist = [
+            (float(np.min(np.linalg.norm(c.points - p, axis=1))), i)
+            for i, c in enumerate(candidates)
+            if len(c.points)
+        ]
+        dist = [d for d in dist if d[0] <= GOOD_VIEW_RADIUS_M]
+        return candidates[min(dist)[1]] if dist else None
+
+    def _good_views(self, question: q.GoodViews) -> q.Answer:
+        ev = self._evidence(question.images)
+        inst = self._good_view_object(ev, question)
         if inst is None:
             return q.GoodViewsAnswer(image_ids=[])
         per = [
