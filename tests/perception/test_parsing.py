@@ -86,6 +86,8 @@ CASES: list[tuple[str, str, dict | None]] = [
     ("compare", '{"images_same_or_not": "false"}', {"same_position": False}),
     ("compare", "{'images_same_or_not': False,}", {"same_position": False}),
     ("compare", '{"reasoning": "moved"}', INVALID),
+    ("compare", '{"answer": {"images_same_or_not": true}}', {"same_position": True}),
+    ("compare", '{"answer": {"reasoning": "x"}}', INVALID),
     # --- fallback
     ("fallback", '{"match_query_id": 12, "object_image_id": -1}', {"image_id": 12, "match": "query"}),
     ("fallback", '{"match_query_id": -1, "object_image_id": "00007"}', {"image_id": 7, "match": "class"}),

@@ -357,7 +357,14 @@ def parse_answer(question: q.Question, text: str) -> q.Answer:
     raw = "" if text is None else str(text)
     try:
         data, _truncated = parse_json_object(raw)
-        fields = parser(question, data)
+        try:
+            fields = parser(question, data)
+        except _Invalid:
+            # Some models wrap the answer: {"answer": {...}}; read the single inner object.
+            inner = [v for v in data.values() if isinstance(v, dict)]
+            if len(data) != 1 or len(inner) != 1:
+                raise
+            fields = parser(question, inner[0])
     except JSONRecoveryError as exc:
         return answer_type(valid=False, error=feedback(question, f"it was not JSON ({exc})"), raw=raw)
     except _Invalid as exc:
