@@ -144,3 +144,19 @@ def test_skip_bad_reports_and_keeps_the_rest(root):
     assert len(report) == 3 and all(isinstance(e, DatasetError) for e in report)
     assert "semseg.v2.json" in report[0].path and "scene1_ref" in report[1].path
     assert "[2].reference" in str(report[2])
+
+
+def test_scene_index_iter_and_load_scene(root):
+    from cgb.scenes.rscan import iter_scenes, load_scene, scene_index
+
+    assert scene_index(root) == [{"reference": REF, "type": "train", "rescans": [RE]},
+                                 {"reference": "scene1_ref", "type": "train", "rescans": ["scene1_re1"]}]
+    it = iter_scenes(root)
+    first = next(it)
+    assert first.id == REF and next(it).id == "scene1_ref"
+    assert load_scene(root, "scene1_ref").rescans[0].id == "scene1_re1"
+    with pytest.raises(KeyError):
+        load_scene(root, "missing")
+    edit_index(root, lambda ix: ix[1].update(reference="../x"))
+    with pytest.raises(DatasetError, match=r"\[1\].reference"):
+        scene_index(root)

@@ -48,7 +48,7 @@ def _scan_summary(scan) -> dict:
 
 
 def summarize(root: Path, scenes, skipped) -> dict:
-    """The ``--json`` document for loaded ``scenes`` (see the module docstring)."""
+    """The ``--json`` document for ``scenes`` (any iterable; see the module docstring)."""
     total_cats: Counter = Counter()
     out_scenes = []
     n_scans = n_objects = 0
@@ -100,17 +100,17 @@ def inspect(
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out scans that fail to read and list them."),
 ) -> None:
     """Scenes, scans, objects per category and changes per rescan of a root."""
-    from cgb.scenes.rscan import DatasetError, load_root
+    from cgb.scenes.rscan import DatasetError, iter_scenes
 
     skipped: list = []
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # skipped scans are listed in the output instead
-            scenes = load_root(root, skip_bad=skip_bad, report=skipped)
+            # One scene in memory at a time: the summary keeps only counts.
+            doc = summarize(root, iter_scenes(root, skip_bad=skip_bad, report=skipped), skipped)
     except DatasetError as e:
         fail(str(e))
         return
-    doc = summarize(root, scenes, skipped)
     if as_json:
         print_json(doc)
     else:

@@ -20,15 +20,21 @@ native file coordinates to T_s (rescan: ``T_ref_std @ T_rescan2ref``).
 Bad input raises ``DatasetError`` naming the file and field. With
 ``load_root(..., skip_bad=True)`` a scan that fails is left out (a bad
 reference scan drops its whole scene), a ``warnings.warn`` is issued and the
-error is appended to the optional ``report`` list.
+error is appended to the optional ``report`` list. ``iter_scenes`` yields
+scenes one at a time (the full 3RScan does not fit in memory at once),
+``load_scene`` reads one scene, ``scene_index`` lists scenes without reading
+scans, ``read_scan`` reads one scan given its ``to_standard``.
 """
 
 from __future__ import annotations
 
-import json
+import copy
 import math
+import os
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +42,6 @@ import numpy as np
 from cgb.geometry.boxes import OrientedBox
 from cgb.scenes.errors import DatasetError
 from cgb.scenes.model import (
-    STRUCTURE_LABELS,
-    ChangeStatus,
     Mesh,
     ObjectInstance,
     Scan,
@@ -45,6 +49,16 @@ from cgb.scenes.model import (
 )
 from cgb.scenes.objio import read_mtl_texture, read_obj
 from cgb.scenes.plyio import read_ply
+from cgb.scenes.rscan_json import (
+    MILLIMETRE_TRANSLATION,
+    STATIC_ROTATION,
+    STATIC_TRANSLATION,
+    annotated_changes,
+    is_identity,
+    load_json,
+    parse_transform,
+    validate_scan_id,
+)
 from cgb.scenes.sequence import load_sequence_frame, read_sequence, read_sequence_info
 from cgb.scenes.standardize import standardizing_transform, z_yaw
 
@@ -54,62 +68,11 @@ MESH_FILE = "mesh.refined.v2.obj"
 LABELS_FILE = "labels.instances.annotated.v2.ply"
 SEMSEG_FILE = "semseg.v2.json"
 
-MILLIMETRE_TRANSLATION = 100.0
-"""A transform translating farther than this (metres) is taken to be in millimetres."""
-STATIC_TRANSLATION = 0.01
-"""A rigid entry moving less than this (metres) and ..."""
-STATIC_ROTATION = math.radians(1.0)
-"""... rotating less than this (radians) counts as static."""
-
 __all__ = [
-    "DatasetError", "load_root", "read_scan", "parse_transform", "validate_scan_id",
-    "read_sequence", "read_sequence_info", "load_sequence_frame", "is_identity",
+    "DatasetError", "load_root", "iter_scenes", "load_scene", "scene_index", "read_scan", "parse_transform", "validate_scan_id",
+    "read_sequence", "read_sequence_info", "load_sequence_frame", "is_identity", "annotated_changes",
+    "MILLIMETRE_TRANSLATION", "STATIC_ROTATION", "STATIC_TRANSLATION", "load_json",
 ]
-
-
-def validate_scan_id(scan_id: object, where: str | Path, field: str) -> str:
-    """Return ``scan_id`` if it is safe as a folder name, else raise ``DatasetError``."""
-    if not isinstance(scan_id, str) or not scan_id.strip():
-        raise DatasetError(where, field, f"scan id must be a non-empty string, got {scan_id!r}")
-    if "/" in scan_id or "\\" in scan_id or "\0" in scan_id or ".." in scan_id or scan_id in (".",):
-        raise DatasetError(where, field, f"unsafe scan id {scan_id!r} (path separators or '..')")
-    return scan_id
-
-
-def load_json(path: Path) -> object:
-    """Parse a JSON file; missing or truncated files raise ``DatasetError``."""
-    if not path.is_file():
-        raise DatasetError(path, "", "missing file")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise DatasetError(path, f"line {e.lineno} column {e.colno}", f"invalid or truncated JSON ({e.msg})") from e
-    except (OSError, UnicodeDecodeError) as e:
-        raise DatasetError(path, "", f"cannot read file ({e})") from e
-
-
-def parse_transform(values: object, path: str | Path, field: str) -> np.ndarray:
-    """(4, 4) float64 from 3RScan's 16 column-major numbers (``reshape(4, 4).T``)."""
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise DatasetError(path, field, f"transform must be 16 numbers ({e})") from e
-    if a.shape != (16,) or not np.all(np.isfinite(a)):
-        raise DatasetError(path, field, f"transform must be 16 finite numbers, got {np.shape(values)} {values!r:.80}")
-    m = a.reshape(4, 4).T
-    if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
-        raise DatasetError(path, field, f"transform's last row must be 0 0 0 1 (column-major), got {m[3].tolist()}")
-    if np.linalg.norm(m[:3, 3]) > MILLIMETRE_TRANSLATION:
-        # 3RScan's FAQ says some translations are in millimetres; no room is this large in metres.
-        warnings.warn(f"{path}: {field}: translation {m[:3, 3].tolist()} read as millimetres", stacklevel=2)
-        m[:3, 3] *= 1e-3
-    return m
-
-
-def is_identity(m: np.ndarray) -> bool:
-    """True when a rigid 4x4 transform moves by < 1 cm and turns by < 1 degree."""
-    c = (np.trace(m[:3, :3]) - 1.0) / 2.0
-    return bool(np.linalg.norm(m[:3, 3]) < STATIC_TRANSLATION and math.acos(np.clip(c, -1, 1)) < STATIC_ROTATION)
 
 
 def _category(label: str) -> str:
@@ -129,7 +92,18 @@ class _ObjectMeta:
 
 
 def _read_objects_index(root: Path) -> dict[str, dict[int, _ObjectMeta]]:
+    """objects.json parsed (cached per file version: it is large for the real 3RScan)."""
     path = root / OBJECTS_FILE
+    try:
+        st = os.stat(path)
+    except OSError:
+        raise DatasetError(path, "", "missing file") from None
+    return _read_objects_cached(str(path), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=4)
+def _read_objects_cached(path_s: str, _mtime: int, _size: int) -> dict[str, dict[int, _ObjectMeta]]:
+    path = Path(path_s)
     data = load_json(path)
     scans = data.get("scans") if isinstance(data, dict) else None
     if not isinstance(scans, list):
@@ -256,7 +230,7 @@ def _build_scan(scan_id: str, scene_id: str, folder: Path, native: _Native, to_s
             id=oid, label=label, category=_category(label), vertices=mesh.vertices[order[lo:hi]],
             obb=_obb(g, to_std, semseg_path, f"segGroups[objectId={oid}]"),
             front_yaw=(m.front_yaw + yaw0) if m and m.front_yaw is not None else None,
-            global_id=m.global_id if m else None, attributes=dict(m.attributes) if m else {},
+            global_id=m.global_id if m else None, attributes=copy.deepcopy(m.attributes) if m else {},
         )
     return Scan(scan_id, scene_id, mesh, objects, to_std, folder)
 
@@ -271,47 +245,6 @@ def read_scan(root: str | Path, scan_id: str, to_standard: np.ndarray | None = N
         to_standard = standardizing_transform(native.obj_vertices, native.faces)
     meta = _read_objects_index(root).get(scan_id, {}) if (root / OBJECTS_FILE).is_file() else {}
     return _build_scan(scan_id, scene_id or scan_id, root / scan_id, native, to_standard, meta)
-
-
-def annotated_changes(entry: dict, reference: Scan, rescan: Scan, path: Path, field: str) -> dict[int, ChangeStatus]:
-    """Change status per non-structure object from a 3RScan rescan entry and object presence.
-
-    Not in the rescan: removed; only in the rescan: added; a rigid entry with a
-    non-identity transform, or a nonrigid entry: moved; otherwise static.
-    3RScan's rigid transforms map the instance from the reference to the
-    rescan; whether they include the scan alignment is not documented, so an
-    entry is static if either ``T`` or ``T_rescan2ref @ T`` is the identity.
-    """
-    align = parse_transform(entry.get("transform"), path, f"{field}.transform")
-    moved: set[int] = set()
-    for j, r in enumerate(entry.get("rigid") or []):
-        try:
-            oid = int(r["instance_reference"])
-        except (KeyError, TypeError, ValueError) as e:
-            raise DatasetError(path, f"{field}.rigid[{j}].instance_reference", f"missing or not an integer ({e!r})") from e
-        if "transform" in r:
-            t = parse_transform(r["transform"], path, f"{field}.rigid[{j}].transform")
-            if not (is_identity(t) or is_identity(align @ t)):
-                moved.add(oid)
-    try:
-        moved |= {int(i) for i in entry.get("nonrigid") or []}
-    except (TypeError, ValueError) as e:
-        raise DatasetError(path, f"{field}.nonrigid", f"expected object ids ({e!r})") from e
-
-    def keep(o: ObjectInstance) -> bool:
-        return not (o.is_structure or o.label in STRUCTURE_LABELS)
-
-    a = {i for i, o in reference.objects.items() if keep(o)}
-    b = {i for i, o in rescan.objects.items() if keep(o)}
-    out: dict[int, ChangeStatus] = {}
-    for oid in sorted(a | b):
-        if oid not in b:
-            out[oid] = ChangeStatus.REMOVED
-        elif oid not in a:
-            out[oid] = ChangeStatus.ADDED
-        else:
-            out[oid] = ChangeStatus.MOVED if oid in moved else ChangeStatus.STATIC
-    return out
 
 
 def _scene_entries(root: Path) -> list[dict]:
@@ -356,6 +289,34 @@ def _report(e: DatasetError, report: list | None) -> None:
         report.append(e)
 
 
+def _open_root(path: str | Path) -> tuple[Path, list]:
+    root = Path(path)
+    if not root.is_dir():
+        raise DatasetError(root, "", "root folder does not exist")
+    return root, _scene_entries(root)
+
+
+def iter_scenes(path: str | Path, *, skip_bad: bool = False, report: list | None = None,
+                only: set[str] | None = None) -> Iterator[SceneHistory]:
+    """Yield the scenes of a root one at a time (bounded memory for the full 3RScan).
+
+    Same rules as ``load_root``; ``only`` restricts to these reference scan ids.
+    """
+    root, entries = _open_root(path)
+    meta = _read_objects_index(root)
+    for i, entry in enumerate(entries):
+        if only is not None and not (isinstance(entry, dict) and entry.get("reference") in only):
+            continue
+        try:
+            scene = _load_scene(root, i, entry, meta, skip_bad, report)
+        except DatasetError as e:
+            if not skip_bad:
+                raise
+            _report(e, report)
+            continue
+        yield scene
+
+
 def load_root(path: str | Path, *, skip_bad: bool = False, report: list | None = None) -> list[SceneHistory]:
     """Read every scene of a 3RScan-layout root, in ``3RScan.json`` order.
 
@@ -363,17 +324,29 @@ def load_root(path: str | Path, *, skip_bad: bool = False, report: list | None =
     read, warn, and append each ``DatasetError`` to ``report`` if given.
     Root-level files (``3RScan.json``, ``objects.json``) must always be valid.
     """
-    root = Path(path)
-    if not root.is_dir():
-        raise DatasetError(root, "", "root folder does not exist")
-    entries = _scene_entries(root)
-    meta = _read_objects_index(root)
-    scenes = []
-    for i, entry in enumerate(entries):
-        try:
-            scenes.append(_load_scene(root, i, entry, meta, skip_bad, report))
-        except DatasetError as e:
-            if not skip_bad:
-                raise
-            _report(e, report)
-    return scenes
+    return list(iter_scenes(path, skip_bad=skip_bad, report=report))
+
+
+def load_scene(path: str | Path, reference_id: str, *, skip_bad: bool = False,
+               report: list | None = None) -> SceneHistory:
+    """Read one scene by its reference scan id (``KeyError`` if the root has no such scene)."""
+    for scene in iter_scenes(path, skip_bad=skip_bad, report=report, only={reference_id}):
+        return scene
+    raise KeyError(f"{Path(path) / INDEX_FILE}: no readable scene with reference {reference_id!r}")
+
+
+def scene_index(path: str | Path) -> list[dict]:
+    """Validated ``3RScan.json`` summary without reading any scan: per scene
+    ``{"reference": id, "type": split, "rescans": [ids]}``."""
+    root, entries = _open_root(path)
+    index = root / INDEX_FILE
+    out = []
+    for i, e in enumerate(entries):
+        if not isinstance(e, dict):
+            raise DatasetError(index, f"[{i}]", "scene entry must be an object")
+        ref = validate_scan_id(e.get("reference"), index, f"[{i}].reference")
+        scans = e.get("scans") or []
+        rescans = [validate_scan_id(s.get("reference") if isinstance(s, dict) else None, index,
+                                    f"[{i}].scans[{j}].reference") for j, s in enumerate(scans)]
+        out.append({"reference": ref, "type": str(e.get("type", "")), "rescans": rescans})
+    return out
