@@ -93,6 +93,16 @@ def test_backoff_is_exponential(monkeypatch) -> None:
     assert sleeps == [0.5, 1.0, 1.5]
 
 
+def test_retry_after_header_is_honoured(monkeypatch) -> None:
+    sleeps: list[float] = []
+    monkeypatch.setattr("cgb.perception.openai_vlm.time.sleep", sleeps.append)
+    limited = (*error_body(429), {"Retry-After": "2"})
+    with FakeOpenAIServer(scripted(limited, limited, '{"object_id": 0}')) as server:
+        vlm = OpenAIVLM(base_url=server.base_url, cache=None, backoff_base=0.0, backoff_max=1.5)
+        assert vlm.ask(example("box_choice")).box_index == 0
+    assert sleeps == [1.5, 1.5]  # asked for 2 s, capped by backoff_max
+
+
 def test_timeout_then_success() -> None:
     calls = {"n": 0}
 

@@ -60,6 +60,15 @@ def encode_image(image: Image.Image, fmt: Literal["jpeg", "png"] = "jpeg", quali
     return f"data:image/{fmt};base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+def _retry_after(exc: Any) -> float:
+    """Seconds the server asked to wait (``Retry-After`` header), 0 when absent or unreadable."""
+    try:
+        value = exc.response.headers.get("retry-after")
+        return max(0.0, float(value)) if value is not None else 0.0
+    except (AttributeError, TypeError, ValueError):
+        return 0.0
+
+
 class OpenAIVLM:
     """A ``VisionLanguageModel`` backed by a chat-completions endpoint."""
 
@@ -222,6 +231,7 @@ class OpenAIVLM:
             kwargs["max_tokens"] = self.max_tokens
         last = ""
         for attempt in range(self.max_retries + 1):
+            wait = 0.0
             try:
                 resp = client.chat.completions.create(**kwargs)
             except (openai.AuthenticationError, openai.PermissionDeniedError) as exc:
@@ -235,6 +245,7 @@ class OpenAIVLM:
                         f"{self._where()}: request rejected (HTTP {exc.status_code}): {self._scrub(str(exc.message))[:300]}"
                     ) from None
                 last = f"HTTP {exc.status_code}"
+                wait = _retry_after(exc)
             except openai.APITimeoutError:
                 last = f"timeout after {self.timeout:g} s"
             except openai.APIConnectionError as exc:
@@ -242,7 +253,8 @@ class OpenAIVLM:
             else:
                 return self._read(resp)
             if attempt < self.max_retries:
-                delay = min(self.backoff_max, self.backoff_base * 2**attempt)
+                # The server's Retry-After (429s) wins over our backoff when longer, within backoff_max.
+                delay = min(self.backoff_max, max(self.backoff_base * 2**attempt, wait))
                 log.warning("%s: %s; retry %d/%d in %.2f s", self._where(), last, attempt + 1, self.max_retries, delay)
                 time.sleep(delay)
         raise VLMError(f"{self._where()}: failed after {self.max_retries + 1} attempts (last: {last})")
