@@ -5,8 +5,8 @@
 phrase after normalisation gets a box = the bounding box of its mask (inclusive
 pixel centres), score 0.9, label = the phrase. Noise (``NoiseModel``): a true
 box is dropped with ``miss_rate``; Poisson(``false_positive_rate``) false boxes
-per phrase, each on another visible object, mislabelled with the phrase
-(score 0.3-0.6); Gaussian ``box_jitter_px`` on every coordinate.
+per phrase, each on another visible object (not wall/floor/ceiling), labelled
+with the phrase (score 0.3-0.6); Gaussian ``box_jitter_px`` on every coordinate.
 
 ``OracleSegmenter.segment(frame, box, point)``: the instance the prompt points
 at: the one under ``point`` when its pixels in the box fit the box at least half
@@ -31,6 +31,7 @@ TRUE_SCORE = 0.9
 """Confidence of a true detection."""
 MASK_MARGIN_PX = 3
 """Masks may extend this many pixels beyond the prompt box."""
+_STRUCTURE = frozenset({"wall", "floor", "ceiling"})
 
 
 def _window(box: np.ndarray, shape: tuple[int, int], margin: int) -> tuple[int, int, int, int]:
@@ -115,7 +116,10 @@ class OracleDetector:
                 boxes.append(list(map(float, ev.bboxes[i])))
                 scores.append(TRUE_SCORE)
                 labels.append(phrase)
-            others = [i for i in ids if i not in matching]
+            # A confusion is another object, not the room's structure (its boxes span the view).
+            others = [
+                i for i in ids if i not in matching and scan_labels[i].lower() not in _STRUCTURE
+            ]
             n_false = (
                 int(rng.poisson(nz.false_positive_rate)) if nz.false_positive_rate and others else 0
             )
