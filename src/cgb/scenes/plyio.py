@@ -7,6 +7,7 @@ has three corners, which is what 3RScan and our writer produce.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,20 +144,35 @@ def _read_ascii(body: bytes, elements: list[_Element], path: Path, out: PlyData)
         if len(rows) < el.count:
             raise DatasetError(path, el.name, f"truncated: expected {el.count} rows, got {len(rows)}")
         if all(p[2] is None for p in el.props):
-            try:
-                table = np.array(" ".join(rows).split(), dtype=np.float64).reshape(el.count, len(el.props))
-            except ValueError as e:
-                raise DatasetError(path, el.name, f"bad ascii rows ({e})") from e
+            table = _ascii_numbers(rows, path, el.name)
+            if table.size != el.count * len(el.props):
+                raise DatasetError(path, el.name, f"expected {len(el.props)} numbers on each of {el.count} rows")
+            table = table.reshape(el.count, len(el.props))
             props = {n: table[:, i].astype(t) for i, (n, t, _, _) in enumerate(el.props)}
             if el.name == "vertex":
                 out.vertex, out.count = props, el.count
         elif el.name == "face":
+            if len(el.props) == 1:  # fast path: all triangles "3 a b c"
+                flat = _ascii_numbers(rows, path, el.name)
+                if flat.size == 4 * el.count and np.all(flat[::4] == 3):
+                    out.faces = flat.reshape(-1, 4)[:, 1:].astype(np.int32)
+                    continue
             tris = []
             for r in rows:
                 v = [int(x) for x in r.split()]
                 n, idx = v[0], v[1 : 1 + v[0]]
                 tris.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, n - 1))
             out.faces = np.asarray(tris, dtype=np.int32).reshape(-1, 3)
+
+
+def _ascii_numbers(rows: list[str], path: Path, field: str) -> np.ndarray:
+    joined = " ".join(rows)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # partial parses are caught below
+        vals = np.fromstring(joined, dtype=np.float64, sep=" ")
+    if vals.size != len(joined.split()):
+        raise DatasetError(path, field, "non-numeric value in ascii rows")
+    return vals
 
 
 def write_ply(
