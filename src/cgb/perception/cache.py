@@ -138,5 +138,18 @@ class ResponseCache:
         finally:
             con.close()
 
+    def stats(self) -> dict[str, Any]:
+        """Rows and stored tokens per model: {"path", "rows", "models": {model: {rows, prompt_tokens, completion_tokens}}}."""
+        con = self._connect()
+        try:
+            rows = con.execute(
+                "SELECT model, COUNT(*), SUM(prompt_tokens), SUM(completion_tokens) FROM responses GROUP BY model"
+            ).fetchall()
+        finally:
+            con.close()
+        models = {m: {"rows": int(n), "prompt_tokens": int(p or 0), "completion_tokens": int(c or 0)}
+                  for m, n, p, c in rows}
+        return {"path": str(self.path), "rows": sum(v["rows"] for v in models.values()), "models": models}
+
     def __repr__(self) -> str:
         return f"ResponseCache({str(self.path)!r})"
