@@ -43,7 +43,10 @@ def _numbers(rows: list[str], path: Path, field: str, dtype: type = np.float64) 
     joined = " ".join(rows)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # partial parse is detected below
-        vals = np.fromstring(joined, dtype=dtype, sep=" ")
+        try:
+            vals = np.fromstring(joined, dtype=dtype, sep=" ")
+        except ValueError:  # newer numpy raises instead of warning
+            vals = np.empty(0)
     if len(vals) != len(joined.split()):
         raise DatasetError(path, field, "non-numeric value")
     return vals

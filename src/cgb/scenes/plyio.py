@@ -169,7 +169,10 @@ def _ascii_numbers(rows: list[str], path: Path, field: str) -> np.ndarray:
     joined = " ".join(rows)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # partial parses are caught below
-        vals = np.fromstring(joined, dtype=np.float64, sep=" ")
+        try:
+            vals = np.fromstring(joined, dtype=np.float64, sep=" ")
+        except ValueError:  # newer numpy raises instead of warning
+            vals = np.empty(0)
     if vals.size != len(joined.split()):
         raise DatasetError(path, field, "non-numeric value in ascii rows")
     return vals
