@@ -172,7 +172,8 @@ def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
         )
-        for s in samples
+        # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
+        for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
     ]
 
 

@@ -127,7 +127,7 @@ def _release(renderer: Any) -> None:
 class WorkerCache:
     """What one process keeps between tasks: manifests, scenes, memory stores, renderers."""
 
-    def __init__(self, scenes: int = 2, renderers: int = 1, stores: int = 16) -> None:
+    def __init__(self, scenes: int = 3, renderers: int = 1, stores: int = 16) -> None:
         self.manifests: dict[str, dict[str, Any]] = {}
         self.scenes = _LRU(scenes)
         self.stores = _LRU(stores)
@@ -172,25 +172,10 @@ class WorkerCache:
 
 
 def load_scene(root: Path, scene_id: str) -> Any:
-    """Read one scene; uses the reader's single-scene loader when it has one."""
-    from cgb.scenes import rscan
+    """Read one scene (its reference scan and rescans) from a 3RScan-layout root."""
+    from cgb.scenes.rscan import load_scene as _load_scene
 
-    one = getattr(rscan, "load_scene", None)
-    if one is not None:
-        return one(root, scene_id)
-    # No public single-scene reader yet: read just this entry with the reader's own steps
-    # (a whole-root load per worker would read every mesh of the root).
-    steps = ("_scene_entries", "_read_objects_index", "_load_scene")
-    if all(hasattr(rscan, s) for s in steps):
-        for i, entry in enumerate(rscan._scene_entries(Path(root))):
-            if isinstance(entry, dict) and entry.get("reference") == scene_id:
-                meta = rscan._read_objects_index(Path(root))
-                return rscan._load_scene(Path(root), i, entry, meta, False, None)
-        raise KeyError(f"{root}: no scene {scene_id!r} in 3RScan.json")
-    for h in rscan.load_root(root):
-        if h.id == scene_id:
-            return h
-    raise KeyError(f"{root}: no scene {scene_id!r}")
+    return _load_scene(root, scene_id)
 
 
 _CACHE = WorkerCache()
