@@ -173,3 +173,15 @@ def test_env_never_exposes_scan_or_target():
         assert n not in text
     # The sample's ground truth appears nowhere in the public state.
     assert all(not isinstance(v, (Sample, Scan, FakeRenderer)) for v in vars(env).values())
+
+
+def test_sequence_with_another_camera_is_rendered():
+    r = FakeRenderer(_scan())
+    seq = FakeStore([default_start_pose()], 99, "scan_c")
+    env = GroundingEnv("q", memory=FakeStore([], 0, "p"), renderer=r, sequence=seq,
+                       intrinsics=Intrinsics.scannet().scaled(64, 48))
+    env.observe(env.sequence_poses[0])
+    assert r.calls == 1
+    env2 = GroundingEnv("q", memory=FakeStore([], 0, "p"), renderer=r, sequence=seq, intrinsics=K)
+    env2.observe(env2.sequence_poses[0])
+    assert r.calls == 1

@@ -18,7 +18,7 @@ import numpy as np
 
 from cgb.env.cost import Cost, CostMeter
 from cgb.frame import Frame
-from cgb.geometry import Box3D, Pose, pose_from_yaw_pitch
+from cgb.geometry import Box3D, Intrinsics, Pose, pose_from_yaw_pitch
 
 if TYPE_CHECKING:
     from cgb.benchmark.memory import MemoryStore
@@ -98,7 +98,10 @@ class GroundingEnv:
     first access). ``renderer``: renders S_c (or a factory, created on the first
     observation that needs it). ``sequence``: S_c's own scan sequence, pre-
     rendered; observing exactly one of ``sequence_poses`` serves that frame
-    (same pixels, no rendering). ``budget``: maximum number of observations.
+    (same pixels, no rendering) when the sequence was rendered with
+    ``intrinsics``, the observation camera (None: assume it was). ``budget``:
+    maximum number of observations. ``horizontal_cost``: translation cost on
+    x-y distance (the paper's text) or, False, 3D distance (the authors' code).
     """
 
     def __init__(
@@ -111,6 +114,7 @@ class GroundingEnv:
         budget: int | None = None,
         start_pose: Pose | None = None,
         horizontal_cost: bool = True,
+        intrinsics: Intrinsics | None = None,
     ) -> None:
         if budget is not None and budget < 0:
             raise ValueError(f"GroundingEnv: budget must be >= 0, got {budget}")
@@ -124,19 +128,23 @@ class GroundingEnv:
         """Maximum number of observations, or None for no limit."""
         self._get_memory = _lazy(memory, "poses")
         self._get_sequence = _lazy(sequence, "poses")
-        self._render = self._make_render(_lazy(renderer, "render"), self._get_sequence)
+        self._render = self._make_render(_lazy(renderer, "render"), self._get_sequence, intrinsics)
         self._meter = CostMeter(self.start_pose, horizontal=horizontal_cost)
         self._observations: list[Frame] = []
         self._submitted: list[Box3D | None] = []
 
     @staticmethod
     def _make_render(
-        get_renderer: Callable[[], Renderer], get_sequence: Callable[[], MemoryStore | None]
+        get_renderer: Callable[[], Renderer], get_sequence: Callable[[], MemoryStore | None],
+        intrinsics: Intrinsics | None,
     ) -> Callable[[Pose, int], tuple[Frame, bool]]:
         find = _sequence_lookup(get_sequence)
 
         def render(pose: Pose, index: int) -> tuple[Frame, bool]:
-            i = find(pose)
+            seq = get_sequence()
+            # Serve a pre-rendered frame only when it has the observations' camera.
+            same_camera = seq is not None and (intrinsics is None or seq.intrinsics == intrinsics)
+            i = find(pose) if same_camera else None
             if i is not None:
                 f = get_sequence()[i]
                 served = True

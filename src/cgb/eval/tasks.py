@@ -250,6 +250,7 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
             renderer=lambda: cache.renderer(current, intr),
             sequence=sequence,
             budget=task.budget,
+            intrinsics=intr,
         )
         tm = time.perf_counter()
         prediction = method.run(env)
