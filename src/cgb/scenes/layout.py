@@ -23,6 +23,8 @@ from cgb.scenes.shapes import Shape, Surface
 TOUCH = 1e-4
 #: Most instances of one category in a room (Sr3D drops classes with more).
 MAX_PER_CATEGORY = 6
+#: Objects with a face to look at: on a support they face the way the support faces.
+FRONT_FACING = frozenset({"clock", "monitor", "tv", "laptop", "microwave"})
 
 
 @dataclass(frozen=True)
@@ -256,6 +258,8 @@ class Placer:
             s = surfaces[int(self.rng.integers(len(surfaces)))]
             if yaw_rel is not None:
                 rel = yaw_rel
+            elif shape.category in FRONT_FACING:
+                rel = float(self.rng.uniform(-0.3, 0.3))
             else:
                 rel = float(self.rng.integers(4)) * np.pi / 2 + float(self.rng.uniform(-0.35, 0.35))
             c, sn = abs(math.cos(rel)), abs(math.sin(rel))

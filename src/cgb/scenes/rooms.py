@@ -222,7 +222,7 @@ def bedroom(f: Furnisher) -> None:
         dsk = f.against_wall(f.make("desk"))
         if dsk is not None:
             f.in_front(f.make("chair"), dsk, 0.02)
-            f.scatter(SMALL["bedroom"], [dsk], f.n(1, 3))
+            f.scatter(SMALL["bedroom"], [dsk], f.n(1, 4))
     if f.chance(0.6):
         sh = f.against_wall(f.make("shelf"))
         f.group_on("book", sh, f.n(2, 5))
@@ -242,7 +242,7 @@ def living_room(f: Furnisher) -> None:
             pil = f.make("pillow", small=True)
             f.on(pil, sofa, yaw_rel=0.0, uv=(0.05, spread(k, n))) or f.on(pil, sofa)
         if ct is not None:
-            f.scatter(SMALL["living room"], [ct], f.n(1, 3))
+            f.scatter(SMALL["living room"], [ct], f.n(2, 4))
     f.windows(f.n(1, 2))
     for _ in range(f.n(1, 2)):
         f.against_wall(f.make("armchair"), corner=0.2) or f.free(f.make("armchair"))
@@ -277,7 +277,7 @@ def office(f: Furnisher) -> None:
         if f.chance(0.8):
             f.on(f.make("keyboard"), d, yaw_rel=0.0, uv=(0.7, float(f.rng.uniform(0.3, 0.7))))
         f.in_front(f.make("chair"), d, 0.02)
-        f.scatter(SMALL["office"], [d], f.n(0, 2))
+        f.scatter(SMALL["office"], [d], f.n(1, 3))
     f.windows(f.n(1, 2))
     for _ in range(f.n(1, 2)):
         sh = f.against_wall(f.make("shelf"))
@@ -304,12 +304,12 @@ def kitchen(f: Furnisher) -> None:
     f.against_wall(f.make("refrigerator"), corner=0.0)
     f.against_wall(f.make("oven"), corner=0.2)
     f.windows(f.n(1, 2))
-    f.scatter(SMALL["kitchen"], counters, f.n(2, 5))
+    f.scatter(SMALL["kitchen"], counters, f.n(3, 6))
     shape = f.make("table", size=(f.rng.uniform(0.75, 0.9), f.rng.uniform(1.0, 1.4), 0.75))
     tb = f.free(shape, yaw=float(f.rng.choice([0.0, np.pi / 2]))) or f.against_wall(shape)
     if tb is not None:
         f.chairs_around(tb, f.n(2, 4))
-        f.scatter(("cup", "bowl", "vase", "bottle"), [tb], f.n(1, 3))
+        f.scatter(("cup", "bowl", "vase", "bottle"), [tb], f.n(2, 4))
     for _ in range(f.n(0, 2)):
         f.against_wall(f.make("stool"), gap=0.05) or f.free(f.make("stool"))
     if f.chance(0.4):
