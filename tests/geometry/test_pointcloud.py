@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from cgb.geometry import (
     random_downsample,
@@ -43,3 +44,14 @@ def test_outlier_removal_with_planted_outliers():
     assert len(kept) == mask.sum()
     assert np.abs(kept).max() < 1.0
     assert statistical_outlier_mask(pts[:4], k=5).all()  # too few points: keep all
+
+
+def test_outlier_mask_matches_open3d():
+    o3d = pytest.importorskip("open3d")
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 1, (2000, 3)) ** 2  # uneven density: many borderline points
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    _, kept = pc.remove_statistical_outlier(nb_neighbors=5, std_ratio=1.0)
+    want = np.zeros(len(pts), bool)
+    want[np.asarray(kept)] = True
+    assert np.array_equal(statistical_outlier_mask(pts, k=5, std_ratio=1.0), want)

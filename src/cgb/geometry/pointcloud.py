@@ -44,14 +44,16 @@ def statistical_outlier_mask(points: np.ndarray, k: int = 5, std_ratio: float = 
 
     A point is an outlier when its mean distance to its ``k`` nearest
     neighbours exceeds the mean of that quantity over all points by more than
-    ``std_ratio`` standard deviations.
+    ``std_ratio`` (sample) standard deviations. As in Open3D's
+    ``remove_statistical_outlier(nb_neighbors=k)``, the point itself is one of
+    its ``k`` neighbours (distance 0).
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) <= k:
         return np.ones(len(p), dtype=bool)
-    dist, _ = cKDTree(p).query(p, k=k + 1)  # first neighbour is the point itself
-    mean_d = dist[:, 1:].mean(axis=1)
-    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+    dist, _ = cKDTree(p).query(p, k=k)
+    mean_d = dist.mean(axis=1)
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std(ddof=1)
 
 
 def statistical_outlier_removal(points: np.ndarray, k: int = 5, std_ratio: float = 1.0) -> np.ndarray:
