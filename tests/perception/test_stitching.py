@@ -139,3 +139,31 @@ def test_reference_box_green_and_red_label() -> None:
 def test_shrink_to() -> None:
     assert shrink_to(np.zeros((968, 1296, 3), np.uint8), 2048).size == (1296, 968)
     assert shrink_to(np.zeros((968, 1296, 3), np.uint8), 648).size == (648, 484)
+
+
+@pytest.mark.parametrize(("n", "long_side", "first_id"), [(1, 1024, 1000), (7, 1024, 1000), (30, 1024, 1000),
+                                                          (50, 1024, 1000), (110, 1024, 1000), (170, 1024, 1000),
+                                                          (162, 512, 100000), (200, 400, 123456)])
+def test_every_tile_shows_exactly_its_id(n: int, long_side: int, first_id: int) -> None:
+    """Each tile equals a white tile with only its own id drawn: ids appear once each, in order."""
+    from PIL import ImageDraw
+
+    from cgb.perception.stitching import _label
+
+    white = np.full((72, 96, 3), 255, np.uint8)
+    ids = [first_id + 7 * i for i in range(n)]
+    out = stitch([white] * n, ids, long_side=long_side)
+    plan = plan_layout(n, aspect=96 / 72)
+    start = 0
+    for im, (k, rows, cols) in zip(out, plan, strict=True):
+        a = np.asarray(im)
+        th, tw = a.shape[0] // rows, a.shape[1] // cols
+        for j in range(k):
+            r, c = divmod(j, cols)
+            ref = Image.new("RGB", (tw, th), (255, 255, 255))
+            longest = max(len(str(i)) for i in ids[start:start + k])
+            size = max(8, min(int(th * 0.16), int(0.8 * tw / (0.6 * longest))))
+            _label(ImageDraw.Draw(ref), (0, 0), str(ids[start + j]), size)
+            assert np.array_equal(a[r * th:(r + 1) * th, c * tw:(c + 1) * tw], np.asarray(ref)), (start + j)
+        start += k
+    assert start == n

@@ -173,6 +173,8 @@ def stitch(
         img = first if i == 0 else to_image(frames_or_images[i])
         if img.size == (tw, th):
             return img, 0, 0
+        if img.size == (w0, h0):  # the common case: fill the tile exactly (no rounding seams)
+            return _shrink(img, tw, th), 0, 0
         fit = min(tw / img.width, th / img.height)
         sw, sh = max(1, int(img.width * fit)), max(1, int(img.height * fit))
         return _shrink(img, sw, sh), (tw - sw) // 2, (th - sh) // 2
@@ -190,7 +192,9 @@ def stitch(
         tw, th = jobs[start][1], jobs[start][2]
         canvas = Image.new("RGB", (cols * tw, rows * th))
         draw = ImageDraw.Draw(canvas)
-        size = max(10, int(th * label_scale))
+        longest = max(len(str(ids[start + j])) for j in range(k))
+        # Digits are ~0.6 em wide: keep the longest label within 80% of the tile's width.
+        size = max(8, min(int(th * label_scale), int(0.8 * tw / (0.6 * longest))))
         for j in range(k):
             tile, ox, oy = tiles[start + j]
             r, c = divmod(j, cols)
