@@ -13,7 +13,7 @@ from PIL import Image
 from cgb.geometry import Pose, pose_from_yaw_pitch
 from cgb.geometry.pose import rot_z
 from cgb.scenes import ChangeStatus, load_root
-from cgb.scenes.rscan import is_identity, load_sequence_frame, read_sequence
+from cgb.scenes.rscan import DatasetError, is_identity, load_sequence_frame, read_sequence
 
 REF, RESCAN = "ref-0001", "rescan-0001"
 # T_s -> reference native: turned 10 degrees, shifted.
@@ -305,3 +305,15 @@ def test_millimetre_translation_is_rescaled(root):
     with pytest.warns(UserWarning, match="millimetres"):
         [scene] = load_root(path)
     assert np.allclose(scene.rescans[0].to_standard, scene.reference.to_standard @ M, atol=1e-5)
+
+
+def test_missing_texture_falls_back_to_ply_colours_with_a_warning(root):
+    path, _, _ = root
+    (path / REF / "mesh.refined_0.png").unlink()
+    with pytest.warns(UserWarning, match="no readable texture"):
+        [scene] = load_root(path)
+    mesh = scene.reference.mesh
+    assert mesh.texture is None and np.all(mesh.vertex_colors == [10, 20, 30])
+    (path / REF / "mesh.refined_0.png").write_bytes(b"not a png")
+    with pytest.raises(DatasetError, match="cannot read texture"):
+        load_root(path)

@@ -199,9 +199,15 @@ def _read_native(folder: Path) -> _Native:
         if tex_name and (folder / tex_name).is_file():
             from PIL import Image
 
-            with Image.open(folder / tex_name) as im:
-                texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
+            try:
+                with Image.open(folder / tex_name) as im:
+                    texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
+            except OSError as e:
+                raise DatasetError(folder / tex_name, "", f"cannot read texture ({e})") from e
             face_uv = obj.face_uv
+        else:
+            warnings.warn(f"{mesh_path}: has texture coordinates but {obj.mtllib} names no readable "
+                          "texture; using vertex colours", stacklevel=3)
     if texture is None and colors is None:
         if all(k in ply.vertex for k in ("red", "green", "blue")) and len(ply.vertex["red"]) == len(obj.vertices):
             colors = np.stack([ply.vertex[k] for k in ("red", "green", "blue")], axis=1).astype(np.uint8)
