@@ -51,7 +51,8 @@ def statistical_outlier_mask(points: np.ndarray, k: int = 5, std_ratio: float = 
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) <= k:
         return np.ones(len(p), dtype=bool)
-    dist, _ = cKDTree(p).query(p, k=k)
+    # Exact k-NN either way; an unbalanced tree builds faster and the query uses every core.
+    dist, _ = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=k, workers=-1)
     mean_d = dist.mean(axis=1)
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std(ddof=1)
 
