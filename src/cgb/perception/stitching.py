@@ -107,11 +107,11 @@ def plan_layout(n_views: int, *, max_images: int = 6, aspect: float = 4 / 3) -> 
 
 
 def _shrink(img: Image.Image, w: int, h: int) -> Image.Image:
-    """Resize to (w, h): an integer box-reduce first, then bilinear (about 2x faster, little aliasing)."""
+    """Shrink to (w, h): an integer box-reduce, then area averaging (fast, and no aliasing when shrinking)."""
     factor = min(img.width // w, img.height // h)
     if factor >= 2:
         img = img.reduce(factor)
-    return img.resize((w, h), Image.BILINEAR)
+    return img.resize((w, h), Image.BOX)
 
 
 def shrink_to(image: ImageLike, long_side: int) -> Image.Image:
