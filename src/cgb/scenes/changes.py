@@ -12,13 +12,14 @@ so that the geometric change status agrees with the recorded one.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cgb.scenes.layout import WALL_YAW, Layout, Placed, wall_point
+from cgb.scenes.layout import WALL_YAW, Layout, Placed, boxes_overlap, wall_point
 from cgb.scenes.model import MOVE_TOLERANCE
 from cgb.scenes.rooms import FLOOR_ADDS, SMALL, Furnisher
 
@@ -95,6 +96,9 @@ def try_move(f: Furnisher, obj: Placed, tries: int = 12) -> list[int]:
             continue
         new_kids = [_follow(obj, cand, k) for k in kids]
         if not all(lay.fits(k, ignore=group) for k in new_kids):
+            continue
+        # Turning a support turns its load: the boxes of rotated neighbours may now overlap.
+        if any(boxes_overlap(a.aabb(), b.aabb()) for a, b in itertools.combinations(new_kids, 2)):
             continue
         pairs = [(obj, cand), *zip(kids, new_kids, strict=True)]
         if any(np.linalg.norm(_centre(a) - _centre(b)) <= MIN_SHIFT for a, b in pairs):
