@@ -89,3 +89,15 @@ def test_vision_needs_truth(rooms):
         OracleDetector(LABELS).detect(frame, ["chair"])
     with pytest.raises(ValueError, match="truth"):
         OracleSegmenter().segment(frame, np.array([0, 0, 10, 10]))
+
+
+def test_box_maps_to_the_object_not_what_surrounds_it(rooms):
+    # A plus-shaped object on a large one: the large one fills the box corners too.
+    truth = np.full((72, 96), 26, np.int32)
+    truth[30:41, 44:47] = 28
+    truth[34:37, 40:51] = 28
+    box = np.array([40, 30, 50, 40], float)
+    assert instance_in_box(truth, box) == 28
+    assert instance_in_box(truth, np.array([0, 0, 95, 71], float)) == 26
+    frame = rooms.frame("all")  # the cup on the table
+    assert instance_in_box(frame.truth, np.array(frame_evidence(frame).bboxes[20], float)) == 20

@@ -9,9 +9,9 @@ per phrase, each on another visible object (not wall/floor/ceiling), labelled
 with the phrase (score 0.3-0.6); Gaussian ``box_jitter_px`` on every coordinate.
 
 ``OracleSegmenter.segment(frame, box, point)``: the instance the prompt points
-at: the one under ``point`` when its pixels in the box fit the box at least half
-as well (2D IoU) as the best-fitting instance, else the best-fitting instance
-(``instance_in_box``). Its mask, restricted to the box plus a 3 px margin, is
+at: the one under ``point`` when its mask's bounding box fits the box at least
+half as well (2D IoU) as the best-fitting instance's, else the best-fitting
+instance (``instance_in_box``). Its mask, restricted to the box plus a 3 px margin, is
 eroded by ``mask_erode_px`` and dilated by a seeded 0..2x ``mask_bleed_px`` (into
 whatever lies around it: a real segmenter's bleed into background).
 """
@@ -50,24 +50,24 @@ def instance_in_box(truth: np.ndarray, box: np.ndarray, point: np.ndarray | None
     """objectId a box (and optional (u, v) point) prompts for; 0 when the box holds no instance.
 
     Among the instances with pixels in the box, the best fit is the one whose
-    pixels inside the box have the bounding box of highest IoU with ``box``.
+    whole mask has the bounding box of highest IoU with ``box`` (ties: more
+    pixels inside the box). The whole mask matters: the shelf behind a box on
+    it fills the box too, but its own bounding box is much larger.
     """
     x0, y0, x1, y1 = _window(box, truth.shape, 0)
     region = truth[y0 : y1 + 1, x0 : x1 + 1]
-    slices = ndimage.find_objects(region)
-    fits: dict[int, float] = {}
-    target = np.asarray(box, np.float64).reshape(1, 4)
-    for i, sl in enumerate(slices):
-        if sl is None:
-            continue
-        sv, su = sl
-        bb = np.array(
-            [[x0 + su.start, y0 + sv.start, x0 + su.stop - 1, y0 + sv.stop - 1]], np.float64
-        )
-        fits[i + 1] = float(box_iou_2d(bb, target)[0, 0])
-    if not fits:
+    inside = np.bincount(region.ravel())
+    ids = [int(i) for i in np.nonzero(inside)[0] if i != 0]
+    if not ids:
         return 0
-    best = max(fits, key=lambda k: (fits[k], -k))
+    slices = ndimage.find_objects(truth, max_label=max(ids))
+    bbs = np.array(
+        [[su.start, sv.start, su.stop - 1, sv.stop - 1] for sv, su in (slices[i - 1] for i in ids)],
+        np.float64,
+    )
+    iou = box_iou_2d(bbs, np.asarray(box, np.float64).reshape(1, 4))[:, 0]
+    fits = {i: float(v) for i, v in zip(ids, iou, strict=True)}
+    best = max(ids, key=lambda k: (fits[k], inside[k], -k))
     if point is not None:
         u, v = (int(round(float(c))) for c in np.asarray(point).reshape(2))
         if 0 <= v < truth.shape[0] and 0 <= u < truth.shape[1]:
