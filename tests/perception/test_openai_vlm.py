@@ -304,3 +304,14 @@ def test_broken_responder_is_a_500() -> None:
         with pytest.raises(VLMError, match="2 attempts"):
             make_vlm(server, max_retries=1).ask(example("compare"))
     assert len(server.errors) == 2
+
+
+def test_broken_cache_does_not_stop_calls(tmp_path: Path, caplog) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted('{"verifiable": true}')) as server:
+        vlm = make_vlm(server, tmp_path)
+        db.write_bytes(b"this is not a database" * 100)
+        with caplog.at_level(logging.WARNING):
+            answer = vlm.ask(example("query_classification"))
+    assert answer.valid and answer.verifiable is True
+    assert "response cache" in caplog.text

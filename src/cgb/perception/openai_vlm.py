@@ -21,6 +21,7 @@ import base64
 import io
 import logging
 import os
+import sqlite3
 import time
 from pathlib import Path
 from typing import Any, Literal
@@ -136,7 +137,7 @@ class OpenAIVLM:
             text=spec.text,
             image_hashes=[image_hash(im) for im in spec.images],
         )
-        hit = self.cache.get(key) if self.cache is not None else None
+        hit = self._cache_get(key)
         if hit is not None:
             answer = parse_answer(question, hit.text)
             answer.usage = Usage(
@@ -145,8 +146,7 @@ class OpenAIVLM:
             return self._count(answer)
         urls = [encode_image(im, self.image_format) for im in spec.images]
         text, prompt_tokens, completion_tokens = self._complete(self._messages(spec, urls))
-        if self.cache is not None:
-            self.cache.put(key, text, model=self.model, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens)
+        self._cache_put(key, text, prompt_tokens, completion_tokens)
         cost, note = call_cost(self.model, prompt_tokens, completion_tokens)
         if note and not self._warned_price:
             log.warning("%s", note)
@@ -154,6 +154,24 @@ class OpenAIVLM:
         answer = parse_answer(question, text)
         answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
         return self._count(answer)
+
+    # A broken or locked cache must not lose a paid answer or stop a run: warn and go on.
+    def _cache_get(self, key: str) -> Any:
+        if self.cache is None:
+            return None
+        try:
+            return self.cache.get(key)
+        except (sqlite3.Error, OSError) as exc:
+            log.warning("response cache %s unreadable (%s); asking the server", self.cache.path, exc)
+            return None
+
+    def _cache_put(self, key: str, text: str, prompt_tokens: int, completion_tokens: int) -> None:
+        if self.cache is None:
+            return
+        try:
+            self.cache.put(key, text, model=self.model, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens)
+        except (sqlite3.Error, OSError) as exc:
+            log.warning("response cache %s not written (%s)", self.cache.path, exc)
 
     def _count(self, answer: Answer) -> Answer:
         u = answer.usage
