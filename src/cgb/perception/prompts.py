@@ -63,7 +63,7 @@ def _views(question: q.ImageQuestion, cfg: PromptConfig) -> tuple[list[Image.Ima
 
 def _json(fields: list[tuple[str, str]]) -> str:
     body = ",\n".join(f'  "{name}": {hint}' for name, hint in fields)
-    return "Answer with a JSON object of this form:\n{\n" + body + "\n}"
+    return "Answer with a JSON object of this form (the values are only examples):\n{\n" + body + "\n}"
 
 
 def _query_analysis(question: q.QueryAnalysis, cfg: PromptConfig) -> tuple[str, list[Image.Image]]:
@@ -80,8 +80,8 @@ def _query_analysis(question: q.QueryAnalysis, cfg: PromptConfig) -> tuple[str, 
             ("reasoning", '"how you split the description"'),
             ("target_class", '"chair"'),
             ("anchor_classes", '["table"]'),
-            ("relation", '"farthest from"'),
-            ("conditions", '["the chair is the farthest one from the table"]'),
+            ("relation", '"closest to"'),
+            ("conditions", '["wooden"]'),
         ])
     )
     return text, []
@@ -302,7 +302,7 @@ def _box_choice(question: q.BoxChoice, cfg: PromptConfig) -> tuple[str, list[Ima
 def _size_limit(question: q.SizeLimit, cfg: PromptConfig) -> tuple[str, list[Image.Image]]:
     image = shrink_to(draw_reference_box(question.image, question.box, label=""), cfg.long_side)
     text = (
-        f"The picture shows a {question.target_class} inside a green box. Answer two things. large: is "
+        f"The picture shows a {question.target_class} inside a green box. Answer two things. large: is a "
         f"{question.target_class} a bulky kind of object (bed, sofa, wardrobe, cabinet, shelf, table and "
         "the like)? cut_off: does the object run past the picture's border or look incomplete? Set limit to "
         "true if either is true.\n"
@@ -343,7 +343,7 @@ def _category(question: q.CategoryJudge, cfg: PromptConfig) -> tuple[str, list[I
     text = (
         f"Which of these object labels name the same kind of object as \"{question.target_class}\" "
         f"(synonyms or the same thing in other words)? Labels: {cands}.\n"
-        + _json([("reasoning", '"short"'), ("matching", "[" + (f'"{question.candidates[0]}"' if question.candidates else "") + "]")])
+        + _json([("reasoning", '"short"'), ("matching", '["<each matching label>"]')])
         + "\nCopy matching labels exactly; give [] if none matches."
     )
     return text, []
