@@ -1,0 +1,33 @@
+"""The README's promises: its quick start matches the Makefile, its example method runs."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from cgb.methods.factory import make_method
+from tests.methods.fakes import FakeEnv, ScriptedVLM, base_script, perception
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def test_quick_start_is_the_two_make_targets():
+    block = README.split("## Quick start", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    commands = [line.split("#")[0].strip() for line in block.splitlines() if line.split("#")[0].strip()]
+    assert commands == ["make demo", "make test"]
+    makefile = (ROOT / "Makefile").read_text()
+    assert re.search(r"^demo:", makefile, re.M) and re.search(r"^test:", makefile, re.M)
+    assert "cgb demo" in makefile or "-m cgb demo" in makefile
+    assert "make test" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_own_method_example_runs(tmp_path):
+    code = README.split("# mymethod.py\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "mymethod.py").write_text(code)
+    assert len(code.strip().splitlines()) <= 30
+    method = make_method(f"{tmp_path / 'mymethod.py'}:LookAhead", perception(ScriptedVLM(base_script())), {})
+    env = FakeEnv()
+    pred = method.run(env)
+    assert pred.box is not None
+    assert env.cost.actions == 1  # found in the first view
