@@ -315,3 +315,11 @@ def test_broken_cache_does_not_stop_calls(tmp_path: Path, caplog) -> None:
             answer = vlm.ask(example("query_classification"))
     assert answer.valid and answer.verifiable is True
     assert "response cache" in caplog.text
+
+
+def test_missing_openai_package_gives_install_hint(monkeypatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "openai", None)  # makes `import openai` fail
+    with pytest.raises(VLMError, match=r"pip install -e \.\[openai\]"):
+        OpenAIVLM(cache=None).ask(example("compare"))
