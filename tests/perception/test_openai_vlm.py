@@ -323,3 +323,16 @@ def test_missing_openai_package_gives_install_hint(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "openai", None)  # makes `import openai` fail
     with pytest.raises(VLMError, match=r"pip install -e \.\[openai\]"):
         OpenAIVLM(cache=None).ask(example("compare"))
+
+
+def test_png_images_and_high_detail() -> None:
+    with FakeOpenAIServer(scripted('{"object_id": 0}')) as server:
+        vlm = make_vlm(server, image_format="png", max_tokens=256)
+        assert vlm.name == "openai:gpt-4.1-2025-04-14/high"
+        vlm.ask(example("box_choice"))
+    (req,) = server.requests
+    (part,) = req.image_urls
+    assert part["detail"] == "high" and part["url"].startswith("data:image/png;base64,")
+    img = Image.open(io.BytesIO(base64.b64decode(part["url"].split(",", 1)[1])))
+    assert img.format == "PNG" and img.size == (96, 72)
+    assert req.body["max_tokens"] == 256
