@@ -8,7 +8,7 @@ which other frames see the same object (``select_ensemble_frames``), fusing
 their masks (``fuse_ensemble``) and MCG's volume filter.
 
 Everything here is a pure function of frames (rgb, depth, pose, intrinsics)
-and perception outputs; nothing reads ``Frame.truth``.
+and perception outputs; nothing reads the instance-id layer of frames.
 """
 
 from __future__ import annotations
@@ -133,10 +133,13 @@ def mask_to_points(
     k = frame.intrinsics
     x = ((us + c0).astype(np.float32) - np.float32(k.cx)) / np.float32(k.fx) * z
     y = ((vs + r0).astype(np.float32) - np.float32(k.cy)) / np.float32(k.fy) * z
-    pts = np.stack([x, y, z], axis=1)
+    # Column by column: faster than an (N, 3) @ (3, 3) matmul for large N.
     r = frame.pose.rotation.astype(np.float32)
     t = frame.pose.position.astype(np.float32)
-    return (pts @ r.T + t).astype(np.float32)
+    out = np.empty((len(z), 3), np.float32)
+    for i in range(3):
+        out[:, i] = r[i, 0] * x + r[i, 1] * y + r[i, 2] * z + t[i]
+    return out
 
 
 def clean_cloud(

@@ -6,8 +6,8 @@ class in every view, keep the largest detection, segment it and back-project
 its masked depth to a box. ``NoOp`` (``noop``): looks at nothing and answers
 nothing (zero cost; measures the runner's own overhead).
 
-Both use only the environment and the perception bundle; neither reads
-``Frame.truth``.
+Both use only the environment and the perception bundle; neither reads the
+frames' instance-id layer.
 """
 
 from __future__ import annotations
