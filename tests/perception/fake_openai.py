@@ -14,6 +14,11 @@ assistant's text (wrapped into a chat.completion with token usage), or
 ``(status, body)`` / ``(status, body, headers)`` for any HTTP reply (``body``
 a dict is sent as JSON, a str as is). It may sleep to simulate a slow server.
 The server listens on 127.0.0.1 at a random port, in a daemon thread.
+
+For end-to-end tests of a method, ``by_kind({"box_choice": '{"object_id": 1}',
+"fallback": lambda body: ...})`` answers each question kind with its own script
+(``kind_of(body)`` tells which kind a request asks); a responder that raises
+is answered with HTTP 500 and recorded in ``server.errors``.
 """
 
 from __future__ import annotations
