@@ -18,25 +18,28 @@ evenly in inverse depth (which is affine in u on any plane), within
 both rims of an edge still go, and so do flying pixels between two surfaces;
 a slanted plane stays. ``max_bend=None`` is the rule exactly as stated.
 
-Measured on rendered box rooms (``cgb.render.testing.box_room``, 4 views,
-``benchmarks/projection.py`` prints the same table), share of pixels kept:
+Measured with ``benchmarks/projection.py`` (a synthetic bedroom,
+``generate_scene(3)``, 8 views at 1.4 m pitched 20 degrees down): share of
+rendered pixels kept, mean / min over instances; "interior" = pixels whose
+5-pixel row window shows one instance; "edge gone" = pixels beside a depth
+step of more than 5 cm (outside such windows) that are removed.
 
-=========  =============  ===========  ==========  ======================
-size       rule           objects      walls/floor  pixels >= 2 px from an
-                          (mean, min)  (mean, min)  instance edge
-=========  =============  ===========  ==========  ======================
-1296x968   stated 10 mm   0.978 0.842  0.999 0.997  0.9985
-1296x968   planar (2 mm)  0.985 0.937  0.999 0.997  0.9998
-320x240    stated 10 mm   0.799 0.363  0.553 0.000  0.656
-320x240    planar (2 mm)  0.907 0.762  0.969 0.887  0.995
-160x120    stated 10 mm   0.305 0.000  0.375 0.000  0.413
-160x120    planar (2 mm)  0.705 0.067  0.924 0.775  0.982
-=========  =============  ===========  ==========  ======================
+=========  =============  ===========  ===========  ========  =========
+size       rule           objects      structure    interior  edge gone
+=========  =============  ===========  ===========  ========  =========
+1296x968   stated 10 mm   0.965 0.806  0.994 0.975  0.9954    1.000
+1296x968   planar (2 mm)  0.965 0.806  0.994 0.975  0.9957    1.000
+320x240    stated 10 mm   0.744 0.009  0.937 0.749  0.934     1.000
+320x240    planar (2 mm)  0.806 0.232  0.970 0.834  0.972     1.000
+160x120    stated 10 mm   0.491 0.007  0.612 0.020  0.679     1.000
+160x120    planar (2 mm)  0.633 0.055  0.909 0.397  0.932     1.000
+=========  =============  ===========  ===========  ========  =========
 
-Both rules remove every planted flying pixel (a pixel at a >5 cm depth step
-set to a mix of its two sides) and 97% of the pixels beside a depth step at
-1296x968; the planar rule keeps what the stated rule erases on slanted
-walls and object sides, which matters most at reduced resolutions.
+At full resolution the two rules are the same in practice; at reduced
+resolutions (as in fast test runs) the stated rule erases most slanted
+walls and small objects, the planar rule keeps them. Both remove every pixel
+next to a depth step and every planted flying pixel (tests). Small objects
+still lose a lot at low resolution: their rims are most of them.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ def denoise_depth(
 
     Pixels at the left/right image border have one neighbour; only that one
     is compared (and they are never "planar"). Returns (H, W) float32.
-    Vectorised, no per-pixel loops.
+    Vectorised; the planar test runs only on the pixels the jump test flags.
     """
     d = np.asarray(depth, dtype=np.float32)
     if d.ndim != 2:
@@ -76,37 +79,38 @@ def denoise_depth(
         out[d <= min_depth] = 0
         return out
     valid = d > 0
-    pair_ok = valid[:, 1:] & valid[:, :-1]
-    big = pair_ok & (np.abs(d[:, 1:] - d[:, :-1]) > max_jump)
-    jump = np.zeros((h, w), bool)
-    jump[:, 1:] |= big  # step to the left neighbour
-    jump[:, :-1] |= big  # step to the right neighbour
+    pair = valid[:, 1:] & valid[:, :-1]
+    big = pair & (np.abs(d[:, 1:] - d[:, :-1]) > np.float32(max_jump))
+    bad = d <= min_depth
+    bad[:, 1:] |= big  # a large step to the left neighbour
+    bad[:, :-1] |= big  # ... or to the right one
     if max_bend is not None and w >= 5:
-        jump &= ~_planar(d, valid, max_bend)
-    has_l = np.zeros((h, w), bool)
-    has_r = np.zeros((h, w), bool)
-    has_l[:, 1:] = valid[:, :-1]
-    has_r[:, :-1] = valid[:, 1:]
-    isolated = ~(has_l | has_r)
-    out[(d <= min_depth) | isolated | jump] = 0
+        rows, cols = np.nonzero(big[:, 1:] | big[:, :-1])  # flagged pixels 1..W-2, as index - 1
+        cols = cols + 1
+        sel = (cols >= 2) & (cols <= w - 3)
+        rows, cols = rows[sel], cols[sel]
+        if len(rows):
+            keep = _planar(d, rows, cols, max_bend)
+            bad[rows[keep], cols[keep]] = d[rows[keep], cols[keep]] <= min_depth
+        # Border columns 0 and W-1 keep their flags: they are never planar.
+    has_side = np.zeros((h, w), bool)
+    has_side[:, 1:] = valid[:, :-1]
+    has_side[:, :-1] |= valid[:, 1:]
+    bad |= ~has_side
+    out[bad] = 0
     return out
 
 
-def _planar(d: np.ndarray, valid: np.ndarray, max_bend: float) -> np.ndarray:
-    """(H, W) bool: the 5-pixel row window centred here is valid and even in inverse depth."""
-    h, w = d.shape
+def _planar(d: np.ndarray, rows: np.ndarray, cols: np.ndarray, max_bend: float) -> np.ndarray:
+    """(N,) bool: the 5-pixel row windows centred on (rows, cols) are valid and even in inverse depth."""
+    win = d[rows[:, None], cols[:, None] + np.arange(-2, 3)].astype(np.float64)  # (N, 5)
+    ok = np.all(win > 0, axis=1)
     with np.errstate(divide="ignore"):
-        inv = np.where(valid, 1.0 / d.astype(np.float64), 0.0)
-    steps = inv[:, 1:] - inv[:, :-1]  # (H, W-1); steps[:, j] is between pixels j and j+1
-    win = np.stack([steps[:, k : w - 4 + k] for k in range(4)])  # (4, H, W-4) for centres 2..W-3
-    spread = win.max(axis=0) - win.min(axis=0)
-    ok5 = np.stack([valid[:, k : w - 4 + k] for k in range(5)]).all(axis=0)
-    z = d[:, 2 : w - 2].astype(np.float64)
+        inv = 1.0 / np.where(win > 0, win, 1.0)
+    steps = np.diff(inv, axis=1)
+    spread = steps.max(axis=1) - steps.min(axis=1)
     # An error of e metres at depth z is about e / z**2 in inverse depth.
-    planar = np.zeros((h, w), bool)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        planar[:, 2 : w - 2] = ok5 & (spread * z * z <= max_bend)
-    return planar
+    return ok & (spread * win[:, 2] ** 2 <= max_bend)
 
 
 def depth_edge_mask(depth: np.ndarray, *, jump: float = 0.05) -> np.ndarray:
