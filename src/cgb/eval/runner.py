@@ -21,7 +21,7 @@ from cgb.benchmark.record import Sample
 from cgb.eval.executors import Executor, make_executor
 from cgb.eval.metrics import row_iou
 from cgb.eval.store import ResultStore
-from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
+from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, WorkerCache, config_dict, config_hash
 
 
 @dataclass
@@ -113,21 +113,13 @@ def code_version() -> str:
 
 
 def read_samples(bench: Path) -> list[Sample]:
-    """``BENCH/samples.jsonl`` (through the benchmark's reader when available)."""
+    """``BENCH/samples.jsonl``; a bad line raises ``RecordError`` naming the file and line."""
     path = Path(bench) / "samples.jsonl"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no samples file")
-    try:
-        from cgb.benchmark.samples import read_samples as _read
-    except ImportError:
-        _read = None
-    if _read is not None:
-        return list(_read(path))
-    out = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if line.strip():
-            out.append(Sample.from_json(line, where=f"{path}:{n}"))
-    return out
+    from cgb.benchmark.samples import read_samples as _read
+
+    return list(_read(path))
 
 
 def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> list[Sample]:
@@ -181,6 +173,9 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
     """Evaluate ``cfg.method`` on the selected samples, resuming a previous run in ``cfg.out``."""
     t0 = time.time()
     samples = select(read_samples(Path(cfg.bench)), cfg.samples, cfg.limit)
+    root = WorkerCache().scene_root(str(Path(cfg.bench).resolve()))
+    if not root.is_dir():  # fail once here rather than once per sample in the workers
+        raise FileNotFoundError(f"{Path(cfg.bench) / 'manifest.json'}: scene root {root} not found")
     write_config(cfg)
     outcome = RunOutcome(selected=len(samples))
     with ResultStore(Path(cfg.out) / "results.sqlite") as store:
@@ -193,8 +188,9 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
         executor = executor or make_executor(cfg.executor, cfg.workers, address=cfg.ray_address)
         bar = _progress(len(todo), progress)
         hits = actions = 0.0
+        rows = executor.run(make_tasks(cfg, todo))
         try:
-            for row in executor.run(make_tasks(cfg, todo)):
+            for row in rows:
                 store.put(row)
                 outcome.done += 1
                 outcome.failed += row.get("status") != "ok"
@@ -207,6 +203,9 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
+            close = getattr(rows, "close", None)
+            if close is not None:  # stops a pool at once, even when interrupted between rows
+                close()
             if bar is not None:
                 bar.close()
     outcome.seconds = time.time() - t0
