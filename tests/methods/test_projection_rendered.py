@@ -13,6 +13,7 @@ from cgb.methods.projection import (
     erode_px_for,
     fuse_ensemble,
     mask_to_points,
+    match_mask,
     refine_mask,
     select_ensemble_frames,
     visible_share,
@@ -157,3 +158,34 @@ def test_fuse_ensemble_improves_on_the_single_view(room):
     # Another category's masks never match the chair's cloud.
     none = fuse_ensemble(ref, frames, TruthDetector(labels), TruthSegmenter(), "bed", include_reference=False)
     assert none.used == [] and none.box is None
+
+
+class FixedDetector:
+    """Test stand-in returning given boxes and scores whatever the phrase."""
+
+    name = "test-fixed"
+
+    def __init__(self, boxes, scores) -> None:
+        self.boxes, self.scores = np.asarray(boxes, np.float32), np.asarray(scores, np.float32)
+
+    def detect(self, frame: Frame, phrases: list[str]) -> Detections2D:
+        return Detections2D(self.boxes, self.scores, [phrases[0]] * len(self.boxes))
+
+
+def test_match_mask_ignores_weak_and_oversized_boxes(room):
+    scan, r = room
+    c = scan.objects[CHAIR].box.center
+    ref = _object_points(r.render(look_at((-1.2, -0.8, 1.7), c)), CHAIR)
+    frame = r.render(look_at((1.4, -0.5, 1.5), c))
+    vs, us = np.nonzero(frame.truth == CHAIR)
+    tight = [us.min(), vs.min(), us.max(), vs.max()]
+    whole = [0, 0, K.width - 1, K.height - 1]
+    seg = TruthSegmenter()
+    found = match_mask(frame, ref, FixedDetector([tight], [0.9]), seg, "chair")
+    assert found is not None and found[1] > 0.8 and np.array_equal(found[0], frame.truth == CHAIR)
+    assert match_mask(frame, ref, FixedDetector([tight], [0.2]), seg, "chair") is None  # score < 0.25
+    assert match_mask(frame, ref, FixedDetector([whole], [0.9]), seg, "chair") is None  # > 75% of the image
+    assert match_mask(frame, ref, FixedDetector([whole], [0.9]), seg, "chair", max_box_share=1.0) is not None
+    # A box beside the object holds none of the cloud's projection.
+    aside = [tight[2] + 5, tight[1], min(tight[2] + 40, K.width - 1), tight[3]]
+    assert match_mask(frame, ref, FixedDetector([aside], [0.9]), seg, "chair") is None
