@@ -51,3 +51,12 @@ def test_errors():
         make_method("noop", _P(), {"x": 1})
     with pytest.raises(MethodError, match="not found"):
         make_method("/nonexistent/file.py:X", _P(), {})
+
+
+def test_lookaround_options_are_typed():
+    m = make_method("lookaround", _P(), {"views": "6", "step_deg": 30})
+    assert m.config.views == 6 and m.config.step_deg == 30.0
+    with pytest.raises(MethodError, match="expected int"):
+        make_method("lookaround", _P(), {"views": "many"})
+    with pytest.raises(MethodError, match="unknown option"):
+        make_method("lookaround", _P(), {"vews": 3})

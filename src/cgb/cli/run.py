@@ -22,6 +22,37 @@ def parse_option(text: str) -> tuple[str, Any]:
         return key.strip(), value
 
 
+def parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` -> (width, height)."""
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) < 8:
+        raise ValueError(f"--size: expected WxH with sides >= 8 pixels, got {text!r}")
+    return size
+
+
+def _check_method(name: str, options: dict[str, Any]) -> None:
+    """Fail before the run when the method is unknown or rejects its options.
+
+    The method is built once with no perception; a method that needs its
+    perception at construction fails here for another reason, which is ignored
+    (the workers build it properly).
+    """
+    from cgb.methods.factory import MethodError, make_method, resolve_method_class
+
+    resolve_method_class(name)
+    try:
+        make_method(name, None, options)  # type: ignore[arg-type]
+    except MethodError as e:
+        if "bad options" in str(e):
+            raise
+    except Exception:
+        pass
+
+
 def register(app: typer.Typer) -> None:
     from cgb.cli import _perception
 
@@ -50,17 +81,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run METHOD on the samples of BENCH into OUT; re-running resumes (failed samples are retried)."""
         from cgb.eval.runner import RunConfig, run
-        from cgb.methods.factory import MethodError, resolve_method_class
+        from cgb.methods.factory import MethodError
 
         if executor not in ("local", "ray"):
             fail(f"--executor must be 'local' or 'ray', got {executor!r}")
         try:
             options = dict(parse_option(o) for o in method_option)
-            resolve_method_class(method)
-            render_size = None
-            if size:
-                w, _, h = size.lower().partition("x")
-                render_size = (int(w), int(h))
+            _check_method(method, options)
+            render_size = parse_size(size) if size else None
             perception = _perception.config_from_options(**perception_params)
         except (ValueError, MethodError) as e:
             fail(str(e))

@@ -13,8 +13,8 @@ frames' instance-id layer.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -43,6 +43,21 @@ class LookAroundConfig:
     """Fewest back-projected points that make a box."""
 
 
+def _typed_config(cls: type, options: dict) -> Any:
+    """``cls(**options)`` with each value converted to its field's type (a clear error if it can't be)."""
+    known = {f.name: f for f in fields(cls)}
+    out = {}
+    for k, v in options.items():
+        if k not in known:
+            raise TypeError(f"unknown option {k!r}; options: {', '.join(known)}")
+        kind = type(known[k].default)
+        try:
+            out[k] = kind(v)
+        except (TypeError, ValueError):
+            raise TypeError(f"option {k!r}: expected {kind.__name__}, got {v!r}") from None
+    return cls(**out)
+
+
 def mask_points(frame: Frame, mask: np.ndarray, *, min_depth: float = 0.25) -> np.ndarray:
     """(N, 3) float32 world points of ``mask`` pixels with depth beyond ``min_depth`` metres."""
     depth = np.where(frame.depth > min_depth, frame.depth, 0).astype(np.float32)
@@ -62,9 +77,9 @@ class LookAroundLargest:
 
     name = "lookaround"
 
-    def __init__(self, perception: Perception, **options: float) -> None:
+    def __init__(self, perception: Perception, **options: Any) -> None:
         self.perception = perception
-        self.config = LookAroundConfig(**options)  # type: ignore[arg-type]
+        self.config = _typed_config(LookAroundConfig, options)
 
     def run(self, env: GroundingEnv) -> Prediction:
         cfg, p, trace = self.config, self.perception, Trace()
