@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cgb.frame import Frame
 from cgb.perception import questions as q
 from cgb.perception.oracle import OracleDetector, OracleVLM, frame_evidence
 from tests.perception.oracle_scenes import LABELS, Rooms
@@ -191,3 +192,26 @@ def test_needs_truth_and_labels(rooms, vlm):
         select(vlm, [frame.without_truth()], "the chair closest to the table")
     with pytest.raises(ValueError, match="no labels for scan"):
         select(OracleVLM({}), [frame], "the chair closest to the table")
+
+
+def test_box_choice_follows_the_description_of_the_chosen_image(rooms, vlm):
+    frames = rooms.frames(["far_chair", "near_pair"])
+    far = select(vlm, frames, "the chair furthest from the table")
+    assert "centred at" in far.description
+    # A view of both chairs where the table is not recognised: the relation cannot be
+    # resolved here, so the description of the earlier choice decides.
+    full = rooms.frame("all")
+    truth = np.where(full.truth == 10, 0, full.truth)
+    frame = Frame(full.rgb, full.depth, full.pose, full.intrinsics, truth, 7, full.scan_id)
+    dets = OracleDetector(LABELS).detect(frame, ["chair"])
+    owners = [11, 12]  # the detector lists instances in objectId order
+    assert len(dets) == 2
+
+    def pick(description):
+        ans = vlm.ask(q.BoxChoice(query="the chair furthest from the table", target_class="chair",
+                                  image=frame, detections=dets, description=description))
+        return owners[ans.box_index]
+
+    assert pick("") == 11  # no help: the most visible chair (the other is cut by the border)
+    assert pick("The chair is in the middle right of image 3, centred at 92% of the width and 50% of the height.") == 12
+    assert pick("The chair is in the middle left of image 3, centred at 8% of the width and 50% of the height.") == 11

@@ -61,10 +61,12 @@ Rules per question
   ``target_point`` (within 1 m), else the most visible target-class instance;
   the frames showing it, uncut views first, then by pixel count; at most
   ``max_views``. Not seen -> empty list.
-- BoxChoice: each box -> the instance whose pixels in the box fit it best
-  (``instance_in_box``); among boxes of target-class instances, the one of the
-  instance resolving the query in this image, else the box of the most visible
-  target-class instance; no target-class box -> None.
+- BoxChoice: each box -> the instance whose mask's bounding box fits it best
+  (``instance_in_box``); among boxes of target-class instances: the one of the
+  instance resolving the query in this image, else the one nearest the place
+  the ``description`` of an earlier oracle answer gives ("centred at 23% of the
+  width and 71% of the height"), else the box of the most visible target-class
+  instance. No target-class box -> None.
 - SizeLimit: large = a large category (``is_large_category``) or the visible
   extent (2nd-98th percentile of its points) above 1.2 m; cut_off = its mask
   touches the image border.

@@ -8,6 +8,7 @@ Evidence (instances, visibility, pooled 3D points) comes from
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import fields, is_dataclass
 from typing import Any
@@ -61,11 +62,26 @@ def _where(ev_bbox: tuple[int, int, int, int], shape: tuple[int, int]) -> str:
     return "centre" if (row, col) == ("middle", "centre") else f"{row} {col}"
 
 
+_AT = re.compile(r"centred at (\d+)% of the width and (\d+)% of the height")
+
+
 def _describe(target_class: str, frame: Frame, obj_id: int, image_id: int) -> str:
+    """Where the object is in the image, in words and as the share of width/height of its centre."""
     fe = frame_evidence(frame)
-    where = _where(fe.bboxes[obj_id], frame.shape)
+    box = fe.bboxes[obj_id]
+    h, w = frame.shape
+    u, v = (box[0] + box[2]) / 2 / w, (box[1] + box[3]) / 2 / h
     cut = ", cut by the image border" if fe.cut[obj_id] else ""
-    return f"The {target_class} is in the {where} of image {image_id}{cut}."
+    return (
+        f"The {target_class} is in the {_where(box, frame.shape)} of image {image_id}, "
+        f"centred at {round(100 * u)}% of the width and {round(100 * v)}% of the height{cut}."
+    )
+
+
+def _described_point(description: str) -> tuple[float, float] | None:
+    """The (u, v) image fractions an oracle description gives, if it gives them."""
+    m = _AT.search(description or "")
+    return None if m is None else (int(m.group(1)) / 100, int(m.group(2)) / 100)
 
 
 class OracleVLM:
@@ -341,11 +357,16 @@ class OracleVLM:
             return q.BoxChoiceAnswer(box_index=None)
         res = self._resolve(ev, question)
         fe = ev.per_frame[0]
+        at = _described_point(question.description)
         if res.winner is not None and any(owner[i] is res.winner for i in boxes):
             mine = [i for i in boxes if owner[i] is res.winner]
             ref = np.asarray(fe.bboxes[res.winner.obj_id], np.float64)
             fit = box_iou_2d(dets.xyxy[mine], ref)[:, 0]
             choice = mine[int(np.argmax(fit))]
+        elif at is not None:  # the earlier step's description says where the object is
+            h, w = truth.shape
+            centres = dets.centers[boxes] / np.array([w, h])
+            choice = boxes[int(np.argmin(np.linalg.norm(centres - np.array(at), axis=1)))]
         else:
             choice = max(boxes, key=lambda i: (owner[i].score, float(dets.scores[i]), -i))  # type: ignore[union-attr]
         rng = self._rng(question)
