@@ -43,3 +43,20 @@ def test_bad_rows_rejected(tmp_path):
             s.rows(nope=1)
     with pytest.raises(FileNotFoundError):
         read_rows([tmp_path / "missing"])
+
+
+def test_numpy_values_in_rows_are_stored(tmp_path):
+    import numpy as np
+
+    from cgb.geometry import Box3D
+
+    row = _row("a", iou=np.float32(0.5))
+    row["trace"] = {"events": [{"module": "x", "score": np.float32(0.25), "ids": np.arange(3),
+                                "box": Box3D((0, 0, 0), (1, 1, 1)), "set": {1}}]}
+    row["actions"] = np.int64(4)
+    with ResultStore(tmp_path / "r.sqlite") as s:
+        assert s.put(row)
+        got = s.rows()[0]
+    assert got["iou"] == 0.5 and got["actions"] == 4
+    ev = got["trace"]["events"][0]
+    assert ev["score"] == 0.25 and ev["ids"] == [0, 1, 2] and ev["box"] == [0, 0, 0, 1, 1, 1]

@@ -191,7 +191,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
         rows = executor.run(make_tasks(cfg, todo))
         try:
             for row in rows:
-                store.put(row)
+                _store(store, row)
                 outcome.done += 1
                 outcome.failed += row.get("status") != "ok"
                 hits += row_iou(row) >= 0.25
@@ -210,6 +210,20 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
                 bar.close()
     outcome.seconds = time.time() - t0
     return outcome
+
+
+def _store(store: ResultStore, row: dict[str, Any]) -> None:
+    """Store a row; a row that cannot be stored becomes a failed row saying why."""
+    try:
+        store.put(row)
+    except (TypeError, ValueError, OverflowError) as e:
+        keep = ("sample_id", "method", "perception", "config_hash", "scene_id", "current_scan",
+                "previous_scan", "relation", "coarse_type", "unique_target", "target_label",
+                "target_status", "anchor_status", "worker", "started", "finished")
+        failed = {k: row.get(k) for k in keep}
+        failed.update(status="failed", iou=0.0, error=f"could not store the result row: {e}")
+        failed["perception"] = failed["perception"] or "unknown"
+        store.put(failed)
 
 
 def _progress(total: int, enabled: bool) -> Any:

@@ -145,9 +145,24 @@ class ResultStore:
         self.close()
 
 
+def jsonable(v: Any) -> Any:
+    """``json.dumps`` default: numpy scalars and arrays to Python, anything else to its repr."""
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if hasattr(v, "item"):
+        return v.item()
+    if isinstance(v, (set, frozenset, tuple)):
+        return list(v)
+    if hasattr(v, "to_list"):
+        return v.to_list()
+    return repr(v)
+
+
 def _encode(k: str, v: Any) -> Any:
     if k in JSON_COLUMNS:
-        return None if v is None else json.dumps(v)
+        return None if v is None else json.dumps(v, default=jsonable)
+    if hasattr(v, "item") and not isinstance(v, (str, bytes)):  # numpy scalar
+        return v.item()
     if isinstance(v, bool):
         return int(v)
     return v
