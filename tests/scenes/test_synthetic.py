@@ -157,7 +157,11 @@ def test_objects_have_front_yaw_obb_and_labels(scenes):
         for o in scan.non_structure().values():
             assert o.front_yaw is not None and -math.pi <= o.front_yaw <= math.pi
             assert o.obb is not None and o.label == o.category and o.label == o.label.lower()
-            assert np.allclose(o.obb.aligned().center, o.box.center, atol=0.02)
+            c, s = math.cos(o.obb.yaw), math.sin(o.obb.yaw)
+            d = o.vertices - o.obb.center
+            local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+            assert np.all(np.abs(local) <= o.obb.size / 2 + 1e-4), f"{scan.id}: {o.label} outside its obb"
+            assert np.allclose(np.abs(local).max(axis=0), o.obb.size / 2, atol=1e-4)  # and tight
         m = scan.to_standard
         assert np.allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3)) and abs(m[2, 2] - 1) < 1e-9
         assert abs(math.atan2(m[1, 0], m[0, 0])) <= math.radians(40) + 1e-9

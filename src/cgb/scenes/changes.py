@@ -149,10 +149,11 @@ def make_rescan(reference: Layout, rng: np.random.Generator, next_id: int,
         order.remove(anchors[0])
         order.insert(0, anchors[0])
     done: set[int] = set()
+    budget = max(target + 2, int(1.5 * target))  # a support takes its load along: allow a little over
     for oid in order:
         if len(done) >= target:
             break
-        if oid in done:
+        if oid in done or len(done) + 1 + len(lay.children(oid)) > budget:
             continue
         done.update(try_move(f, lay.objects[oid]))
     ch.moved = sorted(done)
