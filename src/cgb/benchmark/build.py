@@ -6,8 +6,9 @@ Output (``out``)::
     samples.jsonl         the test samples (S_c = reference scan, S_p = a rescan)
     memory/<scan>/        frames of every S_p (the robot's memory) and of every
                           S_c's own scan sequence (the Wandering baseline)
-    manifest.json         schema, seed, config, code version, counts, problems;
-                          written last, so its presence marks a finished build
+    manifest.json         schema, seed, config, code version, counts, problems,
+                          ``root`` (the scene root, relative to ``out``); written
+                          last, so its presence marks a finished build
 
 Resumable: descriptions and samples are recomputed deterministically and
 replaced atomically; the memory writer skips frames already on disk. Memory
@@ -213,7 +214,7 @@ def build_benchmark(
                       if o.category == UNKNOWN)
     manifest = Manifest(
         schema_version=SCHEMA_VERSION, seed=seed, code_version=cgb.__version__,
-        category_version=CATEGORY_VERSION, root=str(root),
+        category_version=CATEGORY_VERSION, root=os.path.relpath(root.resolve(), out.resolve()),
         config={"n_samples": n_samples, "per_relation": per_relation, "workers": workers,
                 "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,
                 "max_anchor_distance": max_anchor_distance},
