@@ -41,9 +41,11 @@ class RunSummary:
     summary: Summary
     rows: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
-    @property
-    def label(self) -> str:
-        return self.method
+    label: str = ""
+    """Display name: the method, plus what tells it apart from other groups with its name."""
+
+    def __post_init__(self) -> None:
+        self.label = self.label or self.method
 
 
 @dataclass
@@ -97,7 +99,28 @@ def summaries(runs: Iterable[RunData]) -> list[RunSummary]:
             merged.setdefault(key, []).extend(rows)
         for (m, p, h), rows in merged.items():
             out.append(RunSummary(m, p, h, run.path, summarize(rows), rows))
+    _disambiguate(out)
     return out
+
+
+def _disambiguate(items: list[RunSummary]) -> None:
+    """Label groups that share a method name by perception, then by config hash."""
+    by_method: dict[str, list[RunSummary]] = {}
+    for it in items:
+        by_method.setdefault(it.method, []).append(it)
+    for group in by_method.values():
+        if len(group) < 2:
+            continue
+        vlms = {it.perception.split(",")[0] for it in group}
+        perceptions = {it.perception for it in group}
+        for it in group:
+            if len(vlms) == len(group):
+                tag = it.perception.split(",")[0].removeprefix("vlm=")
+            elif len(perceptions) == len(group):
+                tag = it.perception
+            else:
+                tag = it.config_hash[:6]
+            it.label = f"{it.method} [{tag}]"
 
 
 def _pct(x: float) -> float:
