@@ -103,7 +103,7 @@ def test_report_cli(run_dir, tmp_path):
 def test_labels_tell_groups_of_one_method_apart(tmp_path):
     with ResultStore(tmp_path / "results.sqlite") as s:
         for p in ("vlm=a,det=x", "vlm=b,det=x"):
-            s.put({"sample_id": "a", "method": "m", "perception": p, "config_hash": p[-5:],
+            s.put({"sample_id": "a", "method": "m", "perception": p, "config_hash": p[4],
                    "status": "ok", "iou": 0.5})
     labels = [it.label for it in summaries([load_run(tmp_path)])]
     assert labels == ["m [a]", "m [b]"]
