@@ -129,3 +129,18 @@ class Slow:
         env.observe(env.start_pose.yawed(0.5))
         time.sleep(self.seconds)
         return Prediction(None, Trace())
+
+
+class SequenceWalker:
+    """Observes the first three poses of S_c's own scan sequence."""
+
+    name = "walker"
+
+    def __init__(self, perception) -> None:
+        pass
+
+    def run(self, env):
+        frames = [env.observe(p) for p in env.sequence_poses[:3]]
+        t = Trace()
+        t.log("walk", n=len(frames), truth=all(f.truth is not None for f in frames))
+        return Prediction(None, t)
