@@ -26,7 +26,8 @@ from cgb.scenes.rooms import FLOOR_ADDS, SMALL, Furnisher
 #: Relative chance that a rescan moves (or removes) an object of a category; 0 = fixed.
 MOVE_WEIGHT = {
     "door": 0.0, "window": 0.0, "curtain": 0.0, "radiator": 0.0, "fireplace": 0.0, "counter": 0.0,
-    "refrigerator": 0.0, "oven": 0.0, "picture": 0.0, "clock": 0.0,
+    "refrigerator": 0.0, "oven": 0.0, "picture": 0.0, "clock": 0.0, "ceiling light": 0.0,
+    "kitchen cabinet": 0.0,
     "bed": 0.05, "wardrobe": 0.05, "sofa": 0.1, "shelf": 0.1, "tv stand": 0.2, "rug": 0.2,
     "cabinet": 0.3, "desk": 0.3, "table": 0.4, "nightstand": 0.5, "armchair": 0.6,
 }

@@ -258,6 +258,16 @@ def counter(rng: np.random.Generator, detail: int = 1) -> Shape:
     return b.build("counter")
 
 
+def kitchen_cabinet(rng: np.random.Generator, detail: int = 1, *, width: float | None = None) -> Shape:
+    """Wall-mounted upper kitchen cabinet with doors (hangs above a counter)."""
+    sx, sy, h = rng.uniform(0.32, 0.36), width or rng.uniform(0.8, 1.6), rng.uniform(0.65, 0.75)
+    col = pick(rng, WHITE + PAINT[3:] + WOOD[:1])
+    b = _mb(detail)
+    b.box((-sx / 2, -sy / 2, 0), (sx / 2 - 0.015, sy / 2, h), col * 0.95)
+    _doors(b, sx / 2 - 0.015, -sy / 2, sy / 2, 0.01, h - 0.01, max(2, int(sy / 0.45)), col, np.array(METAL[0]))
+    return b.build("kitchen cabinet")
+
+
 def refrigerator(rng: np.random.Generator, detail: int = 1) -> Shape:
     """Tall fridge with freezer and fridge doors."""
     sx, sy, h = rng.uniform(0.62, 0.7), rng.uniform(0.6, 0.75), rng.uniform(1.75, 1.95)
@@ -324,5 +334,5 @@ BUILDERS = {
     "table": table, "coffee table": coffee_table, "desk": desk, "chair": chair, "stool": stool,
     "bed": bed, "sofa": sofa, "armchair": armchair, "shelf": shelf, "cabinet": cabinet,
     "nightstand": nightstand, "tv stand": tv_stand, "wardrobe": wardrobe, "counter": counter,
-    "refrigerator": refrigerator, "oven": oven, "fireplace": fireplace, "radiator": radiator,
+    "refrigerator": refrigerator, "kitchen cabinet": kitchen_cabinet, "oven": oven, "fireplace": fireplace, "radiator": radiator,
 }

@@ -77,7 +77,7 @@ class Placed:
     yaw: float
     """Direction of the shape's front (+x), radians CCW from +x."""
     mount: str = "floor"
-    """``floor`` (stands on it), ``wall`` (hangs on a wall) or ``on`` (rests on ``support``)."""
+    """``floor`` (stands on it), ``wall`` / ``ceiling`` (hangs there) or ``on`` (rests on ``support``)."""
     support: int | None = None
     wall: int | None = None
     """The wall it stands against or hangs on, if any."""

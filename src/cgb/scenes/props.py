@@ -264,7 +264,26 @@ def microwave(rng: np.random.Generator, detail: int = 1) -> Shape:
     return b.build("microwave")
 
 
+def ceiling_light(rng: np.random.Generator, detail: int = 1) -> Shape:
+    """Pendant light: ceiling canopy, cord and a shade or a globe (hangs with its top at the ceiling)."""
+    drop = rng.uniform(0.3, 0.6)
+    metal = pick(rng, METAL + [(30, 30, 32)])
+    b = _mb(detail)
+    b.frustum(0, 0, drop - 0.03, drop, 0.06, 0.06, metal)
+    if rng.uniform() < 0.5:
+        r = rng.uniform(0.15, 0.25)
+        b.frustum(0, 0, 0.1, drop - 0.03, 0.006, 0.006, DARK, segments=6)
+        b.frustum(0, 0, 0, 0.14, r, r * 0.35, pick(rng, [(240, 230, 200), (60, 60, 65), (200, 60, 50)]),
+                  top_color=(40, 40, 40))
+    else:
+        r = rng.uniform(0.1, 0.16)
+        b.frustum(0, 0, 2 * r - 0.01, drop - 0.03, 0.006, 0.006, DARK, segments=6)
+        b.blob((0, 0, r), (r, r, r), (245, 242, 230), segments=12 * max(1, detail))
+    return b.build("ceiling light")
+
+
 BUILDERS = {
+    "ceiling light": ceiling_light,
     "lamp": lamp, "plant": plant, "tv": tv, "monitor": monitor, "keyboard": keyboard, "laptop": laptop,
     "book": book, "cup": cup, "bottle": bottle, "vase": vase, "bowl": bowl, "box": box, "pillow": pillow,
     "trash can": trash_can, "picture": picture, "clock": clock, "curtain": curtain, "window": window,

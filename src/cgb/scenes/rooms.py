@@ -102,6 +102,22 @@ class Furnisher(Placer):
             c = self.make("clock")
             self.against_wall(c, z=float(self.rng.uniform(1.7, self.room.height - 0.5)), mount="wall", gap=0.0)
 
+    def picture_above(self, p: Placed | None) -> Placed | None:
+        """A picture on the wall centred above furniture standing against it (a sofa, a bed)."""
+        if p is None or p.wall is None:
+            return None
+        pic = self.make("picture")
+        z = max(1.15, p.z + p.shape.size[2] + float(self.rng.uniform(0.15, 0.35)))
+        if z + pic.size[2] > self.room.height - 0.15:
+            return None
+        return self.against_wall(pic, walls=[p.wall], t=_along(self.room, p), z=z, mount="wall", gap=0.0)
+
+    def ceiling_light(self, x: float, y: float) -> Placed | None:
+        """A pendant light hanging from the ceiling at (x, y)."""
+        shape = self.make("ceiling light")
+        return self.at(shape, x, y, float(self.rng.uniform(-np.pi, np.pi)),
+                       z=self.room.height - float(shape.size[2]), mount="ceiling")
+
     # -- groups ----------------------------------------------------------------
     def scatter(self, categories: tuple[str, ...], supports: list[Placed], n: int) -> list[Placed]:
         """Up to ``n`` small objects on random supports."""
@@ -213,6 +229,8 @@ def bedroom(f: Furnisher) -> None:
                 if f.chance(0.7):
                     f.on(f.make("lamp"), stand)
                 f.scatter(("book", "cup", "bottle"), [stand], f.n(0, 2))
+        if f.chance(0.6):
+            f.picture_above(bed)
         n_p = max(1, int(bed.shape.size[1] / 0.7))
         for k in range(n_p):
             f.on(f.make("pillow"), bed, yaw_rel=0.0, uv=(0.02, spread(k, n_p)))
@@ -230,6 +248,8 @@ def bedroom(f: Furnisher) -> None:
         f.free(f.make("rug"), yaw=float(f.rng.choice([0.0, np.pi / 2])))
     for _ in range(f.n(0, 2)):
         f.against_wall(f.make("box", small=False), gap=0.05)
+    if f.chance(0.6):
+        f.ceiling_light(0.0, 0.0)
     _common(f, (1, 3), 0.4, (0, 1), 0.5)
 
 
@@ -241,8 +261,12 @@ def living_room(f: Furnisher) -> None:
         for k in range(n):
             pil = f.make("pillow", small=True)
             f.on(pil, sofa, yaw_rel=0.0, uv=(0.05, spread(k, n))) or f.on(pil, sofa)
+        if f.chance(0.6):
+            f.picture_above(sofa)
         if ct is not None:
             f.scatter(SMALL["living room"], [ct], f.n(2, 4))
+            if f.chance(0.6):
+                f.ceiling_light(ct.x, ct.y)
     f.windows(f.n(1, 2))
     for _ in range(f.n(1, 2)):
         f.against_wall(f.make("armchair"), corner=0.2) or f.free(f.make("armchair"))
@@ -290,6 +314,8 @@ def office(f: Furnisher) -> None:
             f.scatter(("plant", "box", "cup", "bottle"), [cab], f.n(0, 2))
     for _ in range(f.n(0, 2)):
         f.free(f.make("box", small=False))
+    if f.chance(0.5):
+        f.ceiling_light(0.0, 0.0)
     _common(f, (0, 2), 0.7, (1, 2), 0.9)
 
 
@@ -299,6 +325,9 @@ def kitchen(f: Furnisher) -> None:
         c = f.against_wall(f.make("counter"), corner=0.0, gap=0.0)
         if c is not None:
             counters.append(c)
+            if f.chance(0.8):  # upper cabinets over the counter
+                kc = f.make("kitchen cabinet", width=float(c.shape.size[1]) * float(f.rng.uniform(0.6, 1.0)))
+                f.against_wall(kc, walls=[c.wall or 0], t=_along(f.room, c), z=1.45, mount="wall", gap=0.0)
             if f.chance(0.5):
                 f.on(f.make("microwave"), c, yaw_rel=0.0, uv=(0.1, float(f.rng.uniform())))
     f.against_wall(f.make("refrigerator"), corner=0.0)
@@ -308,6 +337,8 @@ def kitchen(f: Furnisher) -> None:
     shape = f.make("table", size=(f.rng.uniform(0.75, 0.9), f.rng.uniform(1.0, 1.4), 0.75))
     tb = f.free(shape, yaw=float(f.rng.choice([0.0, np.pi / 2]))) or f.against_wall(shape)
     if tb is not None:
+        if f.chance(0.7):
+            f.ceiling_light(tb.x, tb.y)
         f.chairs_around(tb, f.n(2, 4))
         f.scatter(("cup", "bowl", "vase", "bottle"), [tb], f.n(2, 4))
     for _ in range(f.n(0, 2)):
@@ -322,6 +353,8 @@ def dining_room(f: Furnisher) -> None:
     tb = f.free(f.make("table", size=(f.rng.uniform(0.85, 1.0), f.rng.uniform(1.4, 1.9), 0.75)),
                 yaw=float(f.rng.choice([0.0, np.pi / 2])), margin=1.0)
     if tb is not None:
+        if f.chance(0.8):
+            f.ceiling_light(tb.x, tb.y)
         f.chairs_around(tb, f.n(4, 6))
         f.scatter(SMALL["dining room"], [tb], f.n(2, 4))
     f.windows(f.n(1, 2))

@@ -31,7 +31,7 @@ from cgb.scenes.rooms import KINDS, furnish
 from cgb.scenes.shapes import MeshBuilder, shade
 
 #: Bumped whenever the generator's output changes for a given seed.
-GENERATOR_VERSION = "cgb-synth-1"
+GENERATOR_VERSION = "cgb-synth-2"
 FLOOR_ID, CEILING_ID = 1, 6
 WALL_IDS = (2, 3, 4, 5)
 FIRST_OBJECT_ID = 7
@@ -109,8 +109,8 @@ def build_scan(layout: Layout, scan_id: str, scene_id: str, structure: list, to_
         attrs: dict = {}
         if p.mount == "on" and p.support is not None:
             attrs["support"] = [str(p.support)]
-        elif p.mount == "wall":
-            attrs["mounted"] = ["wall"]
+        elif p.mount in ("wall", "ceiling"):
+            attrs["mounted"] = [p.mount]
         sx, sy, sz = p.shape.size
         obb = OrientedBox((p.x, p.y, p.z + sz / 2), (sx, sy, sz), math.remainder(p.yaw, 2 * math.pi))
         objects[oid] = ObjectInstance(oid, p.category, p.category, v, obb=obb, front_yaw=obb.yaw,
