@@ -18,27 +18,28 @@ evenly in inverse depth (which is affine in u on any plane), within
 both rims of an edge still go, and so do flying pixels between two surfaces;
 a slanted plane stays. ``max_bend=None`` is the rule exactly as stated.
 
-Measured with ``benchmarks/projection.py`` (a synthetic bedroom,
+Measured with ``benchmarks/projection.py`` (a synthetic room,
 ``generate_scene(3)``, 8 views at 1.4 m pitched 20 degrees down): share of
 rendered pixels kept, mean / min over instances; "interior" = pixels whose
 5-pixel row window shows one instance; "edge gone" = pixels beside a depth
-step of more than 5 cm (outside such windows) that are removed.
+step of more than 5 cm (outside such windows) that are removed. (Numbers
+from the generator as of this writing; re-run the script for current ones.)
 
 =========  =============  ===========  ===========  ========  =========
 size       rule           objects      structure    interior  edge gone
 =========  =============  ===========  ===========  ========  =========
-1296x968   stated 10 mm   0.965 0.806  0.994 0.975  0.9954    1.000
-1296x968   planar (2 mm)  0.965 0.806  0.994 0.975  0.9957    1.000
-320x240    stated 10 mm   0.744 0.009  0.937 0.749  0.934     1.000
-320x240    planar (2 mm)  0.806 0.232  0.970 0.834  0.972     1.000
-160x120    stated 10 mm   0.491 0.007  0.612 0.020  0.679     1.000
-160x120    planar (2 mm)  0.633 0.055  0.909 0.397  0.932     1.000
+1296x968   stated 10 mm   0.964 0.736  0.995 0.965  0.9969    1.000
+1296x968   planar (2 mm)  0.964 0.736  0.995 0.965  0.9977    1.000
+320x240    stated 10 mm   0.833 0.182  0.937 0.784  0.947     0.999
+320x240    planar (2 mm)  0.868 0.575  0.976 0.870  0.986     0.998
+160x120    stated 10 mm   0.557 0.000  0.614 0.002  0.680     1.000
+160x120    planar (2 mm)  0.676 0.026  0.935 0.635  0.960     1.000
 =========  =============  ===========  ===========  ========  =========
 
 At full resolution the two rules are the same in practice; at reduced
 resolutions (as in fast test runs) the stated rule erases most slanted
-walls and small objects, the planar rule keeps them. Both remove every pixel
-next to a depth step and every planted flying pixel (tests). Small objects
+walls and small objects, the planar rule keeps them. Both remove >= 99.8%
+of the pixels next to a depth step and every planted flying pixel (tests). Small objects
 still lose a lot at low resolution: their rims are most of them.
 """
 
