@@ -1,0 +1,251 @@
+"""Rasterise a scan's mesh into RGB, z-depth and instance ids in one pass.
+
+The projection is built straight from the OpenCV intrinsics, not from a GL
+field of view: a camera point (x, y, z) lands at pixel u = fx x / z + cx,
+v = fy y / z + cy, with integer (u, v) at pixel centres. GL samples a pixel at
+its centre, window coordinate i + 0.5, so the shader adds half a pixel to the
+principal point. Window row v is image row v (no vertical flip): the read-back
+buffer is already in image order.
+
+Outputs per pixel (no multisampling, so depth and ids are never blended):
+colour, linear depth z = 1 / gl_FragCoord.w (exactly the camera z, since
+w_clip = z), and the object id of the visible face, fetched by
+``gl_PrimitiveID`` from a float texture of per-face ids (one draw call, so the
+primitive id is the face index). Depth and id share one RG32F target; ids are
+exact as floats up to 2**24.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import moderngl
+import numpy as np
+
+from cgb.frame import Frame
+from cgb.geometry import Intrinsics, Pose, PoseError
+from cgb.render.context import get_context
+from cgb.scenes.model import Scan
+
+#: Near clipping plane in metres: small enough that a camera 5 cm from a wall sees it.
+NEAR_PLANE = 0.01
+#: Width of the per-face id texture (rows = ceil(F / width)).
+_ID_TEX_WIDTH = 4096
+
+_VERTEX_SHADER = """
+#version 330
+uniform mat4 world_to_cam;
+uniform vec4 intr;   // fx, fy, cx + 0.5, cy + 0.5
+uniform vec2 size;   // width, height in pixels
+uniform vec2 zmap;   // clip z = zmap.x * z + zmap.y
+in vec3 in_pos;
+#ifdef TEXTURED
+in vec2 in_uv;
+out vec2 v_uv;
+#else
+in vec3 in_color;
+out vec3 v_color;
+#endif
+void main() {
+    vec4 pc = world_to_cam * vec4(in_pos, 1.0);
+    float z = pc.z;
+    // NDC x = 2 (u + 0.5) / W - 1 with u = fx x / z + cx, multiplied through by w = z.
+    float xc = 2.0 * (intr.x * pc.x + intr.z * z) / size.x - z;
+    float yc = 2.0 * (intr.y * pc.y + intr.w * z) / size.y - z;
+    gl_Position = vec4(xc, yc, zmap.x * z + zmap.y, z);
+#ifdef TEXTURED
+    v_uv = in_uv;
+#else
+    v_color = in_color;
+#endif
+}
+"""
+
+_FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D face_ids;
+uniform int ids_width;
+uniform float min_depth;
+#ifdef TEXTURED
+uniform sampler2D tex;
+in vec2 v_uv;
+#else
+in vec3 v_color;
+#endif
+layout(location = 0) out vec4 out_color;
+layout(location = 1) out vec2 out_depth_id;
+void main() {
+#ifdef TEXTURED
+    out_color = vec4(texture(tex, vec2(v_uv.x, 1.0 - v_uv.y)).rgb, 1.0);  // OBJ: v up
+#else
+    out_color = vec4(v_color, 1.0);
+#endif
+    float z = 1.0 / gl_FragCoord.w;
+    int pid = gl_PrimitiveID;
+    float oid = texelFetch(face_ids, ivec2(pid % ids_width, pid / ids_width), 0).r;
+    // Nearer than the sensor's minimum range: the colour camera still sees it, depth does not.
+    out_depth_id = z < min_depth ? vec2(0.0) : vec2(z, oid);
+}
+"""
+
+
+def _as_pose(pose: Pose | np.ndarray) -> Pose:
+    if isinstance(pose, Pose):
+        return pose
+    try:
+        return Pose.from_matrix(pose)
+    except PoseError as exc:
+        raise PoseError(f"Renderer.render: bad pose: {exc}") from exc
+
+
+class Renderer:
+    """Renders one scan from many poses; the mesh is uploaded once.
+
+    ``background``: RGB shown where no surface is hit. ``min_depth``: sensor
+    minimum range in metres; nearer pixels get depth 0 and id 0 (their colour
+    is kept). ``max_depth``: far clipping plane in metres.
+    """
+
+    def __init__(
+        self,
+        scan: Scan,
+        intrinsics: Intrinsics,
+        *,
+        background: Sequence[int] = (255, 255, 255),
+        min_depth: float = 0.1,
+        max_depth: float = 20.0,
+    ) -> None:
+        if not (0 <= min_depth < max_depth) or max_depth <= NEAR_PLANE:
+            raise ValueError(f"Renderer: need 0 <= min_depth < max_depth, got {min_depth}, {max_depth}")
+        if len(background) != 3:
+            raise ValueError(f"Renderer: background must be 3 values (RGB), got {background!r}")
+        self.scan = scan
+        self.intrinsics = intrinsics
+        self.background = tuple(int(c) for c in background)
+        self.min_depth = float(min_depth)
+        self.max_depth = float(max_depth)
+        self.ctx = get_context()
+        self._resources: list = []
+        self._upload(scan)
+        self._make_targets()
+
+    # -- set-up -------------------------------------------------------------
+    def _keep(self, obj):
+        self._resources.append(obj)
+        return obj
+
+    def _upload(self, scan: Scan) -> None:
+        mesh, ctx = scan.mesh, self.ctx
+        where = mesh.source or f"scan {scan.id}"
+        textured = mesh.texture is not None
+        defines = "#define TEXTURED\n" if textured else ""
+        head = "#version 330\n" + defines
+        prog = self._keep(ctx.program(
+            vertex_shader=head + _VERTEX_SHADER.replace("#version 330\n", "", 1),
+            fragment_shader=head + _FRAGMENT_SHADER.replace("#version 330\n", "", 1),
+        ))
+        self.prog = prog
+        n_faces = len(mesh.faces)
+        if textured:
+            tex = np.asarray(mesh.texture)
+            if tex.ndim != 3 or tex.shape[2] not in (3, 4) or tex.shape[0] == 0 or tex.shape[1] == 0:
+                raise ValueError(f"Renderer: texture of {where} has shape {tex.shape}, need (H, W, 3)")
+            uv = np.asarray(mesh.face_uv, dtype=np.float32)
+            if uv.shape != (n_faces, 3, 2):
+                raise ValueError(f"Renderer: face_uv of {where} has shape {uv.shape}, need ({n_faces}, 3, 2)")
+            # Corners carry their own uv, so draw unindexed: face i is primitive i.
+            pos = mesh.vertices[mesh.faces.reshape(-1)]
+            vbo = self._keep(ctx.buffer(np.ascontiguousarray(pos).tobytes()))
+            uvb = self._keep(ctx.buffer(np.ascontiguousarray(uv.reshape(-1, 2)).tobytes()))
+            self.vao = self._keep(ctx.vertex_array(prog, [(vbo, "3f", "in_pos"), (uvb, "2f", "in_uv")]))
+            t = self._keep(ctx.texture((tex.shape[1], tex.shape[0]), 3, np.ascontiguousarray(tex[..., :3], dtype=np.uint8).tobytes(), alignment=1))
+            t.build_mipmaps()
+            t.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            t.repeat_x = t.repeat_y = True
+            t.use(location=1)
+            self._tex = t
+            prog["tex"].value = 1
+        else:
+            vbo = self._keep(ctx.buffer(mesh.vertices.tobytes()))
+            cbo = self._keep(ctx.buffer(mesh.vertex_colors.tobytes()))
+            ibo = self._keep(ctx.buffer(mesh.faces.tobytes()))
+            self.vao = self._keep(ctx.vertex_array(
+                prog, [(vbo, "3f", "in_pos"), (cbo, "3f1", "in_color")], index_buffer=ibo, index_element_size=4
+            ))
+            self._tex = None
+        rows = -(-n_faces // _ID_TEX_WIDTH)
+        ids = np.zeros(rows * _ID_TEX_WIDTH, dtype=np.float32)
+        ids[:n_faces] = mesh.face_object_ids
+        if ids.max(initial=0) >= 2**24:
+            raise ValueError(f"Renderer: object ids of {where} exceed 2**24")
+        ft = self._keep(ctx.texture((_ID_TEX_WIDTH, rows), 1, ids.tobytes(), dtype="f4"))
+        ft.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._face_tex = ft
+        prog["face_ids"].value = 0
+        prog["ids_width"].value = _ID_TEX_WIDTH
+        self.n_faces = n_faces
+
+    def _make_targets(self) -> None:
+        k, ctx = self.intrinsics, self.ctx
+        size = (k.width, k.height)
+        self._color = self._keep(ctx.renderbuffer(size, 4))
+        self._depth_id = self._keep(ctx.renderbuffer(size, 2, dtype="f4"))
+        self._zbuf = self._keep(ctx.depth_renderbuffer(size))
+        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth_id], self._zbuf))
+        # A colour-only framebuffer over the same attachment, so that colour can
+        # be cleared to the background while depth/id clear to 0 (one glClear
+        # colour applies to all targets).
+        self._fbo_color = self._keep(ctx.framebuffer([self._color]))
+        n, f = NEAR_PLANE, self.max_depth
+        p = self.prog
+        p["intr"].value = (k.fx, k.fy, k.cx + 0.5, k.cy + 0.5)
+        p["size"].value = (float(k.width), float(k.height))
+        p["zmap"].value = ((f + n) / (f - n), -2.0 * f * n / (f - n))
+        p["min_depth"].value = self.min_depth
+        self._bg = tuple(c / 255.0 for c in self.background)
+
+    # -- rendering --------------------------------------------------------
+    def render(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
+        """One frame from camera-to-world ``pose`` (a ``Pose`` or a 4x4 matrix)."""
+        pose = _as_pose(pose)
+        k, ctx = self.intrinsics, self.ctx
+        w2c = pose.inverse().matrix.astype(np.float32)
+        self.prog["world_to_cam"].write(np.ascontiguousarray(w2c.T).tobytes())  # GL is column-major
+        # Main clear: depth/id target to 0 (no hit) and z-buffer to far; then the
+        # colour-only framebuffer to the background colour.
+        self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self._fbo_color.clear(*self._bg, 1.0)
+        self.fbo.use()
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        self._face_tex.use(location=0)
+        if self._tex is not None:
+            self._tex.use(location=1)
+        self.vao.render(moderngl.TRIANGLES)
+        h, w = k.height, k.width
+        rgba = np.frombuffer(self.fbo.read(components=4, attachment=0), dtype=np.uint8).reshape(h, w, 4)
+        dz = np.frombuffer(self.fbo.read(components=2, attachment=1, dtype="f4"), dtype=np.float32).reshape(h, w, 2)
+        rgb = np.ascontiguousarray(rgba[..., :3])
+        depth = np.ascontiguousarray(dz[..., 0])
+        truth = dz[..., 1].astype(np.int32)
+        return Frame(rgb, depth, pose, k, truth, frame_id, self.scan.id)
+
+    def render_batch(self, poses: Iterable[Pose | np.ndarray]) -> list[Frame]:
+        """``render`` for each pose; frame ids are the positions in ``poses``."""
+        return [self.render(p, i) for i, p in enumerate(poses)]
+
+    # -- lifetime -----------------------------------------------------------
+    def release(self) -> None:
+        """Free the GL objects now (they are also freed with the context)."""
+        for obj in reversed(self._resources):
+            try:
+                obj.release()
+            except Exception:  # already gone with its context
+                pass
+        self._resources.clear()
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
