@@ -206,8 +206,14 @@ class MeshBuilder:
         self.quads(q, color)
 
     def grid(self, origin: Sequence[float], u: Sequence[float], v: Sequence[float], nu: int, nv: int,
-             color: Color, *, jitter: float = 0.0, rng: np.random.Generator | None = None) -> None:
-        """Plane subdivided into nu x nv cells facing u x v; each cell's brightness jittered."""
+             color: Color, *, jitter: float = 0.0, rng: np.random.Generator | None = None,
+             block: tuple[int, int] = (1, 1), stagger: bool = False) -> None:
+        """Plane subdivided into nu x nv cells facing u x v, with brightness jitter.
+
+        Cells in one ``block`` of (along u, along v) cells share their jitter,
+        drawing tiles (square blocks) or planks (long blocks, ``stagger``ed
+        row by row like a wooden floor).
+        """
         o, u, v = (np.asarray(x, float) for x in (origin, u, v))
         i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
         i, j = i.ravel()[:, None], j.ravel()[:, None]
@@ -216,7 +222,12 @@ class MeshBuilder:
         q = np.stack([a, a + du, a + du + dv, a + dv], axis=1)
         base = np.asarray(color, float)
         if jitter > 0 and rng is not None:
-            cols = base * (1 + rng.uniform(-jitter, jitter, size=(len(q), 1)))
+            bu, bv = max(1, block[0]), max(1, block[1])
+            rows = j[:, 0] // bv
+            shift = rng.integers(0, bu, size=rows.max() + 1) if stagger else np.zeros(rows.max() + 1, int)
+            cols_idx = (i[:, 0] + shift[rows]) // bu
+            table = rng.uniform(-jitter, jitter, size=(cols_idx.max() + 1, rows.max() + 1))
+            cols = base * (1 + table[cols_idx, rows][:, None])
         else:
             cols = np.tile(base, (len(q), 1))
         self.quads(q, np.clip(cols, 0, 255))

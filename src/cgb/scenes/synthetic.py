@@ -59,7 +59,10 @@ def _structure(layout: Layout, rng: np.random.Generator, detail: int) -> list[tu
     wall_col = np.asarray(_WALLS[int(rng.integers(len(_WALLS)))], float)
     parts = []
     b = MeshBuilder()
-    b.grid((-hx, -hy, 0), (w, 0, 0), (0, dp, 0), cells(w, 0.07), cells(dp, 0.07), floor_col, jitter=0.08, rng=rng)
+    # Wooden planks (~1 m x 14 cm, staggered) or square tiles (~28 cm) by room kind.
+    pattern = dict(block=(4 * d, 4 * d)) if room.kind == "kitchen" else dict(block=(14 * d, 2 * d), stagger=True)
+    b.grid((-hx, -hy, 0), (w, 0, 0), (0, dp, 0), cells(w, 0.07), cells(dp, 0.07), floor_col, jitter=0.1, rng=rng,
+           **pattern)
     parts.append((FLOOR_ID, "floor", b))
     walls = (  # origin, u, v: u x v points into the room
         ((-hx, -hy, 0), (0, dp, 0)), ((hx, hy, 0), (0, -dp, 0)),
