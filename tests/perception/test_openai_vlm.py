@@ -336,3 +336,18 @@ def test_png_images_and_high_detail() -> None:
     img = Image.open(io.BytesIO(base64.b64decode(part["url"].split(",", 1)[1])))
     assert img.format == "PNG" and img.size == (96, 72)
     assert req.body["max_tokens"] == 256
+
+
+def test_concurrent_asks_share_one_instance(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    with FakeOpenAIServer(scripted('{"object_id": 1}')) as server:
+        vlm = make_vlm(server, tmp_path)
+        questions = [replace(example("box_choice"), repeat=i) for i in range(12)]
+        with ThreadPoolExecutor(4) as pool:
+            answers = list(pool.map(vlm.ask, questions))
+        assert all(a.valid and a.box_index == 1 for a in answers)
+        assert len(server.requests) == 12
+        again = [vlm.ask(q) for q in questions]
+        assert all(a.usage.cached for a in again) and len(server.requests) == 12
+    assert len(ResponseCache(tmp_path / "vlm.sqlite")) == 12
