@@ -26,6 +26,10 @@ def test_mesh_validation():
     with pytest.raises(ValueError, match="vertex_colors"):
         Mesh(V, F, C[:2])
     Mesh(V, F, face_uv=np.zeros((3, 3, 2)), texture=np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="face_uv shape"):
+        Mesh(V, F, face_uv=np.zeros((2, 3, 2)), texture=np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="texture must be"):
+        Mesh(V, F, face_uv=np.zeros((3, 3, 2)), texture=np.zeros((4, 4), np.uint8))
 
 
 def test_face_object_ids_majority():

@@ -68,6 +68,13 @@ class Mesh:
                 raise ValueError(f"mesh vertex_object_ids length != vertex count{where}")
         if (self.face_uv is None) != (self.texture is None):
             raise ValueError(f"mesh needs both face_uv and texture, or neither{where}")
+        if self.face_uv is not None:
+            self.face_uv = np.ascontiguousarray(self.face_uv, dtype=np.float32)
+            if self.face_uv.shape != (len(self.faces), 3, 2):
+                raise ValueError(f"mesh face_uv shape {self.face_uv.shape} != {(len(self.faces), 3, 2)}{where}")
+            tex = np.asarray(self.texture)
+            if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
+                raise ValueError(f"mesh texture must be (H, W, 3) uint8, got {tex.shape} {tex.dtype}{where}")
         if self.vertex_colors is None and self.texture is None:
             raise ValueError(f"mesh has neither vertex colours nor a texture{where}")
 
