@@ -247,14 +247,28 @@ def summarize(scenes: list[SceneHistory]) -> dict:
     }
 
 
+def generator_fingerprint() -> str:
+    """Hash of the generator's and writer's source, so a reused root always matches the code."""
+    import hashlib
+    import importlib
+
+    h = hashlib.sha256()
+    for name in ("shapes", "furniture", "props", "layout", "rooms", "changes", "synthetic", "rscan_write",
+                 "objio", "plyio"):
+        mod = importlib.import_module(f"cgb.scenes.{name}")
+        h.update(Path(mod.__file__ or "").read_bytes())
+    return h.hexdigest()[:16]
+
+
 def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1) -> Path:
     """The fixed demo root at ``out``; reused when a complete one with the same settings exists.
 
-    The marker file ``.complete`` is written last, so an interrupted run is
-    regenerated next time.
+    The marker file ``.complete`` (settings and ``generator_fingerprint``) is
+    written last, so an interrupted run or changed generator code regenerates.
     """
     out = Path(out)
-    settings = {"generator": GENERATOR_VERSION, "scenes": n_scenes, "seed": seed, "detail": detail}
+    settings = {"generator": GENERATOR_VERSION, "fingerprint": generator_fingerprint(), "scenes": n_scenes,
+                "seed": seed, "detail": detail}
     marker = out / MARKER
     if marker.is_file():
         try:
