@@ -213,5 +213,7 @@ def test_bad_arguments():
         generate_scene(0, "garage")
     with pytest.raises(ValueError, match="detail"):
         generate_scene(0, detail=0)
+    with pytest.raises(ValueError, match="seed"):
+        generate_scene(-1)
     with pytest.raises(ValueError, match="n_rescans"):
         generate_scene(0, n_rescans=12)

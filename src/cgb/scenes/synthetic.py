@@ -149,6 +149,8 @@ def generate_scene(seed: int, kind: str | None = None, *, detail: int = 1, n_res
     are ``<name>-ref`` and ``<name>-r1`` ... (``name`` defaults to
     ``synth-<seed>``); ``annotated`` records the changes the generator made.
     """
+    if int(seed) < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
     if not isinstance(detail, int) or detail < 1:
         raise ValueError(f"detail must be an integer >= 1, got {detail!r}")
     if kind is not None and kind not in KINDS:
