@@ -35,11 +35,11 @@ Rules per question
   closest -> near, farthest -> far, between -> between.
 - ImageSelection, OSSSelection(seek="target"), SRASTargetChoice: the
   target-class instance that satisfies the relation -> its best frame,
-  ``found=True``; ``description`` says where it is in the image. If
-  target-class objects are seen but the relation cannot be resolved (anchor unseen, or no unambiguous winner) -> a best guess like a
-  real VLM's: the most visible target-class instance's best frame with
-  ``found=False`` (``reason`` says which case). Nothing of the target class
-  seen -> ``image_id=None, found=False``.
+  ``found=True``; ``description`` says where it is in the image. Target-class
+  objects seen but the relation not resolvable (anchor unseen, or no
+  unambiguous winner) -> a best guess, as a real VLM makes: the most visible
+  target-class instance's best frame with ``found=False`` (``reason`` says
+  which case). Nothing of the target class seen -> ``image_id=None``.
 - OSSSelection(seek="anchor"): best frame of the most visible anchor-class
   instance; none -> not found.
 - UnverifiableRetrieval: up to 3 frames ranked by the best anchor-class
@@ -58,8 +58,8 @@ Rules per question
 - GoodViews: the object is the instance under ``reference_box`` in
   ``reference`` when that frame is of the same scan as the views (re-
   identification), else the target-class instance with a visible point nearest
-  ``target_point`` (within 1 m), else the most visible target-class instance;
-  the frames showing it, uncut views first, then by pixel count; at most
+  ``target_point`` (within 1 m; without a point: the most visible one); the
+  frames showing it, uncut views first, then by pixel count; at most
   ``max_views``. Not seen -> empty list.
 - BoxChoice: each box -> the instance whose mask's bounding box fits it best
   (``instance_in_box``); among boxes of target-class instances: the one of the
@@ -71,11 +71,19 @@ Rules per question
   extent (2nd-98th percentile of its points) above 1.2 m; cut_off = its mask
   touches the image border.
 - CategoryJudge: candidates whose normalised name equals the target class's.
-- Detector and segmenter: see ``cgb.perception.oracle_vision``.
+- OracleDetector: every visible instance of a phrase's category, box = the
+  bounding box of its mask, score 0.9, label = the phrase.
+- OracleSegmenter: the mask of the instance the box (and point) prompts for,
+  within the box plus 3 px (``cgb.perception.oracle_vision``).
 
 Answers carry ``Usage(calls=1)`` and no tokens. Noise: ``NoiseModel`` with
-presets ``none`` (exact) and ``paper`` (``cgb.perception.oracle_noise``),
-seeded by ``seed`` and the question's content.
+presets ``none`` (exact) and ``paper`` (``cgb.perception.oracle_noise``):
+detector misses 11%, 0.1 false boxes per phrase, 6 px box jitter, masks
+bleeding 0-8 px (at 1296 px width), 20% wrong image choices, 4% wrong box
+choices, 5% flipped Compare answers; set so that the module success rates
+land near the paper's (detection 89%, box choice 96%, image choice 80%).
+Every draw is seeded by ``seed`` and the question's content (including
+``repeat``), never by call order.
 """
 
 from __future__ import annotations
