@@ -62,6 +62,7 @@ class Furnisher(Placer):
 
     # -- fixtures --------------------------------------------------------------
     def door(self) -> Placed | None:
+        """The room's door, with a keep-out box in front of it for its swing."""
         shape = self.make("door")
         d = self.against_wall(shape, mount="wall", corner=0.15, gap=0.0)
         if d is not None:  # keep the swing in front of the door free
@@ -73,6 +74,7 @@ class Furnisher(Placer):
         return d
 
     def windows(self, n: int) -> list[Placed]:
+        """Up to ``n`` windows, each maybe with a radiator below and curtains either side."""
         out: list[Placed] = []
         for _ in range(n):
             z = float(self.rng.uniform(0.85, 1.0))
@@ -94,6 +96,7 @@ class Furnisher(Placer):
         return out
 
     def wall_art(self, n_pictures: int, clock: bool) -> None:
+        """Pictures and maybe a clock anywhere on the walls where they fit."""
         for _ in range(n_pictures):
             pic = self.make("picture")
             z = float(self.rng.uniform(1.15, max(1.2, self.room.height - 0.5 - pic.size[2])))
