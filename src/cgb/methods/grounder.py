@@ -140,10 +140,10 @@ def subsample(indices: list[int], limit: int) -> list[int]:
 def select_image(
     perception: Perception, query: str, analysis: QueryAnalysisAnswer, frames: list[Frame],
     cfg: GrounderConfig, trace: Trace,
-) -> int | None:
-    """VLM-Grounder's target-image selection: index into ``frames`` or None."""
+) -> tuple[int | None, str]:
+    """VLM-Grounder's target-image selection: (index into ``frames`` or None, the model's description)."""
     if not frames:
-        return None
+        return None, ""
     ids = image_ids(frames)
     q = ImageSelection(
         images=frames, image_ids=ids, query=query, target_class=analysis.target_class,
@@ -158,12 +158,12 @@ def select_image(
         "image_selection", valid=ans.valid, image_id=chosen, n_candidates=len(ids),
         frame=None if index is None else frame_key(frames[index]),
     )
-    return index
+    return index, getattr(ans, "description", "") or ""
 
 
 def choose_box(
     perception: Perception, query: str, target_class: str, frame: Frame, cfg: GrounderConfig,
-    trace: Trace, module: str = "box_choice",
+    trace: Trace, module: str = "box_choice", *, anchor_class: str = "", description: str = "",
 ) -> np.ndarray | None:
     """Detect the target class in ``frame`` and let the VLM pick the box (skip with one box)."""
     with trace.timed(module):
@@ -175,7 +175,10 @@ def choose_box(
         if len(dets) > 1:
             ans = ask_with_feedback(
                 perception.vlm,
-                BoxChoice(query=query, target_class=target_class, image=frame, detections=dets),
+                BoxChoice(
+                    query=query, target_class=target_class, image=frame, detections=dets,
+                    anchor_class=anchor_class, description=description,
+                ),
                 cfg.max_tries,
             )
             trace.add_usage(ans)
@@ -246,11 +249,15 @@ def ground_in_frames(
             return None
     idx = subsample(idx, cfg.max_views)
     candidates = [frames[i] for i in idx]
-    chosen = select_image(perception, query, analysis, candidates, cfg, trace)
+    chosen, description = select_image(perception, query, analysis, candidates, cfg, trace)
     if chosen is None:
         return None
     target_frame = candidates[chosen]
-    box2d = choose_box(perception, query, analysis.target_class, target_frame, cfg, trace)
+    anchor = analysis.anchor_classes[0] if analysis.anchor_classes else ""
+    box2d = choose_box(
+        perception, query, analysis.target_class, target_frame, cfg, trace,
+        anchor_class=anchor, description=description,
+    )
     if box2d is None:
         return None
     with trace.timed("projection"):

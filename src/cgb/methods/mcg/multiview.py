@@ -47,7 +47,9 @@ def nearest_cloud(ep: Episode, frame: Frame, centre: np.ndarray) -> tuple[np.nda
 
 def project_target(ep: Episode, target: Frame) -> Box3D | None:
     """Box of the target seen in ``target`` (a current-scene frame), refined by the surround scan."""
-    box2d = choose_box(ep.perception, ep.query, ep.target_class, target, ep.cfg.grounder, ep.trace)
+    box2d = choose_box(
+        ep.perception, ep.query, ep.target_class, target, ep.cfg.grounder, ep.trace, anchor_class=ep.anchor_class,
+    )
     if box2d is None:
         return None
     with ep.trace.timed("projection"):
@@ -65,7 +67,10 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
     diagonal = float(np.linalg.norm(ref_box.size))
     frames = ep.look(ring_poses(centre, diagonal, ep.space), "ring")
     if mode == "ring+filter" and frames:
-        q = GoodViews(images=frames, image_ids=ids_of(frames), target_class=ep.target_class, target_point=centre)
+        q = GoodViews(
+            images=frames, image_ids=ids_of(frames), target_class=ep.target_class, target_point=centre,
+            reference=target, reference_box=box2d,
+        )
         ans = ep.ask(q, "good_views")
         chosen = [frame_by_id(q, i) for i in (ans.image_ids if ans.valid else [])][:4]  # type: ignore[attr-defined]
         views = [f for f in chosen if f is not None]
