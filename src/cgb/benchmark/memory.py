@@ -1,0 +1,343 @@
+"""The memory store: a previous scan's RGB-D frames and poses on disk.
+
+Layout of one memory folder (``memory/<scan>/``)::
+
+    frame-XXXXXX.color.jpg     RGB, JPEG quality 90
+    frame-XXXXXX.depth.png     16-bit depth in millimetres along the optical axis, 0 = no hit
+    frame-XXXXXX.instance.png  16-bit objectId per pixel, 0 = unlabelled
+    frame-XXXXXX.pose.txt      4x4 camera-to-world in T_s (row-major, metres, OpenCV axes)
+    intrinsics.txt             JSON {"width", "height", "fx", "fy", "cx", "cy"} (pixel centres at integers)
+    index.json                 {"format", "scan_id", "mode", "count", "frame_ids", "intrinsics"}; written last
+
+Every file is written atomically (temp file + rename), so a file that exists is
+complete; a frame is complete when its four files exist and its pose matches.
+``index.json`` is the completion marker of the folder: rerunning
+``write_memory`` on an unfinished folder writes only the missing frames.
+
+Modes: ``rendered`` renders the scan's mesh at the given poses. ``real`` (3RScan
+scans with ``sequence/``) stores the sequence's own colour and depth at the
+sequence's poses, resampled to ``intrinsics`` (colour bilinearly from the colour
+camera, depth by nearest neighbour from the depth camera; both cameras share a
+centre and orientation, so this is a pure change of intrinsics and the depth
+along the optical axis is unchanged; pixels outside a camera's view get colour
+0 / depth 0); the instance image is rendered at the same pose.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from cgb.benchmark.trajectory import scan_trajectory, sequence_trajectory, trajectory_for
+from cgb.frame import Frame
+from cgb.geometry import Intrinsics, Pose, PoseError
+from cgb.scenes.errors import atomic_write
+from cgb.scenes.model import Scan
+
+MEMORY_FORMAT = 1
+"""Version of the on-disk layout, stored in ``index.json``."""
+MODES = ("rendered", "real")
+JPEG_QUALITY = 90
+PNG_LEVEL = 1  # fast; depth and ids compress well anyway
+_SUFFIXES = ("color.jpg", "depth.png", "instance.png", "pose.txt")
+
+__all__ = [
+    "MemoryIndex", "MemoryStore", "MemoryStoreError", "read_index", "save_frame", "scan_trajectory",
+    "sequence_trajectory", "trajectory_for", "write_memory",
+]
+
+
+class MemoryStoreError(ValueError):
+    """A memory folder or one of its files is missing or corrupt (the message names it)."""
+
+
+@dataclass(frozen=True)
+class MemoryIndex:
+    """What ``index.json`` of a memory folder says."""
+
+    path: Path
+    """The memory folder."""
+    scan_id: str
+    """Scan the frames show."""
+    mode: str
+    """``rendered`` or ``real``."""
+    frame_ids: tuple[int, ...]
+    """Frame numbers in trajectory order (file names use them)."""
+    intrinsics: Intrinsics
+    """Camera of every frame."""
+
+    @property
+    def count(self) -> int:
+        return len(self.frame_ids)
+
+    def to_json(self) -> dict:
+        return {"format": MEMORY_FORMAT, "scan_id": self.scan_id, "mode": self.mode,
+                "count": self.count, "frame_ids": list(self.frame_ids), "intrinsics": self.intrinsics.to_dict()}
+
+
+def frame_path(folder: Path, frame_id: int, suffix: str) -> Path:
+    """``folder/frame-XXXXXX.<suffix>``."""
+    return Path(folder) / f"frame-{int(frame_id):06d}.{suffix}"
+
+
+def pose_text(pose: Pose) -> str:
+    return "\n".join(" ".join(f"{v:.9g}" for v in row) for row in pose.matrix) + "\n"
+
+
+def _frame_done(folder: Path, fid: int, pose: Pose) -> bool:
+    if not all(frame_path(folder, fid, s).is_file() for s in _SUFFIXES):
+        return False
+    try:
+        m = np.loadtxt(frame_path(folder, fid, "pose.txt")).reshape(4, 4)
+    except (OSError, ValueError):
+        return False
+    return bool(np.allclose(m, pose.matrix, atol=1e-6))
+
+
+def _encode(img: Image.Image, fmt: str) -> bytes:
+    buf = io.BytesIO()
+    if fmt == "JPEG":
+        img.save(buf, "JPEG", quality=JPEG_QUALITY)
+    else:
+        img.save(buf, "PNG", compress_level=PNG_LEVEL)
+    return buf.getvalue()
+
+
+def save_frame(folder: Path, frame: Frame, frame_id: int) -> None:
+    """Encode and atomically write the four files of one frame (pose last)."""
+    if frame.truth is None:
+        raise ValueError(f"frame {frame_id}: memory frames need an instance image")
+    if frame.truth.max(initial=0) > 65535 or frame.truth.min(initial=0) < 0:
+        raise ValueError(f"frame {frame_id}: object ids must fit 16 bits for instance.png")
+    mm = np.rint(frame.depth.astype(np.float64) * 1000.0)
+    mm[(mm > 65535) | ~np.isfinite(mm)] = 0  # out of 16-bit range: no hit
+    atomic_write(frame_path(folder, frame_id, "color.jpg"), _encode(Image.fromarray(frame.rgb), "JPEG"))
+    atomic_write(frame_path(folder, frame_id, "depth.png"), _encode(Image.fromarray(mm.astype(np.uint16)), "PNG"))
+    atomic_write(frame_path(folder, frame_id, "instance.png"),
+                 _encode(Image.fromarray(frame.truth.astype(np.uint16)), "PNG"))
+    atomic_write(frame_path(folder, frame_id, "pose.txt"), pose_text(frame.pose))
+
+
+def _real_frame(scan: Scan, index: int, pose: Pose, k: Intrinsics, truth: np.ndarray) -> Frame:
+    """The sequence's colour and depth of frame ``index`` resampled to intrinsics ``k``."""
+    from cgb.scenes.sequence import read_sequence_info, sequence_intrinsics
+
+    d = scan.sequence_dir
+    color_p, depth_p = d / f"frame-{index:06d}.color.jpg", d / f"frame-{index:06d}.depth.pgm"
+    for p in (color_p, depth_p):
+        if not p.is_file():
+            raise MemoryStoreError(f"{p}: missing file")
+    with Image.open(color_p) as im:
+        rgb = np.asarray(im.convert("RGB"), dtype=np.float32)
+    with Image.open(depth_p) as im:
+        raw = np.asarray(im, dtype=np.float64)
+    shift = float(read_sequence_info(scan).get("m_depthShift", 1000) or 1000)
+    kc, kd = sequence_intrinsics(scan, "color"), sequence_intrinsics(scan, "depth")
+    if rgb.shape[:2] != kc.shape:
+        kc = kc.scaled(rgb.shape[1], rgb.shape[0])
+    if raw.shape != kd.shape:
+        kd = kd.scaled(raw.shape[1], raw.shape[0])
+    rays = k.pixel_rays()  # same camera centre: a pixel maps to the same ray in every camera
+    # Colour, bilinear.
+    uc, vc = kc.fx * rays[..., 0] + kc.cx, kc.fy * rays[..., 1] + kc.cy
+    inside = (uc >= 0) & (uc <= kc.width - 1) & (vc >= 0) & (vc <= kc.height - 1)
+    u0 = np.clip(np.floor(uc).astype(int), 0, kc.width - 2)
+    v0 = np.clip(np.floor(vc).astype(int), 0, kc.height - 2)
+    fu, fv = (uc - u0)[..., None], (vc - v0)[..., None]
+    col = ((1 - fu) * (1 - fv) * rgb[v0, u0] + fu * (1 - fv) * rgb[v0, u0 + 1]
+           + (1 - fu) * fv * rgb[v0 + 1, u0] + fu * fv * rgb[v0 + 1, u0 + 1])
+    col[~inside] = 0
+    # Depth, nearest neighbour (never blend across edges).
+    ud = np.rint(kd.fx * rays[..., 0] + kd.cx).astype(int)
+    vd = np.rint(kd.fy * rays[..., 1] + kd.cy).astype(int)
+    ok = (ud >= 0) & (ud < kd.width) & (vd >= 0) & (vd < kd.height)
+    depth = np.zeros(k.shape, np.float32)
+    depth[ok] = raw[vd[ok], ud[ok]] / shift
+    return Frame(np.clip(col + 0.5, 0, 255).astype(np.uint8), depth, pose, k, truth, index, scan.id)
+
+
+def _plan(scan: Scan, poses: Sequence[Pose], mode: str) -> list[tuple[int, Pose]]:
+    if mode == "rendered":
+        return list(enumerate(poses))
+    if mode == "real":
+        from cgb.scenes.sequence import read_sequence
+
+        seq = read_sequence(scan, skip_bad=True)
+        if poses and len(poses) != len(seq):
+            raise ValueError(f"real memory of {scan.id}: got {len(poses)} poses but the sequence has "
+                             f"{len(seq)} frames; pass [] or the sequence's own poses")
+        return seq
+    raise ValueError(f"memory mode must be one of {MODES}, got {mode!r}")
+
+
+def write_memory(
+    scan: Scan,
+    out_dir: Path,
+    poses: Sequence[Pose],
+    intrinsics: Intrinsics,
+    *,
+    progress: bool = True,
+    mode: str = "rendered",
+    workers: int = 2,
+) -> MemoryIndex:
+    """Render (or copy, in ``real`` mode) ``scan``'s frames at ``poses`` into ``out_dir``.
+
+    Resumable: complete frames already on disk are kept. The GL thread renders
+    while ``workers`` threads encode and write (PIL releases the GIL). Returns the
+    index that was written last.
+    """
+    from tqdm import tqdm
+
+    from cgb.render import Renderer
+
+    out_dir = Path(out_dir)
+    plan = _plan(scan, poses, mode)
+    if not plan:
+        raise ValueError(f"memory of {scan.id}: no poses")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    index = MemoryIndex(out_dir, scan.id, mode, tuple(int(f) for f, _ in plan), intrinsics)
+    atomic_write(out_dir / "intrinsics.txt", json.dumps(intrinsics.to_dict(), indent=1) + "\n")
+    todo = [(f, p) for f, p in plan if not _frame_done(out_dir, f, p)]
+    if todo:
+        renderer = Renderer(scan, intrinsics, min_depth=0.0 if mode == "real" else 0.1)
+        pending: list[Future] = []
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool, \
+                tqdm(total=len(plan), initial=len(plan) - len(todo), disable=not progress,
+                     desc=f"memory {scan.id}", unit="frame") as bar:
+            try:
+                for fid, pose in todo:
+                    frame = renderer.render(pose, fid)
+                    if mode == "real":
+                        frame = _real_frame(scan, fid, pose, intrinsics, frame.truth)
+                    while len(pending) >= 2 * max(1, workers):  # bound memory held by queued frames
+                        pending.pop(0).result()
+                        bar.update()
+                    pending.append(pool.submit(save_frame, out_dir, frame, fid))
+                for fut in pending:
+                    fut.result()
+                    bar.update()
+            finally:
+                for fut in pending:
+                    fut.cancel()
+                renderer.release()
+    atomic_write(out_dir / "index.json", json.dumps(index.to_json(), indent=1) + "\n")
+    return index
+
+
+def read_index(folder: Path) -> MemoryIndex:
+    """The index of a complete memory folder (``MemoryStoreError`` if missing or corrupt)."""
+    folder = Path(folder)
+    path = folder / "index.json"
+    if not path.is_file():
+        raise MemoryStoreError(f"{path}: missing (memory folder incomplete or not a memory folder)")
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        ids = tuple(int(i) for i in d["frame_ids"])
+        k = Intrinsics.from_dict(d["intrinsics"])
+        scan_id, mode = str(d["scan_id"]), str(d["mode"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise MemoryStoreError(f"{path}: corrupt ({type(e).__name__}: {e})") from e
+    if int(d.get("count", len(ids))) != len(ids):
+        raise MemoryStoreError(f"{path}: count {d.get('count')} != {len(ids)} frame ids")
+    return MemoryIndex(folder, scan_id, mode, ids, k)
+
+
+class MemoryStore:
+    """Lazy reader of a memory folder: ``store[i]`` is the i-th frame as a ``Frame``.
+
+    Decoded frames are kept in a small LRU cache (``cache_size`` frames), since
+    methods look at the same memory frames several times; their arrays are
+    read-only so that no caller can change what the next one sees (copy to edit).
+    """
+
+    def __init__(self, folder: Path, *, cache_size: int = 16) -> None:
+        self.folder = Path(folder)
+        self.index = read_index(self.folder)
+        self.cache_size = cache_size
+        self._cache: OrderedDict[int, Frame] = OrderedDict()
+        self._poses: list[Pose] | None = None
+        kp = self.folder / "intrinsics.txt"
+        try:
+            self.intrinsics = Intrinsics.from_dict(json.loads(kp.read_text(encoding="utf-8")))
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{kp}: missing file") from None
+        except (ValueError, KeyError, TypeError) as e:
+            raise MemoryStoreError(f"{kp}: corrupt ({e})") from e
+
+    @property
+    def scan_id(self) -> str:
+        return self.index.scan_id
+
+    @property
+    def mode(self) -> str:
+        return self.index.mode
+
+    @property
+    def frame_ids(self) -> list[int]:
+        return list(self.index.frame_ids)
+
+    def __len__(self) -> int:
+        return self.index.count
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    @property
+    def poses(self) -> list[Pose]:
+        """Camera-to-world pose of every frame, in order (read once)."""
+        if self._poses is None:
+            self._poses = [self._read_pose(f) for f in self.index.frame_ids]
+        return list(self._poses)
+
+    def _read_pose(self, fid: int) -> Pose:
+        p = frame_path(self.folder, fid, "pose.txt")
+        try:
+            return Pose.from_matrix(np.loadtxt(p).reshape(4, 4))
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{p}: missing file") from None
+        except (ValueError, PoseError) as e:
+            raise MemoryStoreError(f"{p}: corrupt pose ({e})") from e
+
+    def _image(self, fid: int, suffix: str, mode: str | None = None) -> np.ndarray:
+        p = frame_path(self.folder, fid, suffix)
+        try:
+            with Image.open(p) as im:
+                arr = np.asarray(im.convert(mode) if mode else im)
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{p}: missing file") from None
+        except OSError as e:  # PIL: truncated / unidentified image
+            raise MemoryStoreError(f"{p}: corrupt image ({e})") from e
+        if arr.shape[:2] != self.intrinsics.shape:
+            raise MemoryStoreError(f"{p}: image size {arr.shape[:2]} != intrinsics {self.intrinsics.shape}")
+        return arr
+
+    def __getitem__(self, i: int) -> Frame:
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"memory {self.folder}: frame index {i} out of range 0..{n - 1}")
+        i %= n
+        if i in self._cache:
+            self._cache.move_to_end(i)
+            return self._cache[i]
+        fid = self.index.frame_ids[i]
+        pose = self._poses[i] if self._poses is not None else self._read_pose(fid)
+        rgb = self._image(fid, "color.jpg", "RGB")
+        depth = self._image(fid, "depth.png").astype(np.float32) / 1000.0
+        truth = self._image(fid, "instance.png").astype(np.int32)
+        rgb = np.array(rgb)
+        for a in (rgb, depth, truth):
+            a.setflags(write=False)
+        frame = Frame(rgb, depth, pose, self.intrinsics, truth, fid, self.scan_id)
+        self._cache[i] = frame
+        if len(self._cache) > self.cache_size:
+            self._cache.popitem(last=False)
+        return frame
