@@ -1,0 +1,126 @@
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from cgb.benchmark.build import MANIFEST, Manifest, build_benchmark, parse_size
+from cgb.benchmark.descriptions import read_descriptions_csv
+from cgb.benchmark.memory import MemoryStore
+from cgb.benchmark.samples import read_samples
+from cgb.geometry import Intrinsics
+from cgb.scenes.synthetic import generate_root
+
+SMALL = Intrinsics.scannet().scaled(160, 120)
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    r = tmp_path_factory.mktemp("synth") / "root"
+    generate_root(r, 2, seed=0)
+    return r
+
+
+def _frame_files(d):
+    return {str(p.relative_to(d)): (p.stat().st_ino, p.stat().st_mtime_ns) for p in sorted(d.rglob("frame-*"))}
+
+
+def test_parse_size():
+    assert parse_size("648x484") == (648, 484)
+    with pytest.raises(ValueError):
+        parse_size("big")
+
+
+@pytest.mark.slow
+def test_build_synthetic_root(root, tmp_path):
+    t0 = time.perf_counter()
+    out = tmp_path / "bench"
+    m = build_benchmark(root, out, n_samples=14, seed=0, intrinsics=SMALL, progress=False)
+    took = time.perf_counter() - t0
+    descs = read_descriptions_csv(out / "descriptions.csv")
+    samples = read_samples(out / "samples.jsonl")
+    assert m.counts["descriptions"] == len(descs) > 0 and m.counts["samples"] == len(samples) > 0
+    assert len(samples) == 14
+    assert {d.relation for d in descs} >= {"closest", "farthest", "between", "supported_by"}
+    mix = m.counts["sample_mix"]
+    assert set(mix["instance"]) == {"unique", "multiple"}, mix
+    assert set(mix["target"]) == {"static", "changed"}, mix
+    # memory of every S_p and of every S_c's own sequence, readable by the store
+    needed = {s.previous_scan for s in samples} | {s.current_scan for s in samples}
+    assert set(m.memory["frames"]) == needed
+    for sid in needed:
+        store = MemoryStore(out / "memory" / sid)
+        assert len(store) == m.memory["frames"][sid] > 0
+        assert store[0].rgb.shape == (120, 160, 3)
+    on_disk = Manifest.read(out / MANIFEST)
+    assert on_disk.counts == m.counts and (out / on_disk.root).resolve() == root.resolve()
+    assert m.memory["width"] == 160 and m.schema_version == 1
+    assert took < 90, took
+
+
+@pytest.mark.slow
+def test_resume_after_interrupt_is_deterministic(root, tmp_path, monkeypatch):
+    from cgb.render import Renderer
+
+    out = tmp_path / "bench"
+    calls = {"n": 0}
+    real_render = Renderer.render
+
+    def flaky(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] > 40:
+            raise RuntimeError("injected crash")
+        return real_render(self, *a, **kw)
+
+    monkeypatch.setattr(Renderer, "render", flaky)
+    with pytest.raises(RuntimeError, match="injected"):
+        build_benchmark(root, out, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+    assert not (out / MANIFEST).exists()
+    before = _frame_files(out / "memory")
+    assert 0 < len(before) // 4 <= 40
+    monkeypatch.setattr(Renderer, "render", real_render)
+    renders = {"n": 0}
+
+    def counting(self, *a, **kw):
+        renders["n"] += 1
+        return real_render(self, *a, **kw)
+
+    monkeypatch.setattr(Renderer, "render", counting)
+    m = build_benchmark(root, out, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+    after = _frame_files(out / "memory")
+    assert all(after[k] == v for k, v in before.items())  # finished frames were not rewritten
+    total = m.counts["memory_frames"]
+    assert renders["n"] == total - len(before) // 4
+    assert len(after) == 4 * total
+    samples = read_samples(out / "samples.jsonl")
+    assert len({s.sample_id for s in samples}) == len(samples) == 10
+    descs = read_descriptions_csv(out / "descriptions.csv")
+    assert len({d.key for d in descs}) == len(descs)
+    # a fresh build with the same seed writes identical files
+    other = tmp_path / "again"
+    build_benchmark(root, other, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+    for name in ("descriptions.csv", "samples.jsonl"):
+        assert (out / name).read_bytes() == (other / name).read_bytes(), name
+    for sid in m.memory["frames"]:
+        a, b = MemoryStore(out / "memory" / sid), MemoryStore(other / "memory" / sid)
+        assert [p.matrix.tolist() for p in a.poses] == [p.matrix.tolist() for p in b.poses]
+
+
+@pytest.mark.slow
+def test_cli_build_and_stats(root, tmp_path):
+    from cgb.cli import app
+
+    out = tmp_path / "bench"
+    r = CliRunner().invoke(app, ["build", str(root), str(out), "--samples", "7", "--memory-size", "160x120",
+                                 "--quiet", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.output)
+    assert m["counts"]["samples"] == 7 and m["memory"]["height"] == 120
+    r = CliRunner().invoke(app, ["stats", str(out)])
+    assert r.exit_code == 0 and (out / "word_frequency.png").is_file()
+    r = CliRunner().invoke(app, ["build", str(root), str(out), "--memory", "paper"])
+    assert r.exit_code != 0 and "--memory" in r.output
+    r = CliRunner().invoke(app, ["build", str(tmp_path / "missing"), str(out)])
+    assert r.exit_code != 0
