@@ -100,6 +100,7 @@ def benchmark_stats(root: str | Path, *, figure: bool = True, top_words: int = 3
         "root": str(root),
         "descriptions": description_stats(descs),
         "samples": {"total": len(samples), **sample_mix(samples),
+                    "coarse_type": _ordered(Counter(s.coarse_type for s in samples)),
                     "category": _ordered(Counter(s.target_label for s in samples))},
         "words": dict(freq.most_common(top_words)),
     }
