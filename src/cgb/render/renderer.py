@@ -125,6 +125,7 @@ class Renderer:
         self.min_depth = float(min_depth)
         self.max_depth = float(max_depth)
         self.ctx = get_context()
+        self.ctx.__enter__()  # current on this thread, whatever switched it before
         self._resources: list = []
         self._upload(scan)
         self._make_targets()
@@ -208,6 +209,12 @@ class Renderer:
     def render(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
         """One frame from camera-to-world ``pose`` (a ``Pose`` or a 4x4 matrix)."""
         pose = _as_pose(pose)
+        # Make our context current (another GL library or thread may have
+        # switched it); it stays current, as the rest of the process expects.
+        self.ctx.__enter__()
+        return self._render(pose, frame_id)
+
+    def _render(self, pose: Pose, frame_id: int) -> Frame:
         k, ctx = self.intrinsics, self.ctx
         w2c = pose.inverse().matrix.astype(np.float32)
         self.prog["world_to_cam"].write(np.ascontiguousarray(w2c.T).tobytes())  # GL is column-major
