@@ -34,7 +34,7 @@ def true_box(i: int) -> np.ndarray:
 
 def test_presets_and_validation():
     assert PRESETS["none"].exact and not PRESETS["paper"].exact
-    assert PRESETS["paper"].miss_rate == pytest.approx(0.11)
+    assert PRESETS["paper"].miss_rate == pytest.approx(0.08)
     with pytest.raises(ValueError, match="miss_rate"):
         NoiseModel(miss_rate=1.5)
     with pytest.raises(ValueError, match="box_jitter_px"):
@@ -63,14 +63,14 @@ def test_paper_noise_is_reproducible_per_seed_and_order_free():
     assert any(x[0] != [true_box(9).tolist(), true_box(10).tolist(), true_box(8).tolist()] for x in a)
 
 
-def test_paper_detection_rate_near_89_percent():
+def test_paper_detection_misses_at_the_preset_rate():
     det = OracleDetector(LABELS, noise="paper", seed=0)
     hits = 0
     n = 600
     for fid in range(n):
         d = det.detect(frame(fid, ids=(7, 8)), ["cup"])
         hits += bool(len(d)) and bool((box_iou_2d(d.xyxy, true_box(8)[None]) >= 0.5).any())
-    assert abs(hits / n - 0.89) < 0.04
+    assert abs(hits / n - (1 - PRESETS["paper"].miss_rate)) < 0.03
 
 
 def _selection(fid: int, repeat: int = 0) -> q.ImageSelection:
@@ -96,7 +96,7 @@ def test_repeat_is_a_fresh_draw_and_asks_are_order_free():
     assert repeats != first
 
 
-def test_paper_box_choice_rate_near_96_percent():
+def test_paper_box_choice_errs_at_the_preset_rate():
     vlm = OracleVLM(LABELS, noise="paper", seed=0)
     det = OracleDetector(LABELS)
     n, right = 800, 0
@@ -106,7 +106,7 @@ def test_paper_box_choice_rate_near_96_percent():
         ans = vlm.ask(q.BoxChoice(query="the chair closest to the table", target_class="chair",
                                   image=f, detections=dets))
         right += ans.box_index is not None and np.array_equal(dets.xyxy[ans.box_index], true_box(9))
-    assert abs(right / n - 0.96) < 0.025
+    assert abs(right / n - (1 - PRESETS["paper"].box_choice_error)) < 0.03
 
 
 def test_compare_flips_at_the_preset_rate():

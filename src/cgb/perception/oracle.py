@@ -78,10 +78,11 @@ Rules per question
 
 Answers carry ``Usage(calls=1)`` and no tokens. Noise: ``NoiseModel`` with
 presets ``none`` (exact) and ``paper`` (``cgb.perception.oracle_noise``):
-detector misses 11%, 0.1 false boxes per phrase, 6 px box jitter, masks
-bleeding 0-8 px (at 1296 px width), 20% wrong image choices, 4% wrong box
-choices, 5% flipped Compare answers; set so that the module success rates
-land near the paper's (detection 89%, box choice 96%, image choice 80%).
+detector misses 8%, 0.1 false boxes per phrase, 6 px box jitter, masks
+bleeding 0-8 px (at 1296 px width), 20% wrong image choices, 10% wrong box
+choices (asked only when there are several boxes), 5% flipped Compare
+answers; set so that the module success rates in a method's pipeline land
+near the paper's (detection 89%, box choice 96%, image choice 80%).
 Every draw is seeded by ``seed`` and the question's content (including
 ``repeat``), never by call order.
 """

@@ -5,20 +5,26 @@ and a stable hash of the question's content (classes, query, frame ids and
 poses), never from call order: the same question gets the same answer under
 the same seed, whatever was asked before.
 
-The ``paper`` preset is set so that the oracle's module success rates land
-near the ones the paper measured for GPT-4.1 + GroundingDINO + SAM on 50
-samples (REFERENCE.md, "Module success"):
+The ``paper`` preset is set so that the module success rates of a method run
+with it land near the ones the paper measured for GPT-4.1 + GroundingDINO +
+SAM on 50 samples (REFERENCE.md, "Module success"), counted the paper's way
+in the pipeline (``benchmarks/oracle_rates.py`` measures them on synthetic
+rooms):
 
-- detection 89% ("at least one box contains the target"): ``miss_rate`` 0.11;
-- box choice 96%: ``box_choice_error`` 0.04 (applied when there is another box
-  to pick, so the measured rate is a little above 96% when the target is alone);
-- VLM image choice 80% ("the chosen image contains the target"):
-  ``image_choice_error`` 0.20, the wrong pick preferring images that do not
-  show the chosen instance.
+- detection 89% ("a box lies on the target in the chosen image"):
+  ``miss_rate`` 0.08; the noiseless oracle already loses ~4% there (objects
+  below the visibility minimum, boxes the methods drop as too large);
+- box choice 96%: ``box_choice_error`` 0.10 per box-choice question. Methods
+  ask only when the detector returns several boxes, which happens in about 40%
+  of the paper's samples (its share of samples with distractors), so ~96%
+  overall; rooms with fewer look-alikes measure higher;
+- VLM image choice 80% ("the chosen image shows the target"):
+  ``image_choice_error`` 0.20 per image-choice question, the wrong pick
+  preferring images that do not show the chosen instance.
 
-The remaining knobs (false positives, box jitter, mask bleed, Compare flips)
-have no published number; their values are our estimates of a real detector /
-segmenter / VLM and are listed in the preset below.
+The other knobs (false positives, box jitter, mask bleed, Compare flips) have
+no published number; their values are our estimates of a real detector /
+segmenter / VLM.
 """
 
 from __future__ import annotations
@@ -84,13 +90,13 @@ PRESETS: dict[str, NoiseModel] = {
     "none": NoiseModel(name="none"),
     "paper": NoiseModel(
         name="paper",
-        miss_rate=0.11,
+        miss_rate=0.08,
         false_positive_rate=0.10,
         box_jitter_px=6.0,
         mask_bleed_px=4,
         mask_erode_px=0,
         image_choice_error=0.20,
-        box_choice_error=0.04,
+        box_choice_error=0.10,
         compare_flip_rate=0.05,
     ),
 }
