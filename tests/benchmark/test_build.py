@@ -124,3 +124,22 @@ def test_cli_build_and_stats(root, tmp_path):
     assert r.exit_code != 0 and "--memory" in r.output
     r = CliRunner().invoke(app, ["build", str(tmp_path / "missing"), str(out)])
     assert r.exit_code != 0
+
+
+def test_problems_are_reported_not_fatal(tmp_path):
+    from tests.benchmark.bench_layouts import living_room, make_scan, obj, scene_of
+
+    from cgb.scenes.categories import clear_unknown_labels
+
+    clear_unknown_labels()
+    room = living_room("r")
+    room.objects[20] = obj(20, "flux capacitor", [3, 3, 0], [3.2, 3.2, 0.3])
+    empty = make_scan("e", "e", [obj(1, "wall", [0, 0, 0], [1, 0.1, 2])])
+    m = build_benchmark(tmp_path / "root", tmp_path / "out", scenes=[scene_of(room), scene_of(empty)],
+                        n_samples=0, min_scenes_per_class=1, progress=False)
+    assert m.problems["scans_without_descriptions"] == ["e"]
+    assert m.problems["scans_without_objects"] == ["e"]
+    assert m.problems["unknown_labels"] == {"flux capacitor": 1}
+    descs = read_descriptions_csv(tmp_path / "out" / "descriptions.csv")
+    assert descs and all("unknown" not in (d.target_label, *d.anchor_labels) for d in descs)
+    assert m.counts["samples"] == 0 and m.counts["memory_frames"] == 0

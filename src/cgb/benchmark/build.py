@@ -12,8 +12,9 @@ Output (``out``)::
 
 Resumable: descriptions and samples are recomputed deterministically and
 replaced atomically; the memory writer skips frames already on disk. Memory
-is rendered per scan in a process pool (each worker reads and renders its own
-scan, so no GL context crosses a fork). Problems that do not stop a build
+is rendered per scan in a process pool (spawned workers each read and render
+their own scan, so no GL context crosses a fork); descriptions are computed
+per scene in forked workers that share the loaded scenes. Problems that do not stop a build
 (scans that fail to read, scans without descriptions, unknown labels) are
 listed in the manifest and returned.
 """
@@ -117,19 +118,53 @@ def _bar(total: int, desc: str, enabled: bool):
     return tqdm(total=total, desc=desc, unit="scan", disable=not enabled, leave=False)
 
 
-def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, seed: int, progress: bool):
+_FORK_STATE: dict[str, Any] = {}
+
+
+def _describe_scene(scene: SceneHistory, classes, max_distractors: int, seed: int):
     descs, empty, no_objects = [], [], []
-    n = sum(len(s.scans) for s in scenes)
-    with _bar(n, "descriptions", progress) as bar:
-        for scene in scenes:
-            for scan in scene.scans:
-                got = scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
-                descs += got
-                if not got:
-                    empty.append(scan.id)
-                if not scan.non_structure():
-                    no_objects.append(scan.id)
+    for scan in scene.scans:
+        got = scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
+        descs += got
+        if not got:
+            empty.append(scan.id)
+        if not scan.non_structure():
+            no_objects.append(scan.id)
+    return descs, empty, no_objects
+
+
+def _describe_task(i: int):
+    """Pool task (forked workers share the loaded scenes): descriptions of scene ``i``."""
+    st = _FORK_STATE
+    return _describe_scene(st["scenes"][i], st["classes"], st["max_distractors"], st["seed"])
+
+
+def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, seed: int, workers: int,
+                  progress: bool):
+    """Descriptions of every scan, scene order kept; per scene in forked workers when ``workers`` > 1."""
+    import multiprocessing as mp
+
+    results: list = [None] * len(scenes)
+    with _bar(len(scenes), "descriptions", progress) as bar:
+        if workers <= 1 or len(scenes) <= 1 or "fork" not in mp.get_all_start_methods():
+            for i, scene in enumerate(scenes):
+                results[i] = _describe_scene(scene, classes, max_distractors, seed)
                 bar.update(1)
+        else:
+            _FORK_STATE.update(scenes=scenes, classes=classes, max_distractors=max_distractors, seed=seed)
+            try:
+                with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork")) as pool:
+                    futs = {pool.submit(_describe_task, i): i for i in range(len(scenes))}
+                    for f in as_completed(futs):
+                        results[futs[f]] = f.result()
+                        bar.update(1)
+            finally:
+                _FORK_STATE.clear()
+    descs, empty, no_objects = [], [], []
+    for d, e, n in results:
+        descs += d
+        empty += e
+        no_objects += n
     return descs, empty, no_objects
 
 
@@ -191,7 +226,7 @@ def build_benchmark(
     out.mkdir(parents=True, exist_ok=True)
 
     classes = class_sets(scenes, min_scenes)
-    descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, progress)
+    descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, workers, progress)
     write_descriptions_csv(out / "descriptions.csv", descs)
     samples = make_samples(scenes, descs, per_relation=per_relation, total=n_samples,
                            max_anchor_distance=max_anchor_distance, seed=seed)
