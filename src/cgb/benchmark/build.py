@@ -170,10 +170,13 @@ def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, see
 
 def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intrinsics, mode: str,
                    seed: int, workers: int, progress: bool) -> dict[str, int]:
+    from cgb.benchmark.scene_loading import full_scan
+
     frames: dict[str, int] = {}
     if workers <= 1 or len(jobs) <= 1:
         for scan in jobs:
-            frames[scan.id] = _render_scan(scan, mem_dir / scan.id, intrinsics, mode, seed, progress)
+            frames[scan.id] = _render_scan(full_scan(root, scan), mem_dir / scan.id, intrinsics, mode, seed,
+                                           progress)
         return frames
     ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, _bar(len(jobs), "memory", progress) as bar:
@@ -205,10 +208,11 @@ def build_benchmark(
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
     ``min_scenes_per_class`` None means min(4, number of scenes). ``scenes``
-    may pass the already loaded root (it must be the root's content).
+    may pass the already loaded root (it must be the root's content); by
+    default the root is read lean (``cgb.benchmark.scene_loading``).
     """
     import cgb
-    from cgb.scenes import load_root
+    from cgb.benchmark.scene_loading import load_scenes
 
     t0 = time.perf_counter()
     root, out = Path(root), Path(out)
@@ -217,9 +221,7 @@ def build_benchmark(
     intrinsics = intrinsics or Intrinsics.scannet()
     bad: list[str] = []
     if scenes is None:
-        report: list = []
-        scenes = load_root(root, skip_bad=True, report=report)
-        bad = [str(e) for e in report]
+        scenes, bad = load_scenes(root, workers=workers, progress=progress)
     if not scenes:
         raise ValueError(f"{root}: no readable scenes")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
