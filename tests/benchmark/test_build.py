@@ -143,3 +143,12 @@ def test_problems_are_reported_not_fatal(tmp_path):
     descs = read_descriptions_csv(tmp_path / "out" / "descriptions.csv")
     assert descs and all("unknown" not in (d.target_label, *d.anchor_labels) for d in descs)
     assert m.counts["samples"] == 0 and m.counts["memory_frames"] == 0
+
+
+def test_parse_per_relation():
+    from cgb.benchmark.build import parse_per_relation
+
+    assert parse_per_relation("12") == 12
+    assert parse_per_relation("closest=10, between=5") == {"closest": 10, "between": 5}
+    with pytest.raises(ValueError, match="relations"):
+        parse_per_relation("left_of=3")

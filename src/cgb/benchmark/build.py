@@ -89,6 +89,21 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def parse_per_relation(text: str) -> dict[str, int] | int:
+    """"12" -> 12 for each relation; "closest=10,between=5" -> {"closest": 10, "between": 5}."""
+    text = text.strip()
+    if text.isdigit():
+        return int(text)
+    out: dict[str, int] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, num = part.partition("=")
+        if not sep or name.strip() not in RELATIONS or not num.strip().isdigit():
+            raise ValueError(f"per-relation quota must be N or relation=N,...; bad part {part!r} "
+                             f"(relations: {', '.join(RELATIONS)})")
+        out[name.strip()] = int(num)
+    return out
+
+
 def _count_frames(d: Path) -> int:
     return sum(1 for _ in d.glob("frame-*.pose.txt")) if d.is_dir() else 0
 

@@ -17,6 +17,8 @@ def register(app: typer.Typer) -> None:
         samples: int = typer.Option(250, "--samples", "-n", help="Test samples, balanced over relations."),
         workers: int = typer.Option(1, "--workers", "-j", help="Processes rendering memory (one scan each)."),
         seed: int = typer.Option(0, "--seed", help="Seed of S_p choice, sampling, utterances, trajectories."),
+        per_relation: str = typer.Option(None, "--per-relation",
+                                         help="Samples per relation: N for each, or e.g. closest=10,between=5."),
         memory: str = typer.Option("rendered", "--memory", help="rendered | real (3RScan's own frames)."),
         memory_size: str = typer.Option(None, "--memory-size",
                                         help="Memory resolution WxH (default ScanNet 1296x968), e.g. 648x484."),
@@ -26,7 +28,12 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
         """Build the benchmark from a scene root (resumable)."""
-        from cgb.benchmark.build import MEMORY_MODES, build_benchmark, parse_size
+        from cgb.benchmark.build import (
+            MEMORY_MODES,
+            build_benchmark,
+            parse_per_relation,
+            parse_size,
+        )
         from cgb.geometry import Intrinsics
         from cgb.scenes.errors import DatasetError
 
@@ -39,8 +46,10 @@ def register(app: typer.Typer) -> None:
             except ValueError as e:
                 fail(str(e))
         try:
-            m = build_benchmark(root, out, n_samples=samples, workers=workers, seed=seed, memory=memory,
-                                min_scenes_per_class=min_scenes, intrinsics=intr, progress=not quiet)
+            quota = parse_per_relation(per_relation) if per_relation else None
+            m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
+                                memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
+                                progress=not quiet)
         except (DatasetError, ValueError) as e:
             fail(str(e))
         if json_out:
