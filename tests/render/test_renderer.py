@@ -155,3 +155,17 @@ def test_render_batch_numbers_frames():
     assert [f.frame_id for f in frames] == [0, 1, 2]
     v, f, _ = box_mesh((0, 0, 0), (1, 1, 1), subdiv=2)
     assert len(f) == 6 * 2 * 4 and len(v) == 6 * 9
+
+
+def test_frustum_culling_changes_nothing(monkeypatch):
+    from cgb.render.testing import box_room as room
+
+    scan = room(subdiv=6)
+    r = Renderer(scan, K_SMALL)
+    culled = [r.render(p) for p in _poses()]
+    assert any(sum(n for _, n in r._visible_ranges(p)) < r.n_faces for p in _poses())
+    monkeypatch.setattr(r, "_visible_ranges", lambda pose: [(0, r.n_faces)])
+    for p, f in zip(_poses(), culled, strict=True):
+        g = r.render(p)
+        assert np.array_equal(f.truth, g.truth) and np.array_equal(f.depth, g.depth)
+        assert np.array_equal(f.rgb, g.rgb)

@@ -10,9 +10,12 @@ buffer is already in image order.
 Outputs per pixel (no multisampling, so depth and ids are never blended):
 colour, linear depth z = 1 / gl_FragCoord.w (exactly the camera z, since
 w_clip = z), and the object id of the visible face, fetched by
-``gl_PrimitiveID`` from a float texture of per-face ids (one draw call, so the
-primitive id is the face index). Depth and id share one RG32F target; ids are
-exact as floats up to 2**24.
+``gl_PrimitiveID`` from a float texture of per-face ids (per draw the
+primitive id plus the draw's first face is the face index). Faces are grouped
+into 1 m chunks at upload and chunks outside the view frustum are not drawn,
+which roughly halves the geometry work of a room seen from inside. Depth and
+ids go to two R32F targets (ids are exact as floats up to 2**24), read back
+without reshuffling.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from cgb.scenes.model import Scan
 NEAR_PLANE = 0.01
 #: Width of the per-face id texture (rows = ceil(F / width)).
 _ID_TEX_WIDTH = 4096
+#: Edge of the grid cells that group faces into chunks for frustum culling, metres.
+_CHUNK = 1.0
 
 _VERTEX_SHADER = """
 #version 330
@@ -65,6 +70,7 @@ _FRAGMENT_SHADER = """
 #version 330
 uniform sampler2D face_ids;
 uniform int ids_width;
+uniform int face_base;  // first face of the current draw (gl_PrimitiveID restarts per draw)
 uniform float min_depth;
 #ifdef TEXTURED
 uniform sampler2D tex;
@@ -73,7 +79,8 @@ in vec2 v_uv;
 in vec3 v_color;
 #endif
 layout(location = 0) out vec4 out_color;
-layout(location = 1) out vec2 out_depth_id;
+layout(location = 1) out float out_depth;
+layout(location = 2) out float out_id;
 void main() {
 #ifdef TEXTURED
     out_color = vec4(texture(tex, vec2(v_uv.x, 1.0 - v_uv.y)).rgb, 1.0);  // OBJ: v up
@@ -81,12 +88,36 @@ void main() {
     out_color = vec4(v_color, 1.0);
 #endif
     float z = 1.0 / gl_FragCoord.w;
-    int pid = gl_PrimitiveID;
+    int pid = face_base + gl_PrimitiveID;
     float oid = texelFetch(face_ids, ivec2(pid % ids_width, pid / ids_width), 0).r;
     // Nearer than the sensor's minimum range: the colour camera still sees it, depth does not.
-    out_depth_id = z < min_depth ? vec2(0.0) : vec2(z, oid);
+    bool blind = z < min_depth;
+    out_depth = blind ? 0.0 : z;
+    out_id = blind ? 0.0 : oid;
 }
 """
+
+
+def _chunk_faces(vertices: np.ndarray, faces: np.ndarray, size: float = _CHUNK):
+    """Order faces by the ``size``-metre grid cell of their centroid, for frustum culling.
+
+    Returns the face order and per chunk (first face, face count, (C, 8, 3) box corners).
+    """
+    tri = vertices[faces]  # (F, 3, 3)
+    cell = np.floor(tri.mean(axis=1) / size).astype(np.int64)
+    cell -= cell.min(axis=0)
+    dims = cell.max(axis=0) + 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    counts = np.diff(np.r_[starts, len(key)])
+    t = tri[order]
+    lo = np.minimum.reduceat(t.min(axis=1), starts, axis=0)
+    hi = np.maximum.reduceat(t.max(axis=1), starts, axis=0)
+    sel = np.array([[(i >> b) & 1 for b in range(3)] for i in range(8)], bool)  # (8, 3) corner pattern
+    corners = np.where(sel[None], hi[:, None], lo[:, None]).astype(np.float64)
+    return order, (starts, counts, corners)
 
 
 def _as_pose(pose: Pose | np.ndarray) -> Pose:
@@ -147,6 +178,8 @@ class Renderer:
         ))
         self.prog = prog
         n_faces = len(mesh.faces)
+        order, self._chunks = _chunk_faces(mesh.vertices, mesh.faces)
+        faces = mesh.faces[order]
         if textured:
             tex = np.asarray(mesh.texture)
             if tex.ndim != 3 or tex.shape[2] not in (3, 4) or tex.shape[0] == 0 or tex.shape[1] == 0:
@@ -169,14 +202,14 @@ class Renderer:
         else:
             vbo = self._keep(ctx.buffer(mesh.vertices.tobytes()))
             cbo = self._keep(ctx.buffer(mesh.vertex_colors.tobytes()))
-            ibo = self._keep(ctx.buffer(mesh.faces.tobytes()))
+            ibo = self._keep(ctx.buffer(np.ascontiguousarray(faces).tobytes()))
             self.vao = self._keep(ctx.vertex_array(
                 prog, [(vbo, "3f", "in_pos"), (cbo, "3f1", "in_color")], index_buffer=ibo, index_element_size=4
             ))
             self._tex = None
         rows = -(-n_faces // _ID_TEX_WIDTH)
         ids = np.zeros(rows * _ID_TEX_WIDTH, dtype=np.float32)
-        ids[:n_faces] = mesh.face_object_ids
+        ids[:n_faces] = mesh.face_object_ids[order]
         if ids.max(initial=0) >= 2**24:
             raise ValueError(f"Renderer: object ids of {where} exceed 2**24")
         ft = self._keep(ctx.texture((_ID_TEX_WIDTH, rows), 1, ids.tobytes(), dtype="f4"))
@@ -190,9 +223,10 @@ class Renderer:
         k, ctx = self.intrinsics, self.ctx
         size = (k.width, k.height)
         self._color = self._keep(ctx.renderbuffer(size, 4))
-        self._depth_id = self._keep(ctx.renderbuffer(size, 2, dtype="f4"))
+        self._depth = self._keep(ctx.renderbuffer(size, 1, dtype="f4"))
+        self._ids = self._keep(ctx.renderbuffer(size, 1, dtype="f4"))
         self._zbuf = self._keep(ctx.depth_renderbuffer(size))
-        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth_id], self._zbuf))
+        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth, self._ids], self._zbuf))
         # A colour-only framebuffer over the same attachment, so that colour can
         # be cleared to the background while depth/id clear to 0 (one glClear
         # colour applies to all targets).
@@ -218,7 +252,7 @@ class Renderer:
         k, ctx = self.intrinsics, self.ctx
         w2c = pose.inverse().matrix.astype(np.float32)
         self.prog["world_to_cam"].write(np.ascontiguousarray(w2c.T).tobytes())  # GL is column-major
-        # Main clear: depth/id target to 0 (no hit) and z-buffer to far; then the
+        # Main clear: depth and id targets to 0 (no hit) and z-buffer to far; then the
         # colour-only framebuffer to the background colour.
         self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self._fbo_color.clear(*self._bg, 1.0)
@@ -228,14 +262,44 @@ class Renderer:
         self._face_tex.use(location=0)
         if self._tex is not None:
             self._tex.use(location=1)
-        self.vao.render(moderngl.TRIANGLES)
+        face_base = self.prog["face_base"]
+        for first, count in self._visible_ranges(pose):
+            face_base.value = first
+            self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
         h, w = k.height, k.width
-        rgba = np.frombuffer(self.fbo.read(components=4, attachment=0), dtype=np.uint8).reshape(h, w, 4)
-        dz = np.frombuffer(self.fbo.read(components=2, attachment=1, dtype="f4"), dtype=np.float32).reshape(h, w, 2)
-        rgb = np.ascontiguousarray(rgba[..., :3])
-        depth = np.ascontiguousarray(dz[..., 0])
-        truth = dz[..., 1].astype(np.int32)
+        # Read straight into fresh arrays (no copies): the frame owns them.
+        rgb = np.empty((h, w, 3), np.uint8)
+        depth = np.empty((h, w), np.float32)
+        ids = np.empty((h, w), np.float32)
+        self.fbo.read_into(rgb, components=3, attachment=0)
+        self.fbo.read_into(depth, components=1, attachment=1, dtype="f4")
+        self.fbo.read_into(ids, components=1, attachment=2, dtype="f4")
+        truth = ids.astype(np.int32)
         return Frame(rgb, depth, pose, k, truth, frame_id, self.scan.id)
+
+    def _visible_ranges(self, pose: Pose) -> list[tuple[int, int]]:
+        """(first face, face count) runs of chunks whose box meets the view frustum."""
+        k = self.intrinsics
+        first, count, corners = self._chunks
+        r, t = pose.rotation, pose.position
+        c = (corners - t) @ r  # (C, 8, 3) in camera axes
+        x, y, z = c[..., 0], c[..., 1], c[..., 2]
+        # Half-spaces through the camera centre bounding the image, plus near and far.
+        outside = [
+            z < NEAR_PLANE, z > self.max_depth,
+            k.fx * x + (k.cx + 0.5) * z < 0, k.fx * x + (k.cx + 0.5 - k.width) * z > 0,
+            k.fy * y + (k.cy + 0.5) * z < 0, k.fy * y + (k.cy + 0.5 - k.height) * z > 0,
+        ]
+        culled = np.zeros(len(first), bool)
+        for o in outside:
+            culled |= o.all(axis=1)
+        runs: list[tuple[int, int]] = []
+        for f, n in zip(first[~culled].tolist(), count[~culled].tolist(), strict=True):
+            if runs and runs[-1][0] + runs[-1][1] == f:  # merge adjacent chunks into one draw
+                runs[-1] = (runs[-1][0], runs[-1][1] + n)
+            else:
+                runs.append((f, n))
+        return runs
 
     def render_batch(self, poses: Iterable[Pose | np.ndarray]) -> list[Frame]:
         """``render`` for each pose; frame ids are the positions in ``poses``."""
