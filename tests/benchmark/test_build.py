@@ -71,11 +71,11 @@ def test_resume_after_interrupt_is_deterministic(root, tmp_path, monkeypatch):
     def flaky(self, *a, **kw):
         calls["n"] += 1
         if calls["n"] > 40:
-            raise RuntimeError("injected crash")
+            raise KeyboardInterrupt("injected crash")  # a kill: not a per-scan failure
         return real_render(self, *a, **kw)
 
     monkeypatch.setattr(Renderer, "render", flaky)
-    with pytest.raises(RuntimeError, match="injected"):
+    with pytest.raises(KeyboardInterrupt):
         build_benchmark(root, out, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
     assert not (out / MANIFEST).exists()
     before = _frame_files(out / "memory")
@@ -152,3 +152,27 @@ def test_parse_per_relation():
     assert parse_per_relation("closest=10, between=5") == {"closest": 10, "between": 5}
     with pytest.raises(ValueError, match="relations"):
         parse_per_relation("left_of=3")
+
+
+@pytest.mark.slow
+def test_scan_whose_memory_fails_is_replaced(root, tmp_path, monkeypatch):
+    import cgb.benchmark.memory as memory
+
+    first = build_benchmark(root, tmp_path / "a", n_samples=6, seed=2, intrinsics=Intrinsics(96, 72, 87, 87, 47.5, 35.5),
+                            progress=False)
+    broken = next(k for k, v in first.memory["roles"].items() if v == ["previous"])
+    real = memory.trajectory_for
+
+    def failing(scan, seed=0):
+        if scan.id == broken:
+            raise ValueError("no free floor space (injected)")
+        return real(scan, seed)
+
+    monkeypatch.setattr(memory, "trajectory_for", failing)
+    m = build_benchmark(root, tmp_path / "b", n_samples=6, seed=2, intrinsics=Intrinsics(96, 72, 87, 87, 47.5, 35.5),
+                        progress=False)
+    assert list(m.problems["memory_failed"]) == [broken]
+    assert "injected" in m.problems["memory_failed"][broken]
+    samples = read_samples(tmp_path / "b" / "samples.jsonl")
+    assert samples and all(broken not in (s.previous_scan, s.current_scan) for s in samples)
+    assert set(m.memory["frames"]) == {s.previous_scan for s in samples} | {s.current_scan for s in samples}

@@ -184,24 +184,55 @@ def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, see
 
 
 def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intrinsics, mode: str,
-                   seed: int, workers: int, progress: bool) -> dict[str, int]:
+                   seed: int, workers: int, progress: bool) -> tuple[dict[str, int], dict[str, str]]:
+    """Memory of each job scan: frames written per scan id, and the error of each scan that failed.
+
+    A failing scan (e.g. no room for a trajectory) is reported, not fatal;
+    ``KeyboardInterrupt`` and other non-``Exception`` errors still stop the build.
+    """
     from cgb.benchmark.scene_loading import full_scan
 
     frames: dict[str, int] = {}
+    failed: dict[str, str] = {}
     if workers <= 1 or len(jobs) <= 1:
         for scan in jobs:
-            frames[scan.id] = _render_scan(full_scan(root, scan), mem_dir / scan.id, intrinsics, mode, seed,
-                                           progress)
-        return frames
+            try:
+                frames[scan.id] = _render_scan(full_scan(root, scan), mem_dir / scan.id, intrinsics, mode,
+                                               seed, progress)
+            except Exception as e:  # noqa: BLE001 - one bad scan must not stop the build
+                failed[scan.id] = f"{type(e).__name__}: {e}"
+        return frames, failed
     ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, _bar(len(jobs), "memory", progress) as bar:
-        futs = [pool.submit(_memory_task, str(root), s.id, s.scene_id, s.to_standard.tolist(),
-                            str(mem_dir / s.id), intrinsics.to_dict(), mode, seed) for s in jobs]
+        futs = {pool.submit(_memory_task, str(root), s.id, s.scene_id, s.to_standard.tolist(),
+                            str(mem_dir / s.id), intrinsics.to_dict(), mode, seed): s.id for s in jobs}
         for f in as_completed(futs):
-            sid, n, _ = f.result()
-            frames[sid] = n
+            try:
+                sid, n, _ = f.result()
+                frames[sid] = n
+            except Exception as e:  # noqa: BLE001
+                failed[futs[f]] = f"{type(e).__name__}: {e}"
             bar.update(1)
-    return dict(sorted(frames.items()))
+    return dict(sorted(frames.items())), failed
+
+
+def _without(scenes: list[SceneHistory], excluded: set[str]) -> list[SceneHistory]:
+    """Scenes minus the excluded scans (a scene whose reference is excluded goes entirely)."""
+    out = []
+    for sc in scenes:
+        if sc.reference.id in excluded:
+            continue
+        keep = [r for r in sc.rescans if r.id not in excluded]
+        out.append(sc if len(keep) == len(sc.rescans) else SceneHistory(sc.reference, keep, sc.annotated))
+    return out
+
+
+def _roles(samples) -> dict[str, list[str]]:
+    roles: dict[str, set[str]] = {}
+    for s in samples:
+        roles.setdefault(s.previous_scan, set()).add("previous")
+        roles.setdefault(s.current_scan, set()).add("current")
+    return {k: sorted(v) for k, v in sorted(roles.items())}
 
 
 def build_benchmark(
@@ -245,22 +276,29 @@ def build_benchmark(
     classes = class_sets(scenes, min_scenes)
     descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, workers, progress)
     write_descriptions_csv(out / "descriptions.csv", descs)
-    samples = make_samples(scenes, descs, per_relation=per_relation, total=n_samples,
-                           max_anchor_distance=max_anchor_distance, seed=seed)
-    write_samples(out / "samples.jsonl", samples)
-
     by_id = {s.id: s for sc in scenes for s in sc.scans}
-    roles: dict[str, list[str]] = {}
-    for s in samples:
-        roles.setdefault(s.previous_scan, []).append("previous")
-        roles.setdefault(s.current_scan, []).append("current")
-    roles = {k: sorted(set(v)) for k, v in sorted(roles.items())}
-    jobs = [by_id[k] for k in roles]
-    if memory == "real":
-        missing = [s.id for s in jobs if s.sequence_dir is None]
-        if missing:
-            raise ValueError(f"--memory real needs each scan's sequence/ folder; missing for {missing}")
-    frames = _render_memory(root, jobs, out / "memory", intrinsics, memory, seed, workers, progress)
+    # Sample, render the memory the samples need, and re-sample without scans
+    # whose memory cannot be made until every sample has its memory.
+    frames: dict[str, int] = {}
+    failed: dict[str, str] = {}
+    while True:
+        samples = make_samples(_without(scenes, set(failed)), descs, per_relation=per_relation,
+                               total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed)
+        roles = _roles(samples)
+        jobs = [by_id[k] for k in roles if k not in frames]
+        if memory == "real":
+            for scan in [j for j in jobs if j.sequence_dir is None]:
+                failed[scan.id] = "memory 'real' needs the scan's sequence/ folder"
+            jobs = [j for j in jobs if j.id not in failed]
+        if not jobs and not set(roles) & set(failed):
+            break
+        got, bad_now = _render_memory(root, jobs, out / "memory", intrinsics, memory, seed, workers, progress)
+        frames.update(got)
+        failed.update(bad_now)
+        if not bad_now and not set(roles) & set(failed):
+            break
+    frames = {k: frames[k] for k in roles}
+    write_samples(out / "samples.jsonl", samples)
 
     unknown = Counter(o.label for sc in scenes for s in sc.scans for o in s.objects.values()
                       if o.category == UNKNOWN)
@@ -279,7 +317,8 @@ def build_benchmark(
         },
         memory={"mode": memory, "width": intrinsics.width, "height": intrinsics.height,
                 "intrinsics": intrinsics.to_dict(), "dir": "memory", "frames": frames, "roles": roles},
-        problems={"bad_scans": bad, "scans_without_descriptions": empty,
+        problems={"bad_scans": bad, "memory_failed": dict(sorted(failed.items())),
+                  "scans_without_descriptions": empty,
                   "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items()))},
         seconds=round(time.perf_counter() - t0, 3),
     )

@@ -65,5 +65,7 @@ def register(app: typer.Typer) -> None:
         for key, what in (("bad_scans", "unreadable scans"), ("scans_without_descriptions", "scans without descriptions")):
             if p.get(key):
                 typer.secho(f"{len(p[key])} {what}: {', '.join(map(str, p[key][:10]))}", fg=typer.colors.YELLOW, err=True)
+        for sid, err in (p.get("memory_failed") or {}).items():
+            typer.secho(f"no memory for scan {sid} (left out of the samples): {err}", fg=typer.colors.YELLOW, err=True)
         if p.get("unknown_labels"):
             typer.secho(f"unknown labels (category 'unknown'): {p['unknown_labels']}", fg=typer.colors.YELLOW, err=True)
