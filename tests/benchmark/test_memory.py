@@ -141,3 +141,15 @@ def test_real_mode_resamples_sequence_frames(tmp_path):
     assert np.median(np.abs(got.depth[both] - want.depth[both])) < 0.05
     assert np.array_equal(got.truth, want.truth)
     assert np.abs(got.rgb.astype(int) - want.rgb).mean() < 25
+
+
+def test_png16_encoder_round_trips_through_pil():
+    from io import BytesIO
+
+    rng = np.random.default_rng(0)
+    for a in (rng.integers(0, 65536, (7, 5)).astype(np.uint16), np.zeros((1, 1), np.uint16),
+              np.full((3, 4), 65535, np.uint16)):
+        back = np.asarray(Image.open(BytesIO(mem.encode_png16(a))))
+        assert back.dtype == np.uint16 and np.array_equal(back, a)
+    with pytest.raises(ValueError):
+        mem.encode_png16(np.zeros((2, 2), np.int32))

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import io
 import json
+import struct
+import zlib
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -102,13 +104,34 @@ def _frame_done(folder: Path, fid: int, pose: Pose) -> bool:
     return bool(np.allclose(m, pose.matrix, atol=1e-6))
 
 
-def _encode(img: Image.Image, fmt: str) -> bytes:
+def _encode_jpeg(rgb: np.ndarray) -> bytes:
     buf = io.BytesIO()
-    if fmt == "JPEG":
-        img.save(buf, "JPEG", quality=JPEG_QUALITY)
-    else:
-        img.save(buf, "PNG", compress_level=PNG_LEVEL)
+    Image.fromarray(rgb).save(buf, "JPEG", quality=JPEG_QUALITY)
     return buf.getvalue()
+
+
+def encode_png16(a: np.ndarray) -> bytes:
+    """A 16-bit greyscale PNG of (H, W) uint16 ``a``: "Up" row filter, zlib level 1.
+
+    About twice as fast as PIL for 16-bit images (no per-pixel byte swapping in
+    Python-level loops, and the Up filter suits smooth depth); readable by any PNG reader.
+    """
+    a = np.asarray(a)
+    if a.ndim != 2 or a.dtype != np.uint16:
+        raise ValueError(f"encode_png16: need (H, W) uint16, got {a.shape} {a.dtype}")
+    h, w = a.shape
+    raw = a.astype(">u2").view(np.uint8).reshape(h, 2 * w)
+    rows = np.empty((h, 2 * w + 1), np.uint8)
+    rows[:, 0] = 2  # filter type Up: each byte minus the byte above it (mod 256)
+    rows[0, 1:] = raw[0]
+    np.subtract(raw[1:], raw[:-1], out=rows[1:, 1:])
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    header = struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0)  # 16-bit greyscale, no interlace
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_LEVEL)) + chunk(b"IEND", b""))
 
 
 def save_frame(folder: Path, frame: Frame, frame_id: int) -> None:
@@ -119,10 +142,9 @@ def save_frame(folder: Path, frame: Frame, frame_id: int) -> None:
         raise ValueError(f"frame {frame_id}: object ids must fit 16 bits for instance.png")
     mm = np.rint(frame.depth.astype(np.float64) * 1000.0)
     mm[(mm > 65535) | ~np.isfinite(mm)] = 0  # out of 16-bit range: no hit
-    atomic_write(frame_path(folder, frame_id, "color.jpg"), _encode(Image.fromarray(frame.rgb), "JPEG"))
-    atomic_write(frame_path(folder, frame_id, "depth.png"), _encode(Image.fromarray(mm.astype(np.uint16)), "PNG"))
-    atomic_write(frame_path(folder, frame_id, "instance.png"),
-                 _encode(Image.fromarray(frame.truth.astype(np.uint16)), "PNG"))
+    atomic_write(frame_path(folder, frame_id, "color.jpg"), _encode_jpeg(frame.rgb))
+    atomic_write(frame_path(folder, frame_id, "depth.png"), encode_png16(mm.astype(np.uint16)))
+    atomic_write(frame_path(folder, frame_id, "instance.png"), encode_png16(frame.truth.astype(np.uint16)))
     atomic_write(frame_path(folder, frame_id, "pose.txt"), pose_text(frame.pose))
 
 
