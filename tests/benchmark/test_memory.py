@@ -153,3 +153,20 @@ def test_png16_encoder_round_trips_through_pil():
         assert back.dtype == np.uint16 and np.array_equal(back, a)
     with pytest.raises(ValueError):
         mem.encode_png16(np.zeros((2, 2), np.int32))
+
+
+def test_rewriting_with_other_poses_invalidates_the_index_first(tmp_path, monkeypatch):
+    scan = box_room()
+    write_memory(scan, tmp_path, _poses(3), K, progress=False)
+    moved = [p.translated_local((0, 0, -0.1)) for p in _poses(3)]
+
+    def boom(*a, **k):
+        raise OSError("simulated")
+
+    monkeypatch.setattr(mem, "save_frame", boom)
+    with pytest.raises(OSError):
+        write_memory(scan, tmp_path, moved, K, progress=False)
+    assert not (tmp_path / "index.json").exists()
+    monkeypatch.undo()
+    write_memory(scan, tmp_path, moved, K, progress=False)
+    assert MemoryStore(tmp_path).poses[2].allclose(moved[2], atol=1e-6)

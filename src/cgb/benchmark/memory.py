@@ -229,6 +229,8 @@ def write_memory(
     atomic_write(out_dir / "intrinsics.txt", json.dumps(intrinsics.to_dict(), indent=1) + "\n")
     todo = [(f, p) for f, p in plan if not _frame_done(out_dir, f, p)]
     if todo:
+        # The folder is about to change: it is incomplete until a new index is written.
+        (out_dir / "index.json").unlink(missing_ok=True)
         renderer = Renderer(scan, intrinsics, min_depth=0.0 if mode == "real" else 0.1)
         pending: list[Future] = []
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool, \
