@@ -127,6 +127,11 @@ def _pct(x: float) -> float:
     return 100.0 * x
 
 
+def _pct_of(acc: Any, name: str) -> float | None:
+    """Accuracy in percent; None (shown as '-') for a group without samples."""
+    return _pct(getattr(acc, name)) if acc.n else None
+
+
 def table1(items: Sequence[RunSummary]) -> Table:
     """The paper's Table 1: accuracy overall/unique/multiple and exploration cost.
 
@@ -141,8 +146,8 @@ def table1(items: Sequence[RunSummary]) -> Table:
         s, c = it.summary, it.summary.cost
         rows.append([
             it.label, it.perception, s.n, s.failed + s.missing,
-            _pct(s.overall.acc25), _pct(s.unique.acc25), _pct(s.multiple.acc25),
-            _pct(s.overall.acc50), _pct(s.unique.acc50), _pct(s.multiple.acc50),
+            *(_pct_of(a, "acc25") for a in (s.overall, s.unique, s.multiple)),
+            *(_pct_of(a, "acc50") for a in (s.overall, s.unique, s.multiple)),
             c.mean("actions"), c.mean("trans_s"), c.paper("trans_s"), c.mean("rot_s"),
             c.paper("rot_s"), c.mean("total_s"), c.paper("total_s"),
         ])
