@@ -82,7 +82,7 @@ def plot_topdown(scan: Scan, row: dict[str, Any], path: Path, *, hfov_deg: float
     for o in scan.objects.values():
         box = o.box
         if o.is_structure:
-            if o.category != "floor" and o.label != "floor":
+            if not {o.category, o.label} & {"floor", "ceiling"}:  # walls outline the room
                 _rect(ax, box.min, box.max, fc="0.75", ec="0.5", lw=0.5)
             continue
         _rect(ax, box.min, box.max, fc="none", ec="tab:blue", lw=0.6, alpha=0.7)
