@@ -142,3 +142,13 @@ def test_determinism_and_csv_round_trip(tmp_path):
 
 def test_scan_without_objects_gives_nothing():
     assert _gen([make_scan("empty", "empty", [obj(1, "wall", [0, 0, 0], [1, 0.1, 2])])]) == []
+
+
+def test_between_puts_the_nearer_anchor_first():
+    room = living_room()
+    room.objects[8] = obj(8, "plant", [0.2, 3.25, 0], [0.7, 3.75, 0.6])  # 0.3 m from the cabinet
+    descs = _gen([room])
+    btw = [d for d in _by(descs, "between", "plant") if set(d.anchor_labels) == {"sofa", "cabinet"}]
+    assert [d.anchor_labels for d in btw] == [["cabinet", "sofa"]]
+    assert btw[0].anchor_ids == [7, 6]
+    assert parse_query(btw[0].utterance).anchors == ["cabinet", "sofa"]

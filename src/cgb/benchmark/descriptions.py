@@ -10,6 +10,7 @@ unambiguous becomes a ``Description``:
 - anchor classes: the target classes plus ``LARGE_CATEGORIES``; an anchor is
   the only instance of its class in the scan and differs from the target class;
   excluded anchors per relation family; structure and vague classes never;
+- between: the anchor nearer to the target comes first;
 - one description per (target class, anchor class(es), direction) in a scan,
   where direction groups relations a reader could confuse (on/above: up,
   supporting/below: down; closest, farthest and between are their own).
@@ -200,7 +201,9 @@ def scan_descriptions(
             a, b = by_cat[ca][0], by_cat[cb][0]
             t = _between(targets, a, b)
             if t is not None:
-                found.append(("between", t, [a, b]))
+                # Nearer anchor first: agents that use one anchor (MCG) take the first.
+                da, db = rel.min_distances([a.vertices, b.vertices], t.vertices)
+                found.append(("between", t, [a, b] if da <= db else [b, a]))
     out = []
     for r, t, anc in found:
         distractors = [o.id for o in by_cat[t.category] if o.id != t.id]

@@ -2,8 +2,9 @@
 
 For every scene with at least one rescan, S_c is the reference scan and S_p
 one rescan drawn at random (seeded per scene). Candidates are the
-descriptions of S_c whose target is within ``max_anchor_distance`` of every
-anchor (minimum point-to-point distance). Each relation gets a quota
+descriptions of S_c whose target is within ``max_anchor_distance`` of its
+anchor (minimum point-to-point distance; for between, of the first anchor,
+which descriptions make the nearer one). Each relation gets a quota
 (balanced to ``total`` by default; a relation short of candidates hands its
 remainder to the others). Within a relation, picks rotate over strata of
 (target changed?, unique?, anchor changed?) so that static and changed,
@@ -67,7 +68,8 @@ def candidates(
             anchors = [cur.objects.get(a) for a in d.anchor_ids]
             if target is None or any(a is None for a in anchors):
                 raise ValueError(f"description {d.stimulus_id}: object ids not in scan {cur.id}")
-            if any(min_distance(target.vertices, a.vertices) > max_anchor_distance for a in anchors):
+            # The (first) anchor must be near the target; for between it is the nearer one.
+            if min_distance(target.vertices, anchors[0].vertices) > max_anchor_distance:
                 continue
             out.append(Sample(
                 sample_id="", scene_id=scene.id, current_scan=cur.id, previous_scan=prev,
