@@ -6,7 +6,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
-from cgb.benchmark.build import MANIFEST, Manifest, build_benchmark, parse_size
+from cgb.benchmark.build import MANIFEST, Manifest, build_benchmark, parse_per_relation, parse_size
 from cgb.benchmark.descriptions import read_descriptions_csv
 from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.samples import read_samples
@@ -14,6 +14,7 @@ from cgb.geometry import Intrinsics
 from cgb.scenes.synthetic import generate_root
 
 SMALL = Intrinsics.scannet().scaled(160, 120)
+ARGS = {"n_samples": 14, "seed": 5, "intrinsics": SMALL, "progress": False}
 
 
 @pytest.fixture(scope="module")
@@ -23,26 +24,35 @@ def root(tmp_path_factory):
     return r
 
 
+@pytest.fixture(scope="module")
+def built(root, tmp_path_factory):
+    """One uninterrupted build of the 2-scene root: (out, manifest, seconds)."""
+    out = tmp_path_factory.mktemp("built") / "bench"
+    t0 = time.perf_counter()
+    m = build_benchmark(root, out, **ARGS)
+    return out, m, time.perf_counter() - t0
+
+
 def _frame_files(d):
     return {str(p.relative_to(d)): (p.stat().st_ino, p.stat().st_mtime_ns) for p in sorted(d.rglob("frame-*"))}
 
 
-def test_parse_size():
+def test_parse_size_and_quota():
     assert parse_size("648x484") == (648, 484)
     with pytest.raises(ValueError):
         parse_size("big")
+    assert parse_per_relation("12") == 12
+    assert parse_per_relation("closest=10, between=5") == {"closest": 10, "between": 5}
+    with pytest.raises(ValueError, match="relations"):
+        parse_per_relation("left_of=3")
 
 
 @pytest.mark.slow
-def test_build_synthetic_root(root, tmp_path):
-    t0 = time.perf_counter()
-    out = tmp_path / "bench"
-    m = build_benchmark(root, out, n_samples=14, seed=0, intrinsics=SMALL, progress=False)
-    took = time.perf_counter() - t0
+def test_build_synthetic_root(root, built):
+    out, m, took = built
     descs = read_descriptions_csv(out / "descriptions.csv")
     samples = read_samples(out / "samples.jsonl")
-    assert m.counts["descriptions"] == len(descs) > 0 and m.counts["samples"] == len(samples) > 0
-    assert len(samples) == 14
+    assert m.counts["descriptions"] == len(descs) > 0 and m.counts["samples"] == len(samples) == 14
     assert {d.relation for d in descs} >= {"closest", "farthest", "between", "supported_by"}
     mix = m.counts["sample_mix"]
     assert set(mix["instance"]) == {"unique", "multiple"}, mix
@@ -57,11 +67,12 @@ def test_build_synthetic_root(root, tmp_path):
     on_disk = Manifest.read(out / MANIFEST)
     assert on_disk.counts == m.counts and (out / on_disk.root).resolve() == root.resolve()
     assert m.memory["width"] == 160 and m.schema_version == 1
-    assert took < 90, took
+    assert not m.problems["memory_failed"] and not m.problems["unknown_labels"]
+    assert took < 60, took
 
 
 @pytest.mark.slow
-def test_resume_after_interrupt_is_deterministic(root, tmp_path, monkeypatch):
+def test_resume_after_interrupt_is_deterministic(root, built, tmp_path, monkeypatch):
     from cgb.render import Renderer
 
     out = tmp_path / "bench"
@@ -76,11 +87,10 @@ def test_resume_after_interrupt_is_deterministic(root, tmp_path, monkeypatch):
 
     monkeypatch.setattr(Renderer, "render", flaky)
     with pytest.raises(KeyboardInterrupt):
-        build_benchmark(root, out, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+        build_benchmark(root, out, **ARGS)
     assert not (out / MANIFEST).exists()
     before = _frame_files(out / "memory")
     assert 0 < len(before) // 4 <= 40
-    monkeypatch.setattr(Renderer, "render", real_render)
     renders = {"n": 0}
 
     def counting(self, *a, **kw):
@@ -88,24 +98,46 @@ def test_resume_after_interrupt_is_deterministic(root, tmp_path, monkeypatch):
         return real_render(self, *a, **kw)
 
     monkeypatch.setattr(Renderer, "render", counting)
-    m = build_benchmark(root, out, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+    m = build_benchmark(root, out, **ARGS)
     after = _frame_files(out / "memory")
     assert all(after[k] == v for k, v in before.items())  # finished frames were not rewritten
     total = m.counts["memory_frames"]
     assert renders["n"] == total - len(before) // 4
     assert len(after) == 4 * total
     samples = read_samples(out / "samples.jsonl")
-    assert len({s.sample_id for s in samples}) == len(samples) == 10
+    assert len({s.sample_id for s in samples}) == len(samples) == 14
     descs = read_descriptions_csv(out / "descriptions.csv")
     assert len({d.key for d in descs}) == len(descs)
-    # a fresh build with the same seed writes identical files
-    other = tmp_path / "again"
-    build_benchmark(root, other, n_samples=10, seed=5, intrinsics=SMALL, progress=False)
+    # the resumed build equals the uninterrupted one with the same seed
+    ref_out, ref, _ = built
     for name in ("descriptions.csv", "samples.jsonl"):
-        assert (out / name).read_bytes() == (other / name).read_bytes(), name
+        assert (out / name).read_bytes() == (ref_out / name).read_bytes(), name
+    assert m.memory["frames"] == ref.memory["frames"]
     for sid in m.memory["frames"]:
-        a, b = MemoryStore(out / "memory" / sid), MemoryStore(other / "memory" / sid)
+        a, b = MemoryStore(out / "memory" / sid), MemoryStore(ref_out / "memory" / sid)
         assert [p.matrix.tolist() for p in a.poses] == [p.matrix.tolist() for p in b.poses]
+
+
+@pytest.mark.slow
+def test_scan_whose_memory_fails_is_replaced(root, built, tmp_path, monkeypatch):
+    import cgb.benchmark.memory as memory
+
+    broken = next(k for k, v in built[1].memory["roles"].items() if v == ["previous"])
+    real = memory.trajectory_for
+
+    def failing(scan, seed=0):
+        if scan.id == broken:
+            raise ValueError("no free floor space (injected)")
+        return real(scan, seed)
+
+    monkeypatch.setattr(memory, "trajectory_for", failing)
+    tiny = Intrinsics(64, 48, 58.0, 58.0, 31.5, 23.5)
+    m = build_benchmark(root, tmp_path / "b", **{**ARGS, "n_samples": 6, "intrinsics": tiny})
+    assert list(m.problems["memory_failed"]) == [broken]
+    assert "injected" in m.problems["memory_failed"][broken]
+    samples = read_samples(tmp_path / "b" / "samples.jsonl")
+    assert samples and all(broken not in (s.previous_scan, s.current_scan) for s in samples)
+    assert set(m.memory["frames"]) == {s.previous_scan for s in samples} | {s.current_scan for s in samples}
 
 
 @pytest.mark.slow
@@ -113,11 +145,11 @@ def test_cli_build_and_stats(root, tmp_path):
     from cgb.cli import app
 
     out = tmp_path / "bench"
-    r = CliRunner().invoke(app, ["build", str(root), str(out), "--samples", "7", "--memory-size", "160x120", "-j", "2",
+    r = CliRunner().invoke(app, ["build", str(root), str(out), "--samples", "7", "--memory-size", "64x48", "-j", "2",
                                  "--quiet", "--json"])
     assert r.exit_code == 0, r.output
     m = json.loads(r.output)
-    assert m["counts"]["samples"] == 7 and m["memory"]["height"] == 120
+    assert m["counts"]["samples"] == 7 and m["memory"]["height"] == 48
     r = CliRunner().invoke(app, ["stats", str(out)])
     assert r.exit_code == 0 and (out / "word_frequency.png").is_file()
     r = CliRunner().invoke(app, ["build", str(root), str(out), "--memory", "paper"])
@@ -143,36 +175,3 @@ def test_problems_are_reported_not_fatal(tmp_path):
     descs = read_descriptions_csv(tmp_path / "out" / "descriptions.csv")
     assert descs and all("unknown" not in (d.target_label, *d.anchor_labels) for d in descs)
     assert m.counts["samples"] == 0 and m.counts["memory_frames"] == 0
-
-
-def test_parse_per_relation():
-    from cgb.benchmark.build import parse_per_relation
-
-    assert parse_per_relation("12") == 12
-    assert parse_per_relation("closest=10, between=5") == {"closest": 10, "between": 5}
-    with pytest.raises(ValueError, match="relations"):
-        parse_per_relation("left_of=3")
-
-
-@pytest.mark.slow
-def test_scan_whose_memory_fails_is_replaced(root, tmp_path, monkeypatch):
-    import cgb.benchmark.memory as memory
-
-    first = build_benchmark(root, tmp_path / "a", n_samples=6, seed=2, intrinsics=Intrinsics(96, 72, 87, 87, 47.5, 35.5),
-                            progress=False)
-    broken = next(k for k, v in first.memory["roles"].items() if v == ["previous"])
-    real = memory.trajectory_for
-
-    def failing(scan, seed=0):
-        if scan.id == broken:
-            raise ValueError("no free floor space (injected)")
-        return real(scan, seed)
-
-    monkeypatch.setattr(memory, "trajectory_for", failing)
-    m = build_benchmark(root, tmp_path / "b", n_samples=6, seed=2, intrinsics=Intrinsics(96, 72, 87, 87, 47.5, 35.5),
-                        progress=False)
-    assert list(m.problems["memory_failed"]) == [broken]
-    assert "injected" in m.problems["memory_failed"][broken]
-    samples = read_samples(tmp_path / "b" / "samples.jsonl")
-    assert samples and all(broken not in (s.previous_scan, s.current_scan) for s in samples)
-    assert set(m.memory["frames"]) == {s.previous_scan for s in samples} | {s.current_scan for s in samples}
