@@ -62,3 +62,12 @@ def test_fork_pool_works_when_the_parent_has_not_rendered():
     assert out.returncode == 0, out.stderr
     got = eval(out.stdout.strip())
     _check(got, [_render(y) for y in YAWS])
+
+
+def test_threads_share_the_context_safely():
+    from concurrent.futures import ThreadPoolExecutor
+
+    expected = [_render(y) for y in YAWS]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(_render, YAWS * 3))
+    _check(got, expected * 3)

@@ -28,6 +28,8 @@ class RenderContextError(RuntimeError):
 
 
 _lock = threading.Lock()
+#: Held while a thread has the process's context current (renderers take it per call).
+gl_lock = threading.RLock()
 _ctx: moderngl.Context | None = None
 _ctx_pid: int | None = None
 _inherited = False  # this process was forked from one that already had a context
@@ -59,7 +61,11 @@ def _create() -> moderngl.Context:
 
 
 def get_context() -> moderngl.Context:
-    """The process's GL context, created on first use (and again after a fork)."""
+    """The process's GL context, created on first use.
+
+    Use it as ``with gl_lock, ctx:`` around GL calls: that makes it current on
+    the calling thread for the block (``Renderer`` does this per call).
+    """
     global _ctx, _ctx_pid
     with _lock:
         pid = os.getpid()

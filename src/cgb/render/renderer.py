@@ -27,7 +27,7 @@ import numpy as np
 
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose, PoseError
-from cgb.render.context import get_context
+from cgb.render.context import get_context, gl_lock
 from cgb.scenes.model import Scan
 
 #: Near clipping plane in metres: small enough that a camera 5 cm from a wall sees it.
@@ -156,10 +156,10 @@ class Renderer:
         self.min_depth = float(min_depth)
         self.max_depth = float(max_depth)
         self.ctx = get_context()
-        self.ctx.__enter__()  # current on this thread, whatever switched it before
         self._resources: list = []
-        self._upload(scan)
-        self._make_targets()
+        with gl_lock, self.ctx:
+            self._upload(scan)
+            self._make_targets()
 
     # -- set-up -------------------------------------------------------------
     def _keep(self, obj):
@@ -243,10 +243,10 @@ class Renderer:
     def render(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
         """One frame from camera-to-world ``pose`` (a ``Pose`` or a 4x4 matrix)."""
         pose = _as_pose(pose)
-        # Make our context current (another GL library or thread may have
-        # switched it); it stays current, as the rest of the process expects.
-        self.ctx.__enter__()
-        return self._render(pose, frame_id)
+        # One thread at a time may hold the context; make it current for this
+        # call only (another GL library or thread may use its own in between).
+        with gl_lock, self.ctx:
+            return self._render(pose, frame_id)
 
     def _render(self, pose: Pose, frame_id: int) -> Frame:
         k, ctx = self.intrinsics, self.ctx
@@ -308,12 +308,13 @@ class Renderer:
     # -- lifetime -----------------------------------------------------------
     def release(self) -> None:
         """Free the GL objects now (they are also freed with the context)."""
-        for obj in reversed(self._resources):
-            try:
-                obj.release()
-            except Exception:  # already gone with its context
-                pass
-        self._resources.clear()
+        with gl_lock, self.ctx:
+            for obj in reversed(self._resources):
+                try:
+                    obj.release()
+                except Exception:  # already gone with its context
+                    pass
+            self._resources.clear()
 
     def __enter__(self) -> Renderer:
         return self
