@@ -270,6 +270,9 @@ def build_benchmark(
         scenes, bad = load_scenes(root, workers=workers, progress=progress)
     if not scenes:
         raise ValueError(f"{root}: no readable scenes")
+    if memory == "real" and not any(s.sequence_dir is not None for sc in scenes for s in sc.scans):
+        raise ValueError(f"{root}: memory 'real' needs scans with a sequence/ folder and none has one "
+                         "(synthetic roots have none); use memory 'rendered'")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
     out.mkdir(parents=True, exist_ok=True)
 
