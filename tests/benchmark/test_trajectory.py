@@ -84,3 +84,8 @@ def test_heading_sweeps_the_room():
     yaws = np.array([p.yaw for p in poses])
     hist = np.histogram(np.mod(yaws, 2 * math.pi), bins=8, range=(0, 2 * math.pi))[0]
     assert (hist > 0).sum() >= 6  # looks in most directions over the walk
+
+
+def test_a_ceiling_does_not_count_as_wall():
+    poses = scan_trajectory(box_room(ceiling=2.4), seed=0)
+    assert 80 <= len(poses) <= 250

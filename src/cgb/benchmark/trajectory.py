@@ -60,8 +60,9 @@ class OccupancyGrid:
         fid = mesh.face_object_ids
         labels = {oid: (o.label, o.is_structure) for oid, o in scan.objects.items()}
         floor_ids = [i for i, (lab, _) in labels.items() if lab == "floor"]
-        wall_ids = [i for i, (lab, s) in labels.items() if s and lab != "floor"]
-        walls = self._raster(self._sample(np.isin(fid, wall_ids), rng, zmax=2.5))
+        wall_ids = [i for i, (lab, s) in labels.items() if s and lab not in ("floor", "ceiling")]
+        # Walls where a person walks (not the ceiling, not a floor seam).
+        walls = self._raster(self._sample(np.isin(fid, wall_ids), rng, zmin=0.1, zmax=2.0))
         if floor_ids:
             floor = self._raster(self._sample(np.isin(fid, floor_ids), rng))
             floor = ndimage.binary_closing(floor, iterations=2)
