@@ -169,3 +169,19 @@ def test_frustum_culling_changes_nothing(monkeypatch):
         g = r.render(p)
         assert np.array_equal(f.truth, g.truth) and np.array_equal(f.depth, g.depth)
         assert np.array_equal(f.rgb, g.rgb)
+
+
+def test_textured_room_matches_vertex_coloured_geometry():
+    scan = box_room(subdiv=4)
+    m = scan.mesh
+    tex = np.zeros((4, 4, 3), np.uint8)
+    tex[..., 1] = 200
+    uv = np.full((len(m.faces), 3, 2), 0.5, np.float32)
+    textured = Scan("tex", "tex", Mesh(m.vertices, m.faces, None, m.vertex_object_ids, uv, tex, source="t.obj"),
+                    scan.objects)
+    a, b = Renderer(scan, K_SMALL), Renderer(textured, K_SMALL)
+    for p in _poses():
+        fa, fb = a.render(p), b.render(p)
+        assert np.array_equal(fa.truth, fb.truth)
+        assert np.allclose(fa.depth, fb.depth, atol=1e-5)
+        assert np.all(fb.rgb[fb.depth > 0] == (0, 200, 0))

@@ -187,12 +187,14 @@ class Renderer:
             uv = np.asarray(mesh.face_uv, dtype=np.float32)
             if uv.shape != (n_faces, 3, 2):
                 raise ValueError(f"Renderer: face_uv of {where} has shape {uv.shape}, need ({n_faces}, 3, 2)")
-            # Corners carry their own uv, so draw unindexed: face i is primitive i.
-            pos = mesh.vertices[mesh.faces.reshape(-1)]
+            uv = uv[order]
+            # Corners carry their own uv, so draw unindexed: (sorted) face i is primitive i.
+            pos = mesh.vertices[faces.reshape(-1)]
             vbo = self._keep(ctx.buffer(np.ascontiguousarray(pos).tobytes()))
             uvb = self._keep(ctx.buffer(np.ascontiguousarray(uv.reshape(-1, 2)).tobytes()))
             self.vao = self._keep(ctx.vertex_array(prog, [(vbo, "3f", "in_pos"), (uvb, "2f", "in_uv")]))
-            t = self._keep(ctx.texture((tex.shape[1], tex.shape[0]), 3, np.ascontiguousarray(tex[..., :3], dtype=np.uint8).tobytes(), alignment=1))
+            data = np.ascontiguousarray(tex[..., :3], dtype=np.uint8).tobytes()
+            t = self._keep(ctx.texture((tex.shape[1], tex.shape[0]), 3, data, alignment=1))
             t.build_mipmaps()
             t.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
             t.repeat_x = t.repeat_y = True
