@@ -19,6 +19,10 @@ def register(app: typer.Typer) -> None:
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots."),
         maps: int = typer.Option(3, "--maps", help="Top-down maps for the first N samples of each run."),
         map_samples: str = typer.Option(None, "--map-samples", help="Comma-separated sample ids to map."),
+        modules: bool = typer.Option(False, "--modules", help="Also print module success and time tables."),
+        html_out: bool = typer.Option(False, "--html", help="Also write a self-contained HTML page "
+                                      "(tables, plots, episode gallery) as OUT/index.html."),
+        episodes: int = typer.Option(4, "--episodes", help="Episodes per run in the HTML gallery."),
     ) -> None:
         """Summarise runs in the paper's Table 1 layout (costs: s per sample, paper unit ks beside)."""
         from cgb.eval import report as R
@@ -31,6 +35,10 @@ def register(app: typer.Typer) -> None:
         if not items:
             fail("no result rows in " + ", ".join(map(str, runs)))
         tables = R.build_tables(items)
+        if modules:
+            from cgb.eval.diagnostics import module_success_table, module_time_table
+
+            tables += [module_success_table(items), module_time_table(items)]
         if json_out:
             print_json(R.report_json(items))
         else:
@@ -41,5 +49,16 @@ def register(app: typer.Typer) -> None:
             ids = [s for s in map_samples.split(",") if s] if map_samples else None
             files = R.write_report(items, target, tables, plots=plots, maps=maps, map_samples=ids,
                                    runs=data)
+            if html_out:
+                from cgb.eval.html import write_html
+
+                page = write_html(
+                    items, data, Path(target), tables, episodes=episodes,
+                    plots={"accuracy vs cost": Path(target) / "accuracy_vs_cost.png",
+                           "per-relation accuracy": Path(target) / "relations.png"},
+                )
+                files.append(page)
             if not json_out:
                 typer.echo(f"wrote {len(files)} files to {target}")
+        elif html_out:
+            fail("--html with several runs needs --out DIR")

@@ -113,3 +113,45 @@ def module_table(rows: list[dict[str, bool | None]]) -> dict[str, dict[str, floa
         k = sum(bool(v) for v in vals)
         table[m] = {"runs": n, "successes": k, "rate": 100.0 * k / n if n else float("nan")}
     return table
+
+
+def module_success_table(items: Any) -> Any:
+    """The paper's module success table: per method, success rate (%) of each module (runs in brackets)."""
+    from cgb.eval.report import Table
+
+    cols = ["method", "perception", *MODULES]
+    rows = []
+    for it in items:
+        diag = [r.get("modules") for r in it.rows if isinstance(r.get("modules"), dict)]
+        t = module_table(diag)
+        rows.append([it.method, it.perception, *(
+            None if t[m]["runs"] == 0 else f"{t[m]['rate']:.0f} ({t[m]['runs']})" for m in MODULES
+        )])
+    return Table("modules", "Module success rate, % (episodes where the module ran)", cols, rows)
+
+
+def module_time_table(items: Any, top: int = 12) -> Any:
+    """Mean wall seconds per sample spent in each traced module (the most expensive ``top``)."""
+    from cgb.eval.report import Table
+
+    per_method = []
+    names: dict[str, float] = {}
+    for it in items:
+        sums: dict[str, float] = {}
+        n = 0
+        for r in it.rows:
+            tr = r.get("trace")
+            if not isinstance(tr, dict):
+                continue
+            n += 1
+            for k, v in (tr.get("timings") or {}).items():
+                sums[k] = sums.get(k, 0.0) + float(v)
+        means = {k: v / n for k, v in sums.items()} if n else {}
+        for k, v in means.items():
+            names[k] = max(names.get(k, 0.0), v)
+        per_method.append((it, means, n))
+    keep = sorted(names, key=lambda k: -names[k])[:top]
+    cols = ["method", "samples", *keep]
+    rows = [[it.method, n, *(means.get(k) for k in keep)] for it, means, n in per_method]
+    return Table("module_times", "Mean seconds per sample in each module", cols, rows,
+                 formats=dict.fromkeys(keep, ".3f"))

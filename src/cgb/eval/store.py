@@ -46,6 +46,7 @@ COLUMNS: dict[str, str] = {
     "trans3d_s": "REAL",  # translation time with 3D distance (the authors' code variant)
     "trajectory": "TEXT",  # JSON list of 4x4 row-major poses, start pose first
     "trace": "TEXT",  # JSON Trace.to_dict()
+    "modules": "TEXT",  # JSON module diagnostics {module: true|false|null} (cgb.eval.diagnostics)
     "timings": "TEXT",  # JSON {phase: seconds}
     "vlm_calls": "INTEGER",
     "prompt_tokens": "INTEGER",
@@ -58,7 +59,7 @@ COLUMNS: dict[str, str] = {
     "finished": "REAL",
 }
 KEY = ("sample_id", "method", "perception", "config_hash")
-JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "timings")
+JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings")
 
 
 class ResultStore:
@@ -73,6 +74,11 @@ class ResultStore:
         self._db.execute("PRAGMA synchronous=NORMAL")
         cols = ", ".join(f"{k} {t}" for k, t in COLUMNS.items())
         self._db.execute(f"CREATE TABLE IF NOT EXISTS results ({cols}, UNIQUE ({', '.join(KEY)}))")
+        # A store written by an older version lacks newer columns: add them (NULL for old rows).
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(results)")}
+        for k, t in COLUMNS.items():
+            if k not in have:
+                self._db.execute(f"ALTER TABLE results ADD COLUMN {k} {t.replace('NOT NULL', '')}")
         self._db.commit()
 
     # -- writing ------------------------------------------------------------

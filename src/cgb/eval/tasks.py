@@ -267,6 +267,7 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
             completion_tokens=trace.completion_tokens,
             cost_usd=trace.cost_usd,
         )
+        row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
     except Exception as e:  # the sample fails, the run goes on
         row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
     if env is not None:
@@ -280,6 +281,43 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
     timings["total_s"] = row["finished"] - t0
     row["timings"] = timings
     return row
+
+
+def frame_lookup(sample: Sample, env: GroundingEnv, memory: Any) -> Any:
+    """Resolve a trace frame key (``"<scan>/<frame_id>"``) to the episode's frame, with truth.
+
+    Observations are numbered by their index in the episode; memory frames by
+    their stored frame id. Evaluator-side only: this is how ground truth meets
+    the method's trace without the method ever seeing it.
+    """
+    obs = env.observations
+
+    def lookup(key: str) -> Any:
+        scan, _, idx = str(key).rpartition("/")
+        try:
+            i = int(idx)
+        except ValueError:
+            return None
+        if scan == sample.current_scan:
+            return obs[i] if 0 <= i < len(obs) else None
+        if scan == sample.previous_scan:
+            store = memory()
+            try:
+                return store[store.frame_ids.index(i)]
+            except ValueError:
+                return None
+        return None
+
+    return lookup
+
+
+def _diagnose(sample: Sample, trace: dict[str, Any], iou: float, env: GroundingEnv, memory: Any) -> Any:
+    from cgb.eval.diagnostics import diagnose
+
+    try:
+        return diagnose(sample, trace, frame_lookup(sample, env, memory), iou)
+    except Exception as e:  # diagnostics must never fail a finished sample
+        return {"error": f"{type(e).__name__}: {e}"}
 
 
 def failure_row(task: Task, error: str, tb: str = "") -> dict[str, Any]:
