@@ -177,3 +177,19 @@ def test_problems_are_reported_not_fatal(tmp_path):
     descs = read_descriptions_csv(tmp_path / "out" / "descriptions.csv")
     assert descs and all("unknown" not in (d.target_label, *d.anchor_labels) for d in descs)
     assert m.counts["samples"] == 0 and m.counts["memory_frames"] == 0
+
+
+def test_lean_scenes_keep_objects_and_reload_meshes(root):
+    from cgb.benchmark.scene_loading import full_scan, is_lean, load_scenes
+    from cgb.scenes import load_root
+
+    lean, problems = load_scenes(root, progress=False)
+    full = load_root(root)
+    assert not problems and [s.id for s in lean] == [s.id for s in full]
+    a, b = lean[0].rescans[0], full[0].rescans[0]
+    assert is_lean(a) and not is_lean(b) and len(a.mesh.faces) == 1
+    assert sorted(a.objects) == sorted(b.objects)
+    assert all(a.objects[i].box.to_list() == b.objects[i].box.to_list() for i in a.objects)
+    again = full_scan(root, a)
+    assert not is_lean(again) and len(again.mesh.faces) == len(b.mesh.faces)
+    assert abs(again.mesh.vertices - b.mesh.vertices).max() < 1e-5
