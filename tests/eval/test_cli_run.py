@@ -19,7 +19,7 @@ def test_cgb_run_with_the_default_oracle_perception_then_resume(tmp_path):
     d = json.loads(r.output)
     assert (d["selected"], d["done"], d["failed"], d["skipped"]) == (6, 6, 0, 0)
     rows = ResultStore(out / "results.sqlite").rows()
-    assert all(row["perception"].startswith("vlm=oracle") and row["actions"] == 6 for row in rows)
+    assert all(row["perception"].startswith("oracle") and row["actions"] == 6 for row in rows)
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["method_options"] == {"views": 6} and cfg["perception"]["vlm"] == "oracle"
     assert cfg["config_hash"] == d["config_hash"] == rows[0]["config_hash"]

@@ -74,7 +74,7 @@ def test_failing_sample_is_recorded_and_others_finish(bench, tmp_path):
     assert len(failed) == 1 and "planned failure" in failed[0]["error"]
     assert "Traceback" in failed[0]["traceback"] and failed[0]["relation"] == "farthest"
     assert failed[0]["actions"] == 1  # the cost spent before the failure is kept
-    assert {r["worker"] for r in rows} and all(r["perception"].startswith("vlm=oracle") for r in rows)
+    assert {r["worker"] for r in rows} and all(r["perception"].startswith("oracle") for r in rows)
     # Resume retries the failed sample only (it fails again), without duplicating it.
     o = run(_cfg(bench, out, "tests.eval.benchfix:FailOn", workers=0), progress=False)
     assert (o.skipped, o.done, o.failed) == (5, 1, 1)

@@ -25,7 +25,7 @@ def test_default_is_the_noise_free_oracle():
 
     assert isinstance(p.vlm, OracleVLM) and isinstance(p.detector, OracleDetector)
     assert isinstance(p.segmenter, OracleSegmenter)
-    assert p.name == "vlm=oracle/none,det=oracle/none,seg=oracle/none"
+    assert p.name == "oracle/none"  # one name when all three backends agree
     assert p.vlm.labels is LABELS and p.detector.labels is LABELS
 
 

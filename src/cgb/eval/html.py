@@ -97,7 +97,10 @@ def episode_html(row: dict[str, Any], bench: Path, workdir: Path) -> str:
     try:
         cache = WorkerCache()
         scan = cache.scene(cache.scene_root(str(bench)), row["scene_id"]).scan(row["current_scan"])
-        map_path = plot_topdown(scan, row, workdir / f"map_{row['method']}_{row['sample_id']}.png".replace("/", "_"))
+        maps = workdir / "maps"
+        maps.mkdir(parents=True, exist_ok=True)
+        name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_")
+        map_path = maps / name if (maps / name).is_file() else plot_topdown(scan, row, maps / name)
         parts.append(f"<figure>{img_tag(map_path.read_bytes(), 'top-down map', 360)}"
                      "<figcaption>top-down map of the trajectory</figcaption></figure>")
     except Exception as e:  # a map is a nicety; say why it is missing

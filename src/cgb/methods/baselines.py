@@ -67,7 +67,7 @@ class _GrounderBaseline:
 
     def run(self, env: GroundingEnv) -> Prediction:
         trace = Trace()
-        with trace.timed("observe"):
+        with trace.timed("gather_views"):  # observations (paid) or memory reads (free)
             frames = self.frames(env, trace)
         trace.log("observe", purpose=self.name, count=len(frames))
         return Prediction(ground_in_frames(self.perception, env.query, frames, trace, self.cfg), trace)

@@ -44,5 +44,8 @@ class Perception:
 
     @property
     def name(self) -> str:
-        """Names all three backends, recorded with every result."""
+        """Names all three backends, recorded with every result (one name when all three agree)."""
+        names = {self.vlm.name, self.detector.name, self.segmenter.name}
+        if len(names) == 1:
+            return self.vlm.name
         return f"vlm={self.vlm.name},det={self.detector.name},seg={self.segmenter.name}"
