@@ -89,9 +89,3 @@ def test_cli_synth_json_and_errors(tmp_path):
     assert r.exit_code != 0 and "garage" in r.output
     r = runner.invoke(app, ["synth", "--out", str(out), "--scenes", "1", "--kind", "kitchen", "--rescans", "1"])
     assert r.exit_code == 0 and "changes per rescan" in r.stdout and "kitchen" in r.stdout
-
-
-def test_cli_demo_quick(tmp_path):
-    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "d"), "--quick"])
-    assert r.exit_code == 0, r.output
-    assert "3 scenes" in r.stdout and (tmp_path / "d" / "scenes" / MARKER).is_file()

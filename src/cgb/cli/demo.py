@@ -1,26 +1,102 @@
-"""``cgb demo``: the end-to-end demonstration (``make demo``).
+"""``cgb demo``: the whole benchmark on the embedded synthetic root (what ``make demo`` runs).
 
-For now it generates the fixed synthetic demo root (reused when complete) and
-prints its summary; later stages of the pipeline extend it.
+1. generate the fixed-seed synthetic changing rooms (reused when complete);
+2. build the benchmark: descriptions, test samples balanced over the seven
+   relations, memory frames of every S_p and the scan sequence of every S_c;
+3. run WG, CRG, MOG and MCG under the oracle perception (noise preset ``paper``);
+4. print the paper's Table 1 layout and write the report (Markdown, CSV, PNG
+   plots, and a self-contained HTML page with an episode gallery).
+
+Every stage resumes: a second run reuses the scenes, the rendered memory and
+the finished result rows.
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import typer
+
+DEMO_METHODS = ("mcg", "wg", "crg", "mog")
+
+
+@dataclass(frozen=True)
+class DemoPlan:
+    """Sizes of a demo run."""
+
+    scenes: int
+    """Synthetic scenes (each with 1-3 rescans)."""
+    per_relation: int
+    """Test samples per relation type (7 types)."""
+    memory_size: tuple[int, int]
+    """Memory and observation resolution (width, height); the ScanNet camera scaled."""
+    episodes: int
+    """Episodes per method in the HTML gallery."""
+
+
+FULL = DemoPlan(scenes=8, per_relation=6, memory_size=(648, 484), episodes=3)
+QUICK = DemoPlan(scenes=4, per_relation=2, memory_size=(324, 242), episodes=2)
+
+
+def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper", progress: bool = True) -> Path:
+    """Run every stage into ``out``; returns the HTML report's path."""
+    from cgb.benchmark.build import build_benchmark
+    from cgb.eval import report as R
+    from cgb.eval.diagnostics import module_success_table
+    from cgb.eval.html import write_html
+    from cgb.eval.runner import RunConfig, run
+    from cgb.geometry import Intrinsics
+    from cgb.perception.factory import PerceptionConfig
+    from cgb.scenes.synthetic import demo_root
+
+    t0 = time.time()
+    typer.secho(f"[1/4] synthetic changing rooms ({plan.scenes} scenes)", bold=True)
+    root = demo_root(out / "scenes", n_scenes=plan.scenes)
+    typer.secho("[2/4] benchmark: descriptions, samples, memory frames", bold=True)
+    bench = out / "bench"
+    manifest = build_benchmark(
+        root, bench, per_relation=plan.per_relation, workers=workers, seed=0, progress=progress,
+        intrinsics=Intrinsics.scannet().scaled(*plan.memory_size),
+    )
+    counts = getattr(manifest, "counts", None) or {}
+    typer.echo(f"      {counts.get('samples', '?')} samples, {counts.get('descriptions', '?')} descriptions "
+               f"({time.time() - t0:.0f} s so far)")
+    typer.secho(f"[3/4] methods under the oracle perception (noise {noise}): {', '.join(DEMO_METHODS)}", bold=True)
+    runs = []
+    for method in DEMO_METHODS:
+        cfg = RunConfig(
+            bench=bench, out=out / "runs" / method, method=method,
+            perception=PerceptionConfig(noise=noise), workers=workers,
+        )
+        outcome = run(cfg, progress=progress)
+        typer.echo(f"      {method}: {outcome.done} run, {outcome.skipped} reused, {outcome.failed} failed "
+                   f"({outcome.seconds:.0f} s)")
+        runs.append(cfg.out)
+    typer.secho("[4/4] report", bold=True)
+    data = [R.load_run(r) for r in runs]
+    items = R.summaries(data)
+    tables = [*R.build_tables(items), module_success_table(items)]
+    for t in tables[:1] + tables[-1:]:
+        R.print_table(t)
+    target = out / "report"
+    R.write_report(items, target, tables, plots=True, maps=0, runs=data)
+    page = write_html(
+        items, data, target, tables, episodes=plan.episodes, title="ChangingGrounding demo",
+        plots={"accuracy vs cost": target / "accuracy_vs_cost.png", "per-relation accuracy": target / "relations.png"},
+    )
+    typer.echo(f"report: {page}  (total {time.time() - t0:.0f} s)")
+    return page
 
 
 def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo_cmd(
         out: Path = typer.Option(Path("out/demo"), "--out", help="Folder of the demo outputs."),
-        quick: bool = typer.Option(False, "--quick", help="A smaller demo (3 scenes)."),
+        quick: bool = typer.Option(False, "--quick", help="A smaller demo (4 scenes, 2 samples per relation)."),
+        workers: int = typer.Option(2, "--workers", "-j", help="Worker processes."),
+        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
     ) -> None:
-        """Generate the demo scenes (synthetic changing rooms) and summarise them."""
-        from cgb.cli.synth import print_summary
-        from cgb.scenes import load_root
-        from cgb.scenes.synthetic import demo_root, summarize
-
-        root = demo_root(out / "scenes", n_scenes=3 if quick else 8)
-        print_summary(summarize(load_root(root)), root)
+        """Generate rooms, build the benchmark, run WG/CRG/MOG/MCG, print Table 1, write the report."""
+        run_demo(out, QUICK if quick else FULL, workers=workers, progress=not no_progress)

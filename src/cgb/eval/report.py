@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,7 +257,8 @@ def print_table(t: Table, console: Any = None) -> None:
     from rich.console import Console
     from rich.table import Table as RichTable
 
-    console = console or Console()
+    # Piped output (CI logs, `| tee`) gets a wide console instead of 80 columns of wrapped cells.
+    console = console or Console(width=None if sys.stdout.isatty() else 180)
     t = compact(t)
     rt = RichTable(title=t.title)
     for c in t.columns:
