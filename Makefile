@@ -4,14 +4,16 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.cgb-installed
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
+# Headless Chromium lets the test suite open the HTML report like a reader would.
+TEST_APT_PACKAGES := chromium
 EXTRAS := test,openai,hf,ray
 
-.PHONY: demo test lint system venv clean
+.PHONY: demo test lint system test-system venv clean
 
 demo: venv
 	$(PY) -m cgb demo
 
-test: venv
+test: venv test-system
 	$(PY) -m pytest -q
 
 lint: venv
@@ -19,6 +21,9 @@ lint: venv
 
 system:
 	@bash scripts/system_deps.sh $(APT_PACKAGES)
+
+test-system:
+	@bash scripts/system_deps.sh $(TEST_APT_PACKAGES)
 
 venv: system $(STAMP)
 

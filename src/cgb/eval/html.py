@@ -32,6 +32,14 @@ td:first-child,th:first-child{text-align:left}
 """
 
 
+#: After load, the page records how many of its images decoded (read by tests in headless Chromium).
+CHECK_JS = (
+    "window.addEventListener('load',function(){var im=document.images,n=0;"
+    "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}"
+    "document.body.setAttribute('data-images',im.length);document.body.setAttribute('data-decoded',n);});"
+)
+
+
 def data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
@@ -143,7 +151,7 @@ def write_html(
                 warnings.warn(f"episode {row['sample_id']}: {e}", stacklevel=2)
                 body.append(f"<p>(episode {html.escape(row['sample_id'])} could not be drawn: {html.escape(str(e))})</p>")
     page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
+            f"<style>{CSS}</style></head><body>{''.join(body)}<script>{CHECK_JS}</script></body></html>")
     path = out / "index.html"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(page)
