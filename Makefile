@@ -23,7 +23,7 @@ system:
 	@bash scripts/system_deps.sh $(APT_PACKAGES)
 
 test-system:
-	@bash scripts/system_deps.sh $(TEST_APT_PACKAGES)
+	@bash scripts/system_deps.sh --optional $(TEST_APT_PACKAGES)
 
 venv: system $(STAMP)
 
