@@ -1,0 +1,95 @@
+"""Every method end to end on a built synthetic benchmark: oracle perception and a chat-model server."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from cgb.benchmark.memory import MemoryStore
+from cgb.benchmark.samples import read_samples
+from cgb.eval.runner import RunConfig, run
+from cgb.eval.store import ResultStore
+from cgb.perception.factory import PerceptionConfig
+from cgb.perception.lenient_json import parse_json_object
+from tests.perception.fake_openai import FakeOpenAIServer, kind_of, request_text
+
+METHODS = ("wg", "crg", "mog", "crop3d", "mcg")
+
+
+def _run(bench, out, method, perception, **kw):
+    cfg = RunConfig(bench=bench, out=out, method=method, perception=perception, workers=0, **kw)
+    outcome = run(cfg, progress=False)
+    return outcome, ResultStore(out / "results.sqlite").rows()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", METHODS)
+def test_method_under_the_oracle_accounts_costs_by_definition(tiny_bench, tmp_path, method):
+    outcome, rows = _run(tiny_bench, tmp_path / method, method, PerceptionConfig(noise="none"))
+    assert outcome.failed == 0 and rows, [r.get("error") for r in rows]
+    samples = {s.sample_id: s for s in read_samples(tiny_bench / "samples.jsonl")}
+    for r in rows:
+        assert r["status"] == "ok" and r["perception"] == "oracle/none"
+        assert len(r["trajectory"]) == r["actions"] + 1
+        assert isinstance(r["modules"], dict) and r["modules"]["query_analysis"] is True
+        if method == "crg":
+            assert r["actions"] == 18 and r["trans_s"] == 0 and r["rot_s"] > 0
+        if method == "mog":
+            assert r["actions"] == 0 and r["total_s"] == 0
+        if method == "wg":
+            seq = MemoryStore(tiny_bench / "memory" / samples[r["sample_id"]].current_scan)
+            assert r["actions"] == len(seq)
+        if method == "crop3d":
+            assert r["actions"] == 18
+        if method == "mcg":
+            assert r["modules"]["classification"] is True
+            assert 0 < r["actions"] < 120
+    if method in ("wg", "mcg"):  # perfect perception finds most targets
+        assert sum(r["iou"] >= 0.25 for r in rows) >= len(rows) / 2
+
+
+def scripted_chat(samples_by_query):
+    """Answers every question kind from the example in its own prompt, with valid ids filled in."""
+
+    def respond(body):
+        kind, text = kind_of(body), request_text(body)
+        example = text[text.index("Answer with a JSON object"):]
+        data, _ = parse_json_object(example[example.index("{"):])
+        ids = re.search(r"(?:\(ids: |Candidate view ids: )([\d, ]+)", text)
+        valid = [int(v) for v in ids.group(1).replace(" ", "").split(",") if v] if ids else []
+        for k, v in list(data.items()):
+            if k == "object_id" or not valid:
+                continue
+            if k.endswith("_id") or k == "unique_question":
+                data[k] = valid[0] if v != -1 else -1
+            elif k.endswith("_ids"):
+                data[k] = valid[:3]
+        if kind == "query_analysis":
+            s = next(s for q, s in samples_by_query.items() if q in text)
+            data.update(target_class=s.target_label, anchor_classes=s.anchor_labels)
+        if kind == "category_judge":
+            data["matching"] = []
+        return json.dumps(data)
+
+    return respond
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", METHODS)
+def test_method_through_an_openai_compatible_server(tiny_bench, tmp_path, method, monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test-not-a-real-key-000")
+    samples = read_samples(tiny_bench / "samples.jsonl")[:2]
+    with FakeOpenAIServer(scripted_chat({s.utterance: s for s in samples})) as server:
+        perception = PerceptionConfig(vlm="openai:gpt-4.1-2025-04-14", base_url=server.base_url, cache="off")
+        outcome, rows = _run(tiny_bench, tmp_path / method, method, perception,
+                             samples=[s.sample_id for s in samples])
+        assert not server.errors, server.errors
+    assert outcome.failed == 0, [r.get("error") for r in rows]
+    assert len(rows) == 2
+    for r in rows:
+        assert r["perception"].startswith("vlm=openai:gpt-4.1-2025-04-14/high")
+        assert r["vlm_calls"] >= 2 and r["prompt_tokens"] > 0
+    assert all(req.body["model"] == "gpt-4.1-2025-04-14" for req in server.requests)
+    assert "sk-test-not-a-real-key" not in json.dumps(rows, default=str)
