@@ -107,3 +107,14 @@ def test_labels_tell_groups_of_one_method_apart(tmp_path):
                    "status": "ok", "iou": 0.5})
     labels = [it.label for it in summaries([load_run(tmp_path)])]
     assert labels == ["m [a]", "m [b]"]
+
+
+def test_ablation_runs_are_labelled_by_their_method_options(tmp_path):
+    for name, opts in (("full", {}), ("nofb", {"use_fallback": False})):
+        d = tmp_path / name
+        with ResultStore(d / "results.sqlite") as s:
+            s.put({"sample_id": "a", "method": "mcg", "perception": "oracle/none", "config_hash": name,
+                   "status": "ok", "iou": 0.5})
+        (d / "config.json").write_text(json.dumps({"config_hash": name, "method_options": opts}))
+    labels = [it.label for it in summaries([load_run(tmp_path / "full"), load_run(tmp_path / "nofb")])]
+    assert labels == ["mcg", "mcg [use_fallback=False]"]

@@ -124,7 +124,7 @@ def module_success_table(items: Any) -> Any:
     for it in items:
         diag = [r.get("modules") for r in it.rows if isinstance(r.get("modules"), dict)]
         t = module_table(diag)
-        rows.append([it.method, it.perception, *(
+        rows.append([it.label, it.perception, *(
             None if t[m]["runs"] == 0 else f"{t[m]['rate']:.0f} ({t[m]['runs']})" for m in MODULES
         )])
     return Table("modules", "Module success rate, % (episodes where the module ran)", cols, rows)
@@ -152,6 +152,6 @@ def module_time_table(items: Any, top: int = 12) -> Any:
         per_method.append((it, means, n))
     keep = sorted(names, key=lambda k: -names[k])[:top]
     cols = ["method", "samples", *keep]
-    rows = [[it.method, n, *(means.get(k) for k in keep)] for it, means, n in per_method]
+    rows = [[it.label, n, *(means.get(k) for k in keep)] for it, means, n in per_method]
     return Table("module_times", "Mean seconds per sample in each module", cols, rows,
                  formats=dict.fromkeys(keep, ".3f"))

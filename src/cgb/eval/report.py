@@ -98,8 +98,12 @@ def summaries(runs: Iterable[RunData]) -> list[RunSummary]:
         for (m, p, h), rows in groups.items():
             key = (m, named.get((m, h), p), h)
             merged.setdefault(key, []).extend(rows)
+        options = run.config.get("method_options") or {}
         for (m, p, h), rows in merged.items():
-            out.append(RunSummary(m, p, h, run.path, summarize(rows), rows))
+            it = RunSummary(m, p, h, run.path, summarize(rows), rows)
+            if options and h == run.config.get("config_hash"):  # ablation rows say what they change
+                it.label = f"{m} [{', '.join(f'{k}={v}' for k, v in sorted(options.items()))}]"
+            out.append(it)
     _disambiguate(out)
     return out
 
@@ -108,7 +112,7 @@ def _disambiguate(items: list[RunSummary]) -> None:
     """Label groups that share a method name by perception, then by config hash."""
     by_method: dict[str, list[RunSummary]] = {}
     for it in items:
-        by_method.setdefault(it.method, []).append(it)
+        by_method.setdefault(it.label, []).append(it)
     for group in by_method.values():
         if len(group) < 2:
             continue
@@ -121,7 +125,7 @@ def _disambiguate(items: list[RunSummary]) -> None:
                 tag = it.perception
             else:
                 tag = it.config_hash[:6]
-            it.label = f"{it.method} [{tag}]"
+            it.label = f"{it.label} [{tag}]"
 
 
 def _pct(x: float) -> float:
