@@ -34,6 +34,37 @@ def parse_size(text: str) -> tuple[int, int]:
     return size
 
 
+def ablation_options(no_memory: bool, no_fallback: bool, projection: str | None) -> dict[str, Any]:
+    """MCG's ablation flags as method options (the method rejects options it does not know)."""
+    out: dict[str, Any] = {}
+    if no_memory:
+        out["use_memory"] = False
+    if no_fallback:
+        out["use_fallback"] = False
+    if projection is not None:
+        if projection not in ("single", "ring", "ring+filter"):
+            raise ValueError(f"--projection: expected single | ring | ring+filter, got {projection!r}")
+        out["projection"] = projection
+    return out
+
+
+def check_memory_mode(bench: Path, mode: str) -> None:
+    """The rendered-vs-real ablation is a property of the benchmark build: check it matches."""
+    if mode not in ("rendered", "real"):
+        raise ValueError(f"--memory: expected rendered | real, got {mode!r}")
+    path = Path(bench) / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{path}: benchmark manifest not found") from None
+    have = (manifest.get("memory") or {}).get("mode") or (manifest.get("config") or {}).get("memory")
+    if have != mode:
+        raise ValueError(
+            f"{path}: field 'memory.mode' is {have!r}, not {mode!r}; build one with "
+            f"`cgb build ROOT OUT --memory {mode}`"
+        )
+
+
 def _check_method(name: str, options: dict[str, Any]) -> None:
     """Fail before the run when the method is unknown or rejects its options.
 
@@ -72,6 +103,14 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Run seed (per-sample perception seeds derive from it)."),
         budget: int = typer.Option(None, "--budget", help="Observation budget per episode."),
         size: str = typer.Option(None, "--size", help="Observation resolution WxH (default: the benchmark's)."),
+        no_memory: bool = typer.Option(False, "--no-memory", help="MCG ablation: explore along Wandering's "
+                                       "route instead of reading memory (= -O use_memory=false)."),
+        no_fallback: bool = typer.Option(False, "--no-fallback", help="MCG ablation: no fallback module "
+                                         "(= -O use_fallback=false)."),
+        projection: str = typer.Option(None, "--projection", help="MCG ablation: single | ring | ring+filter "
+                                       "(= -O projection=...)."),
+        memory_mode: str = typer.Option(None, "--memory", help="rendered | real: require the benchmark's memory "
+                                        "to be of this kind (built with `cgb build --memory`)."),
         json_out: bool = typer.Option(False, "--json", help="Print the outcome as JSON."),
         no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
         perception_factory: str = typer.Option(
@@ -87,7 +126,10 @@ def register(app: typer.Typer) -> None:
             fail(f"--executor must be 'local' or 'ray', got {executor!r}")
         try:
             options = dict(parse_option(o) for o in method_option)
+            options.update(ablation_options(no_memory, no_fallback, projection))
             _check_method(method, options)
+            if memory_mode is not None:
+                check_memory_mode(bench, memory_mode)
             render_size = parse_size(size) if size else None
             perception = _perception.config_from_options(**perception_params)
         except (ValueError, MethodError) as e:
