@@ -93,3 +93,21 @@ def test_method_through_an_openai_compatible_server(tiny_bench, tmp_path, method
         assert r["vlm_calls"] >= 2 and r["prompt_tokens"] > 0
     assert all(req.body["model"] == "gpt-4.1-2025-04-14" for req in server.requests)
     assert "sk-test-not-a-real-key" not in json.dumps(rows, default=str)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["crg", "mcg"])
+def test_method_with_groundingdino_and_sam_from_local_folders(tiny_bench, tmp_path, method, monkeypatch):
+    """The HF backends wired into a method run (tiny random models saved locally; nothing downloaded)."""
+    pytest.importorskip("transformers")
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    from tests.perception.tiny_hf import save_tiny_models
+
+    gdino, sam = save_tiny_models(tmp_path / "models")
+    sample = read_samples(tiny_bench / "samples.jsonl")[0]
+    perception = PerceptionConfig(detector=f"gdino:{gdino}", segmenter=f"sam:{sam}")
+    outcome, rows = _run(tiny_bench, tmp_path / method, method, perception, samples=[sample.sample_id])
+    assert outcome.failed == 0, [r.get("error") for r in rows]
+    (row,) = rows
+    assert "det=gdino" in row["perception"] and "seg=sam" in row["perception"]
+    assert row["actions"] > 0 and row["modules"]["query_analysis"] is True
