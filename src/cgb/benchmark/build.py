@@ -203,7 +203,11 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
                 failed[scan.id] = f"{type(e).__name__}: {e}"
         return frames, failed
     ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, _bar(len(jobs), "memory", progress) as bar:
+    from cgb.eval.executors import limit_render_threads, render_threads_per_worker
+
+    pool_kw = {"initializer": limit_render_threads, "initargs": (render_threads_per_worker(workers),)}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, **pool_kw) as pool, \
+            _bar(len(jobs), "memory", progress) as bar:
         futs = {pool.submit(_memory_task, str(root), s.id, s.scene_id, s.to_standard.tolist(),
                             str(mem_dir / s.id), intrinsics.to_dict(), mode, seed): s.id for s in jobs}
         for f in as_completed(futs):

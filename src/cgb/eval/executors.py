@@ -45,10 +45,26 @@ class InlineExecutor:
             yield run_one(t)
 
 
-def _worker_init() -> None:
+def _worker_init(render_threads: int = 0) -> None:
     # Ctrl-C is the main process's business; it stops the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    limit_render_threads(render_threads)
+
+
+def limit_render_threads(render_threads: int) -> None:
+    """Pool initializer: cap Mesa llvmpipe's raster threads in this worker (before its GL context).
+
+    llvmpipe starts one raster thread per core in every process; with N workers on C
+    cores that oversubscribes the machine, so each gets C // N. A user's value wins.
+    """
+    if render_threads > 0:
+        os.environ.setdefault("LP_NUM_THREADS", str(render_threads))
+
+
+def render_threads_per_worker(workers: int) -> int:
+    """Cores per worker for the software rasteriser (at least 1)."""
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -82,7 +98,10 @@ class LocalExecutor:
         window = 2 * self.workers  # bounded in-flight work: quick to stop, little to resubmit
         ctx = mp.get_context(self.start_method)
         while pending or suspects:
-            pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init)
+            pool = ProcessPoolExecutor(
+                self.workers, mp_context=ctx, initializer=_worker_init,
+                initargs=(render_threads_per_worker(self.workers),),
+            )
             inflight: dict[Future, int] = {}
             broken = False
             try:
