@@ -28,16 +28,16 @@ class DemoPlan:
 
     scenes: int
     """Synthetic scenes (each with 1-3 rescans)."""
-    per_relation: int
-    """Test samples per relation type (7 types)."""
+    samples: int
+    """Test samples, balanced over the 7 relation types (a scarce type's shortfall goes to the others)."""
     memory_size: tuple[int, int]
     """Memory and observation resolution (width, height); the ScanNet camera scaled."""
     episodes: int
     """Episodes per method in the HTML gallery."""
 
 
-FULL = DemoPlan(scenes=8, per_relation=6, memory_size=(648, 484), episodes=3)
-QUICK = DemoPlan(scenes=4, per_relation=2, memory_size=(324, 242), episodes=2)
+FULL = DemoPlan(scenes=8, samples=48, memory_size=(648, 484), episodes=3)
+QUICK = DemoPlan(scenes=4, samples=14, memory_size=(324, 242), episodes=2)
 
 
 def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper", progress: bool = True) -> Path:
@@ -57,7 +57,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
     typer.secho("[2/4] benchmark: descriptions, samples, memory frames", bold=True)
     bench = out / "bench"
     manifest = build_benchmark(
-        root, bench, per_relation=plan.per_relation, workers=workers, seed=0, progress=progress,
+        root, bench, n_samples=plan.samples, workers=workers, seed=0, progress=progress,
         intrinsics=Intrinsics.scannet().scaled(*plan.memory_size),
     )
     counts = getattr(manifest, "counts", None) or {}
@@ -94,7 +94,7 @@ def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo_cmd(
         out: Path = typer.Option(Path("out/demo"), "--out", help="Folder of the demo outputs."),
-        quick: bool = typer.Option(False, "--quick", help="A smaller demo (4 scenes, 2 samples per relation)."),
+        quick: bool = typer.Option(False, "--quick", help="A smaller demo (4 scenes, 14 samples, smaller images)."),
         workers: int = typer.Option(2, "--workers", "-j", help="Worker processes."),
         no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
     ) -> None:
