@@ -40,6 +40,20 @@ FULL = DemoPlan(scenes=8, samples=48, memory_size=(648, 484), episodes=3)
 QUICK = DemoPlan(scenes=4, samples=14, memory_size=(324, 242), episodes=2)
 
 
+def scene_summary_line(root: Path) -> str:
+    """One line about the generated root: scenes, scans, objects, categories, changes."""
+    from cgb.scenes import load_root
+    from cgb.scenes.synthetic import summarize
+
+    s = summarize(load_root(root))
+    moved = sum(c.get("moved", 0) for c in s["changes"])
+    removed = sum(c.get("removed", 0) for c in s["changes"])
+    added = sum(c.get("added", 0) for c in s["changes"])
+    kinds = ", ".join(f"{k} {n}" for k, n in s["kinds"].items())
+    return (f"{s['scenes']} scenes ({kinds}), {s['scans']} scans, {s['objects']} objects in "
+            f"{len(s['categories'])} categories; rescans: {moved} moved, {removed} removed, {added} added")
+
+
 def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper", progress: bool = True) -> Path:
     """Run every stage into ``out``; returns the HTML report's path."""
     from cgb.benchmark.build import build_benchmark
@@ -54,6 +68,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
     t0 = time.time()
     typer.secho(f"[1/4] synthetic changing rooms ({plan.scenes} scenes)", bold=True)
     root = demo_root(out / "scenes", n_scenes=plan.scenes)
+    typer.echo("      " + scene_summary_line(root))
     typer.secho("[2/4] benchmark: descriptions, samples, memory frames", bold=True)
     bench = out / "bench"
     manifest = build_benchmark(
