@@ -199,16 +199,11 @@ def segment_target(perception: Perception, frame: Frame, box: np.ndarray) -> Tar
     """SAM with the box and its centre as a positive point -> refined mask -> world points."""
     centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2], dtype=np.float32)
     raw = perception.segmenter.segment(frame, box, centre)
-    mask = proj.refine_mask(raw, erode_px=_erode_px(frame))
+    mask = proj.refine_mask(raw, erode_px=proj.erode_px_for(frame))
     if not mask.any():  # erosion ate a thin object: keep the raw mask
         mask = raw.astype(bool)
     points = proj.mask_to_points(frame, mask)
     return TargetView(frame, np.asarray(box, np.float32), mask, points)
-
-
-def _erode_px(frame: Frame) -> int:
-    """VLM-Grounder erodes with 15 px at 1296x968; scale with the image width."""
-    return max(1, int(round(15 * frame.shape[1] / 1296)))
 
 
 def best_mask_for_cloud(
