@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cgb.benchmark import relations as rel
-from cgb.benchmark.record import COARSE_TYPE, RELATIONS, VERIFIABLE, RecordError
+from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts
 from cgb.benchmark.utterances import make_utterance
 from cgb.scenes.categories import (
     EXCLUDED_ANCHORS_HORIZONTAL,
@@ -49,7 +49,7 @@ DIRECTION = {
 
 
 @dataclass
-class Description:
+class Description(RelationFacts):
     """One referential description of a target in one scan (a row of descriptions.csv)."""
 
     scan_id: str
@@ -67,14 +67,6 @@ class Description:
     target_status: str = ChangeStatus.STATIC.value
     """Change of the target across the scene's other scans (see ``scan_change_status``)."""
     anchor_status: list[str] = field(default_factory=list)
-
-    @property
-    def coarse_type(self) -> str:
-        return COARSE_TYPE[self.relation]
-
-    @property
-    def verifiable(self) -> bool:
-        return VERIFIABLE[self.relation]
 
     @property
     def instance_type(self) -> str:

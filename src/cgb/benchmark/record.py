@@ -38,8 +38,22 @@ class RecordError(ValueError):
     """A malformed benchmark record (names the file, line and field)."""
 
 
+class RelationFacts:
+    """What follows from a record's fine ``relation`` (shared by samples and descriptions)."""
+
+    relation: str
+
+    @property
+    def coarse_type(self) -> str:
+        return COARSE_TYPE[self.relation]
+
+    @property
+    def verifiable(self) -> bool:
+        return VERIFIABLE[self.relation]
+
+
 @dataclass
-class Sample:
+class Sample(RelationFacts):
     """One test sample of the benchmark."""
 
     sample_id: str
@@ -72,14 +86,6 @@ class Sample:
     """Each anchor's change from S_p to S_c."""
     stimulus_id: str = ""
     """ReferIt3D-style stimulus id of the description."""
-
-    @property
-    def coarse_type(self) -> str:
-        return COARSE_TYPE[self.relation]
-
-    @property
-    def verifiable(self) -> bool:
-        return VERIFIABLE[self.relation]
 
     @property
     def unique(self) -> bool:
