@@ -103,21 +103,27 @@ def detect_class(
 
 
 def preselect_views(
-    perception: Perception, frames: list[Frame], phrase: str, cfg: GrounderConfig, trace: Trace,
+    perception: Perception, frames: list[Frame], phrase: str | list[str], cfg: GrounderConfig, trace: Trace,
     module: str = "preselection",
 ) -> list[int]:
-    """Indices of frames in which the detector finds ``phrase`` (labels confirmed by the category judge)."""
+    """Indices of frames in which the detector finds any of ``phrase`` (one detector pass per frame).
+
+    Labels equal to a phrase count; other words the detector used count when the
+    category judge says they name that phrase's class.
+    """
+    phrases = [phrase] if isinstance(phrase, str) else list(phrase)
     with trace.timed(module):
-        per_frame = [filter_detections(perception.detector.detect(f, [phrase]), f, cfg) for f in frames]
+        per_frame = [filter_detections(perception.detector.detect(f, phrases), f, cfg) for f in frames]
         labels = sorted({lab for d in per_frame for lab in d.labels})
-        accepted = set(labels)
-        if any(lab != phrase for lab in labels):  # only ask when the detector used other words
-            ans = perception.vlm.ask(CategoryJudge(target_class=phrase, candidates=labels))
+        accepted = {lab for lab in labels if lab in phrases}
+        others = [lab for lab in labels if lab not in phrases]
+        for p in phrases if others else []:  # only ask when the detector used other words
+            ans = perception.vlm.ask(CategoryJudge(target_class=p, candidates=others))
             trace.add_usage(ans)
             if ans.valid:
-                accepted = set(ans.matching) & set(labels)
+                accepted |= set(ans.matching) & set(others)
         keep = [i for i, d in enumerate(per_frame) if any(lab in accepted for lab in d.labels)]
-    trace.log(module, phrase=phrase, kept=[frame_key(frames[i]) for i in keep], total=len(frames))
+    trace.log(module, phrase=", ".join(phrases), kept=[frame_key(frames[i]) for i in keep], total=len(frames))
     return keep
 
 
@@ -209,22 +215,21 @@ def segment_target(perception: Perception, frame: Frame, box: np.ndarray) -> Tar
 def best_mask_for_cloud(
     perception: Perception, frame: Frame, target_class: str, ref_points: np.ndarray, cfg: GrounderConfig
 ) -> TargetView | None:
-    """The detection in ``frame`` whose mask covers most of the reference cloud's projection."""
-    dets = detect_class(perception, frame, target_class, cfg)
-    if len(dets) == 0 or len(ref_points) == 0:
+    """The detection in ``frame`` whose mask covers most of the visible reference cloud
+    (``projection.match_mask``: occlusion-aware, boxes that miss the cloud are not segmented)."""
+    got = proj.match_mask(
+        frame, ref_points, perception.detector, perception.segmenter, target_class,
+        min_score=cfg.score_threshold, max_box_share=cfg.max_box_fraction,
+    )
+    if got is None:
         return None
-    uv, z = frame.intrinsics.project(ref_points, frame.pose)
-    ok = frame.intrinsics.in_image(uv, z)
-    if not ok.any():
-        return None
-    px = np.round(uv[ok]).astype(int)
-    best, best_hits = None, 0
-    for box in dets.xyxy:
-        view = segment_target(perception, frame, box)
-        hits = int(view.mask[px[:, 1], px[:, 0]].sum())
-        if hits > best_hits:
-            best, best_hits = view, hits
-    return best
+    raw = got[0]
+    mask = proj.refine_mask(raw, erode_px=proj.erode_px_for(frame))
+    if not mask.any():
+        mask = raw
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    box = np.array([cols[0], rows[0], cols[-1], rows[-1]], np.float32)
+    return TargetView(frame, box, mask, proj.mask_to_points(frame, mask))
 
 
 def ground_in_frames(

@@ -39,10 +39,9 @@ from cgb.perception.questions import (
 
 def _memory_candidates(ep: Episode, classes: list[str]) -> list[Frame]:
     """Memory frames where the detector sees any of ``classes`` (all frames if none)."""
-    keep: set[int] = set()
-    for c in classes:
-        keep |= set(preselect_views(ep.perception, ep.memory, c, ep.cfg.grounder, ep.trace, "memory_preselection"))
-    return [ep.memory[i] for i in sorted(keep)] or list(ep.memory)
+    classes = [c for c in dict.fromkeys(classes) if c]
+    keep = preselect_views(ep.perception, ep.memory, classes, ep.cfg.grounder, ep.trace, "memory_preselection")
+    return [ep.memory[i] for i in keep] or list(ep.memory)
 
 
 def still_there(ep: Episode, object_class: str, remembered: Frame, purpose: str) -> tuple[bool, Frame]:
