@@ -32,7 +32,7 @@ from cgb.methods.factory import make_method
 from cgb.perception.base import Perception
 from cgb.perception.oracle import OracleDetector, OracleSegmenter, OracleVLM
 from cgb.render import Renderer
-from cgb.scenes.synthetic import generate_scene
+from cgb.scenes.synthetic.generator import generate_scene
 
 
 class RingMemory(list):

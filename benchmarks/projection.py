@@ -48,7 +48,7 @@ def best_ms(fn: Callable[[], object], reps: int) -> float:
 def scene_and_poses(seed: int = 3):
     """A scan and 8 views around the room centre (yaw steps of 45 degrees, pitched 20 degrees down)."""
     try:
-        from cgb.scenes.synthetic import generate_scene
+        from cgb.scenes.synthetic.generator import generate_scene
 
         scan = generate_scene(seed, n_rescans=0).reference
     except ImportError:

@@ -26,7 +26,7 @@ SIZES = ((1296, 968), (640, 480))
 
 def load_scan(detail: int):
     try:
-        from cgb.scenes.synthetic import generate_scene
+        from cgb.scenes.synthetic.generator import generate_scene
 
         return generate_scene(0, detail=detail, n_rescans=0).reference
     except ImportError:  # no generator: a subdivided box room of ~300k triangles

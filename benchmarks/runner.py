@@ -29,7 +29,7 @@ from cgb.eval.runner import RunConfig, run
 
 def make_bench(tmp: Path, n_scenes: int, n_samples: int, size: tuple[int, int]) -> Path:
     from cgb.geometry import Intrinsics
-    from cgb.scenes.synthetic import generate_root
+    from cgb.scenes.synthetic.generator import generate_root
 
     root, bench = tmp / "root", tmp / "bench"
     generate_root(root, n_scenes, 0)

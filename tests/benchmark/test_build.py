@@ -11,7 +11,7 @@ from cgb.benchmark.descriptions import read_descriptions_csv
 from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.samples import read_samples
 from cgb.geometry import Intrinsics
-from cgb.scenes.synthetic import generate_root
+from cgb.scenes.synthetic.generator import generate_root
 
 SMALL = Intrinsics.scannet().scaled(160, 120)
 ARGS = {"n_samples": 14, "seed": 5, "intrinsics": SMALL, "progress": False}

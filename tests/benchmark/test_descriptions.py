@@ -8,7 +8,7 @@ from tests.benchmark.bench_layouts import living_room, make_scan, obj, scene_of
 from cgb.benchmark import descriptions as D
 from cgb.benchmark.record import RELATION_PHRASES, RELATIONS, RecordError
 from cgb.benchmark.utterances import all_forms, make_utterance
-from cgb.perception.oracle_text import parse_query
+from cgb.perception.oracle.text import parse_query
 from cgb.scenes.categories import categories
 
 

@@ -14,7 +14,7 @@ from cgb.render.testing import box_room
 
 def _scans():
     scans = [box_room()]
-    synthetic = pytest.importorskip("cgb.scenes.synthetic")
+    synthetic = pytest.importorskip("cgb.scenes.synthetic.generator")
     scans += [synthetic.generate_scene(s).reference for s in (0, 1, 2)]
     return scans
 

@@ -15,7 +15,7 @@ from cgb.benchmark.record import Sample
 from cgb.methods.base import Prediction, Trace
 from cgb.perception.base import Perception
 from cgb.scenes import load_root
-from cgb.scenes.rscan_write import write_root
+from cgb.scenes.rscan.writer import write_root
 from tests.conftest import make_history
 
 FACTORY = "tests.eval.benchfix:oracle_perception"
@@ -59,8 +59,8 @@ def make_bench(path: Path, repeat: int = 1) -> Path:
 
 def oracle_perception(cfg, *, labels, seed):
     """Oracle VLM, detector and segmenter with noise preset ``cfg`` (default none)."""
-    from cgb.perception.oracle_vision import OracleDetector, OracleSegmenter
-    from cgb.perception.oracle_vlm import OracleVLM
+    from cgb.perception.oracle.backend import OracleVLM
+    from cgb.perception.oracle.vision import OracleDetector, OracleSegmenter
 
     noise = (cfg or {}).get("noise", "none") if isinstance(cfg, dict) else "none"
     return Perception(OracleVLM(labels, noise=noise, seed=seed),

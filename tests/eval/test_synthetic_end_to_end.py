@@ -17,7 +17,7 @@ def test_build_run_resume_report(tmp_path):
     pytest.importorskip("cgb.benchmark.memory")
     from cgb.benchmark.build import build_benchmark
     from cgb.geometry import Intrinsics
-    from cgb.scenes.synthetic import generate_root
+    from cgb.scenes.synthetic.generator import generate_root
 
     generate_root(tmp_path / "root", 2, 0)
     bench = tmp_path / "bench"
@@ -47,7 +47,6 @@ def test_build_run_resume_report(tmp_path):
 
     # Observing a sequence pose exactly serves the stored frame: no renderer needed.
     from cgb.benchmark.memory import MemoryStore
-
     from cgb.env import GroundingEnv
 
     seq = MemoryStore(bench / "memory" / rows[0]["current_scan"])

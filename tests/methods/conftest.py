@@ -9,7 +9,7 @@ import pytest
 def tiny_bench(tmp_path_factory):
     from cgb.benchmark.build import build_benchmark
     from cgb.geometry import Intrinsics
-    from cgb.scenes.synthetic import generate_root
+    from cgb.scenes.synthetic.generator import generate_root
 
     base = tmp_path_factory.mktemp("tiny_bench")
     generate_root(base / "root", 2, 3)

@@ -25,8 +25,8 @@ class _EmptyMemory:
 @pytest.fixture(scope="module")
 def world():
     pytest.importorskip("moderngl")
-    from cgb.perception.oracle_vision import OracleDetector, OracleSegmenter
-    from cgb.perception.oracle_vlm import OracleVLM
+    from cgb.perception.oracle.backend import OracleVLM
+    from cgb.perception.oracle.vision import OracleDetector, OracleSegmenter
     from cgb.render import Renderer
 
     h = make_history()

@@ -53,7 +53,7 @@ ALLOWED_CGB = ("cgb.frame", "cgb.geometry", "cgb.perception", "cgb.benchmark.rec
 
 def test_oracle_reads_no_scene_data():
     """The oracle's modules import no scene, mesh, renderer or sample code and touch no target id."""
-    files = sorted(Path(perception.__file__).parent.glob("oracle*.py"))
+    files = sorted((Path(perception.__file__).parent / "oracle").glob("*.py"))
     assert len(files) >= 5
     for path in files:
         source = path.read_text()

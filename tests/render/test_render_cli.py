@@ -15,8 +15,8 @@ from cgb.cli.render import id_colors
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
-    synthetic = pytest.importorskip("cgb.scenes.synthetic")
-    write = pytest.importorskip("cgb.scenes.rscan_write")
+    synthetic = pytest.importorskip("cgb.scenes.synthetic.generator")
+    write = pytest.importorskip("cgb.scenes.rscan.writer")
     out = tmp_path_factory.mktemp("root")
     write.write_root(out, [synthetic.generate_scene(0, n_rescans=1)])
     return out

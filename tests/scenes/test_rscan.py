@@ -13,7 +13,7 @@ from PIL import Image
 from cgb.geometry import Pose, pose_from_yaw_pitch
 from cgb.geometry.pose import rot_z
 from cgb.scenes import ChangeStatus, load_root
-from cgb.scenes.rscan import DatasetError, is_identity, load_sequence_frame, read_sequence
+from cgb.scenes.rscan.reader import DatasetError, is_identity, load_sequence_frame, read_sequence
 
 REF, RESCAN = "ref-0001", "rescan-0001"
 # T_s -> reference native: turned 10 degrees, shifted.

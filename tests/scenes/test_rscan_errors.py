@@ -8,9 +8,9 @@ import shutil
 import pytest
 
 from cgb.scenes import load_root
-from cgb.scenes.plyio import read_ply, write_ply
-from cgb.scenes.rscan import DatasetError, validate_scan_id
-from cgb.scenes.rscan_write import write_root
+from cgb.scenes.rscan.plyio import read_ply, write_ply
+from cgb.scenes.rscan.reader import DatasetError, validate_scan_id
+from cgb.scenes.rscan.writer import write_root
 
 REF, RE = "scene0_ref", "scene0_re1"
 
@@ -147,7 +147,7 @@ def test_skip_bad_reports_and_keeps_the_rest(root):
 
 
 def test_scene_index_iter_and_load_scene(root):
-    from cgb.scenes.rscan import iter_scenes, load_scene, scene_index
+    from cgb.scenes.rscan.reader import iter_scenes, load_scene, scene_index
 
     assert scene_index(root) == [{"reference": REF, "type": "train", "rescans": [RE]},
                                  {"reference": "scene1_ref", "type": "train", "rescans": ["scene1_re1"]}]

@@ -7,7 +7,7 @@ import json
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from cgb.scenes.rscan_write import write_root
+from cgb.scenes.rscan.writer import write_root
 
 
 def test_inspect_json_and_text(tmp_path, history):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cgb.scenes.errors import DatasetError
-from cgb.scenes.objio import read_mtl_texture, read_obj, write_obj
-from cgb.scenes.plyio import read_ply, write_ply
+from cgb.scenes.rscan.objio import read_mtl_texture, read_obj, write_obj
+from cgb.scenes.rscan.plyio import read_ply, write_ply
 
 
 def test_ply_binary_round_trip_and_big_endian(tmp_path):

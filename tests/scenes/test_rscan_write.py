@@ -10,8 +10,8 @@ import pytest
 
 from cgb.geometry import OrientedBox
 from cgb.scenes import ChangeStatus, load_root
-from cgb.scenes.plyio import read_ply
-from cgb.scenes.rscan_write import column_major, kabsch, write_root
+from cgb.scenes.rscan.plyio import read_ply
+from cgb.scenes.rscan.writer import column_major, kabsch, write_root
 
 
 def test_round_trip_objects_statuses_and_metadata(tmp_path, history):
@@ -80,7 +80,7 @@ def test_kabsch_and_column_major():
 
 
 def test_generated_scenes_round_trip(tmp_path):
-    synthetic = pytest.importorskip("cgb.scenes.synthetic")
+    synthetic = pytest.importorskip("cgb.scenes.synthetic.generator")
     scenes = synthetic.generate_scenes(2, 3)
     write_root(tmp_path, scenes)
     got = load_root(tmp_path)

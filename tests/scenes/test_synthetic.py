@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from cgb.scenes import ChangeStatus
-from cgb.scenes.changes import move_weight
-from cgb.scenes.rooms import KINDS
-from cgb.scenes.shapes import MeshBuilder, shade
-from cgb.scenes.synthetic import FLOOR_ID, WALL_IDS, generate_scene, generate_scenes
+from cgb.scenes.synthetic.changes import move_weight
+from cgb.scenes.synthetic.generator import FLOOR_ID, WALL_IDS, generate_scene, generate_scenes
+from cgb.scenes.synthetic.rooms import KINDS
+from cgb.scenes.synthetic.shapes import MeshBuilder, shade
 
 
 @pytest.fixture(scope="module")

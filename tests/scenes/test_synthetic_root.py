@@ -11,7 +11,13 @@ from typer.testing import CliRunner
 
 from cgb.cli import app
 from cgb.scenes import ChangeStatus, load_root
-from cgb.scenes.synthetic import MARKER, demo_root, generate_root, generate_scenes, summarize
+from cgb.scenes.synthetic.generator import (
+    MARKER,
+    demo_root,
+    generate_root,
+    generate_scenes,
+    summarize,
+)
 
 
 def _hashes(root) -> dict[str, str]:

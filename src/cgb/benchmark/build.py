@@ -119,7 +119,7 @@ def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, s
 def _memory_task(root: str, scan_id: str, scene_id: str, to_standard: list, out_dir: str,
                  intrinsics: dict, mode: str, seed: int) -> tuple[str, int, float]:
     """Pool task: read one scan from the root and write its memory frames."""
-    from cgb.scenes.rscan import read_scan
+    from cgb.scenes.rscan.reader import read_scan
 
     t0 = time.perf_counter()
     scan = read_scan(root, scan_id, np.asarray(to_standard, dtype=np.float64), scene_id=scene_id)

@@ -150,7 +150,7 @@ def save_frame(folder: Path, frame: Frame, frame_id: int) -> None:
 
 def _real_frame(scan: Scan, index: int, pose: Pose, k: Intrinsics, truth: np.ndarray) -> Frame:
     """The sequence's colour and depth of frame ``index`` resampled to intrinsics ``k``."""
-    from cgb.scenes.sequence import read_sequence_info, sequence_intrinsics
+    from cgb.scenes.rscan.sequence import read_sequence_info, sequence_intrinsics
 
     d = scan.sequence_dir
     color_p, depth_p = d / f"frame-{index:06d}.color.jpg", d / f"frame-{index:06d}.depth.pgm"
@@ -190,7 +190,7 @@ def _plan(scan: Scan, poses: Sequence[Pose], mode: str) -> list[tuple[int, Pose]
     if mode == "rendered":
         return list(enumerate(poses))
     if mode == "real":
-        from cgb.scenes.sequence import read_sequence
+        from cgb.scenes.rscan.sequence import read_sequence
 
         seq = read_sequence(scan, skip_bad=True)
         if poses and len(poses) != len(seq):

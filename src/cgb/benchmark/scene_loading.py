@@ -44,7 +44,7 @@ def full_scan(root: str | Path, scan: Scan) -> Scan:
     """The scan with its mesh (re-read from ``root`` when it is lean)."""
     if not is_lean(scan):
         return scan
-    from cgb.scenes.rscan import read_scan
+    from cgb.scenes.rscan.reader import read_scan
 
     return read_scan(root, scan.id, np.asarray(scan.to_standard, dtype=np.float64), scene_id=scan.scene_id)
 
@@ -54,7 +54,7 @@ def _load_task(root: str, reference_id: str) -> tuple[SceneHistory | None, list[
     import warnings
 
     from cgb.scenes.errors import DatasetError
-    from cgb.scenes.rscan import load_scene
+    from cgb.scenes.rscan.reader import load_scene
 
     report: list = []
     with warnings.catch_warnings():
@@ -76,7 +76,7 @@ def load_scenes(root: str | Path, *, workers: int = 1, progress: bool = True) ->
 
     from tqdm import tqdm
 
-    from cgb.scenes.rscan import iter_scenes, scene_index
+    from cgb.scenes.rscan.reader import iter_scenes, scene_index
 
     root = Path(root)
     refs = [e["reference"] for e in scene_index(root)]

@@ -245,7 +245,7 @@ def scan_trajectory(scan: Scan, *, seed: int = 0, spacing: float = 0.25, turn_de
 
 def sequence_trajectory(scan: Scan) -> list[Pose]:
     """The scan's own recorded camera poses (3RScan ``sequence/``), in T_s, by frame index."""
-    from cgb.scenes.sequence import read_sequence
+    from cgb.scenes.rscan.sequence import read_sequence
 
     return [pose for _, pose in read_sequence(scan, skip_bad=True)]
 

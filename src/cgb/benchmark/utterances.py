@@ -2,7 +2,7 @@
 
 Every template reads "<target part> <relation phrase> <anchor part>" so that a
 parser finding the longest ``RELATION_PHRASES`` phrase recovers target,
-relation and anchors (``cgb.perception.oracle_text.parse_query`` does): the
+relation and anchors (``cgb.perception.oracle.text.parse_query`` does): the
 target part is "the X", "find the X that is", "the X which is" or "locate the
 X"; the anchor part is "the Y" or, for between, "the Y and the Z". Category
 names never contain relation words (a test checks the mapping).

@@ -43,7 +43,7 @@ QUICK = DemoPlan(scenes=4, samples=14, memory_size=(324, 242), episodes=2)
 def scene_summary_line(root: Path) -> str:
     """One line about the generated root: scenes, scans, objects, categories, changes."""
     from cgb.scenes import load_root
-    from cgb.scenes.synthetic import summarize
+    from cgb.scenes.synthetic.generator import summarize
 
     s = summarize(load_root(root))
     moved = sum(c.get("moved", 0) for c in s["changes"])
@@ -63,7 +63,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
     from cgb.eval.runner import RunConfig, run
     from cgb.geometry import Intrinsics
     from cgb.perception.factory import PerceptionConfig
-    from cgb.scenes.synthetic import demo_root
+    from cgb.scenes.synthetic.generator import demo_root
 
     t0 = time.time()
     typer.secho(f"[1/4] synthetic changing rooms ({plan.scenes} scenes)", bold=True)

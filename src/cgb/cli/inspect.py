@@ -100,7 +100,7 @@ def inspect(
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out scans that fail to read and list them."),
 ) -> None:
     """Scenes, scans, objects per category and changes per rescan of a root."""
-    from cgb.scenes.rscan import DatasetError, iter_scenes
+    from cgb.scenes.rscan.reader import DatasetError, iter_scenes
 
     skipped: list = []
     try:

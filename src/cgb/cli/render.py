@@ -14,7 +14,7 @@ from cgb.cli._common import fail, print_json
 
 def find_scan(root: Path, scan_id: str):
     """The scan ``scan_id`` of a 3RScan-layout root, reading only its scene."""
-    from cgb.scenes.rscan import load_scene, scene_index
+    from cgb.scenes.rscan.reader import load_scene, scene_index
 
     for entry in scene_index(root):
         if scan_id == entry["reference"] or scan_id in entry["rescans"]:

@@ -58,15 +58,15 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     ) -> None:
         """Generate furnished rooms with rescans (moved, removed, added objects) and print a summary."""
-        from cgb.scenes.rooms import KINDS
-        from cgb.scenes.synthetic import generate_scenes, summarize
+        from cgb.scenes.synthetic.generator import generate_scenes, summarize
+        from cgb.scenes.synthetic.rooms import KINDS
 
         bad = [k for k in kind or [] if k not in KINDS]
         if bad:
             fail(f"unknown room kind(s) {bad}; choose from {list(KINDS)}")
         if out.exists() and not out.is_dir():
             fail(f"{out} exists and is not a folder")
-        from cgb.scenes.rscan_write import write_root
+        from cgb.scenes.rscan.writer import write_root
 
         histories = generate_scenes(scenes, seed, detail=detail, n_rescans=rescans, kinds=kind or None)
         write_root(out, histories)

@@ -173,7 +173,7 @@ class WorkerCache:
 
 def load_scene(root: Path, scene_id: str) -> Any:
     """Read one scene (its reference scan and rescans) from a 3RScan-layout root."""
-    from cgb.scenes.rscan import load_scene as _load_scene
+    from cgb.scenes.rscan.reader import load_scene as _load_scene
 
     return _load_scene(root, scene_id)
 

@@ -133,7 +133,7 @@ def _lookup(family: str, spec: str, table: dict[str, Backend]) -> tuple[Backend,
 
 def _noise_presets() -> list[str]:
     try:
-        from cgb.perception.oracle_noise import PRESETS
+        from cgb.perception.oracle.noise import PRESETS
     except ImportError:  # the oracle is optional for configs that do not use it
         return ["none", "paper"]
     return list(PRESETS)

@@ -23,7 +23,7 @@ def load_root(
     its ``DatasetError`` appended to ``report`` when given) and left out
     instead of raising.
     """
-    from cgb.scenes.rscan import load_root as _load_root
+    from cgb.scenes.rscan.reader import load_root as _load_root
 
     return _load_root(path, skip_bad=skip_bad, report=report)
 

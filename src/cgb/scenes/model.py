@@ -22,7 +22,7 @@ from cgb.geometry import Box3D, OrientedBox
 STRUCTURE_LABELS = frozenset({"wall", "floor", "ceiling"})
 
 
-class ChangeStatus(str, enum.Enum):
+class ChangeStatus(str, enum.Enum):  # noqa: UP042 (str() stays the member name)
     """How an object changed from a previous scan to a current one."""
 
     STATIC = "static"

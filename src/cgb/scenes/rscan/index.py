@@ -1,6 +1,6 @@
 """3RScan metadata fields: scan ids, JSON files, column-major transforms, change lists.
 
-Shared by the reader (``cgb.scenes.rscan``) and the writer; every problem is a
+Shared by the reader (``cgb.scenes.rscan.reader``) and the writer; every problem is a
 ``DatasetError`` naming the file and the field.
 """
 

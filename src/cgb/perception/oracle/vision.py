@@ -23,9 +23,9 @@ from scipy import ndimage
 
 from cgb.frame import Frame
 from cgb.perception.detections import Detections2D, box_iou_2d
-from cgb.perception.oracle_evidence import frame_evidence, require_truth
-from cgb.perception.oracle_noise import NoiseModel, frame_key, question_rng, resolve_noise
-from cgb.perception.oracle_text import normalize_category
+from cgb.perception.oracle.evidence import frame_evidence, require_truth
+from cgb.perception.oracle.noise import NoiseModel, frame_key, question_rng, resolve_noise
+from cgb.perception.oracle.text import normalize_category
 
 TRUE_SCORE = 0.9
 """Confidence of a true detection."""

@@ -1,7 +1,7 @@
 """Synthetic changing rooms: entry points of the generator.
 
-``generate_scene(seed)`` furnishes one room (``cgb.scenes.rooms``), derives
-1-3 rescans with realistic changes (``cgb.scenes.changes``) and returns a
+``generate_scene(seed)`` furnishes one room (``cgb.scenes.synthetic.rooms``), derives
+1-3 rescans with realistic changes (``cgb.scenes.synthetic.changes``) and returns a
 ``SceneHistory`` in the standardized frame T_s: z up, metres, walls on the x/y
 axes, origin at the room's x/y centre, floor at z = 0. Each scan also gets a
 random rigid ``to_standard`` (native -> T_s: a yaw within +-40 degrees and an
@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from cgb.geometry import OrientedBox
-from cgb.scenes.changes import Changes, make_rescan
-from cgb.scenes.layout import Layout, Placed
 from cgb.scenes.model import ChangeStatus, Mesh, ObjectInstance, Scan, SceneHistory
-from cgb.scenes.rooms import KINDS, furnish
-from cgb.scenes.shapes import MeshBuilder, shade
+from cgb.scenes.synthetic.changes import Changes, make_rescan
+from cgb.scenes.synthetic.layout import Layout, Placed
+from cgb.scenes.synthetic.rooms import KINDS, furnish
+from cgb.scenes.synthetic.shapes import MeshBuilder, shade
 
 #: Bumped whenever the generator's output changes for a given seed.
 GENERATOR_VERSION = "cgb-synth-2"
@@ -208,7 +208,7 @@ def generate_root(out: Path, n_scenes: int, seed: int, **kw: object) -> list[str
 
     Returns the reference scan ids. The files depend only on the arguments.
     """
-    from cgb.scenes.rscan_write import write_root
+    from cgb.scenes.rscan.writer import write_root
 
     scenes = generate_scenes(n_scenes, seed, **kw)  # type: ignore[arg-type]
     write_root(Path(out), scenes)
@@ -255,8 +255,9 @@ def generator_fingerprint() -> str:
     import importlib
 
     h = hashlib.sha256()
-    for name in ("shapes", "furniture", "props", "layout", "rooms", "changes", "synthetic", "rscan_write",
-                 "objio", "plyio"):
+    for name in ("synthetic.shapes", "synthetic.furniture", "synthetic.props", "synthetic.layout",
+                 "synthetic.rooms", "synthetic.changes", "synthetic.generator", "rscan.writer",
+                 "rscan.objio", "rscan.plyio"):
         mod = importlib.import_module(f"cgb.scenes.{name}")
         h.update(Path(mod.__file__ or "").read_bytes())
     return h.hexdigest()[:16]

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cgb.scenes.shapes import Shape, Surface
+from cgb.scenes.synthetic.shapes import Shape, Surface
 
 #: Overlap (metres) along every axis below which two boxes only touch.
 TOUCH = 1e-4

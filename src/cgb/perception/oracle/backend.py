@@ -2,8 +2,8 @@
 
 The rules per question are listed in ``cgb.perception.oracle``'s docstring.
 Evidence (instances, visibility, pooled 3D points) comes from
-``cgb.perception.oracle_evidence``; the query is read by
-``cgb.perception.oracle_text.parse_query``.
+``cgb.perception.oracle.evidence``; the query is read by
+``cgb.perception.oracle.text.parse_query``.
 """
 
 from __future__ import annotations
@@ -18,16 +18,16 @@ import numpy as np
 from cgb.frame import Frame
 from cgb.perception import questions as q
 from cgb.perception.detections import Detections2D, box_iou_2d
-from cgb.perception.oracle_evidence import (
+from cgb.perception.oracle.evidence import (
     Evidence,
     Instance,
     Resolution,
     frame_evidence,
     require_truth,
 )
-from cgb.perception.oracle_noise import NoiseModel, frame_key, question_rng, resolve_noise
-from cgb.perception.oracle_text import ParsedQuery, is_large_category, parse_query, same_category
-from cgb.perception.oracle_vision import instance_in_box
+from cgb.perception.oracle.noise import NoiseModel, frame_key, question_rng, resolve_noise
+from cgb.perception.oracle.text import ParsedQuery, is_large_category, parse_query, same_category
+from cgb.perception.oracle.vision import instance_in_box
 
 SAME_POSITION_M = 0.15
 """Compare: centroids of the visible points closer than this are the same position."""

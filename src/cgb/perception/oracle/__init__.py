@@ -11,13 +11,13 @@ visible instance's truth mask back-projected with the frame's depth and pooled
 over all frames of one question (same scan and objectId = the same object).
 When the evidence is absent it says so ("not found", ``image_id=None``).
 
-Shared definitions (``cgb.perception.oracle_evidence``)
+Shared definitions (``cgb.perception.oracle.evidence``)
 -------------------------------------------------------
 - *visible*: at least 0.05% of the image's pixels in the truth mask.
 - *visibility* of an instance in a frame: its pixel count, halved when the
   mask touches the image border; an instance's *best frame* maximises it.
 - *category match*: names equal after normalisation
-  (``cgb.perception.oracle_text``).
+  (``cgb.perception.oracle.text``).
 - *relation resolution*: per scan, the anchor of each anchor class is its most
   visible instance; the benchmark's Sr3D rules (``cgb.benchmark.relations.
   resolve``: 0.2 m margin on minimum point distances, support / vertical on the
@@ -74,10 +74,10 @@ Rules per question
 - OracleDetector: every visible instance of a phrase's category, box = the
   bounding box of its mask, score 0.9, label = the phrase.
 - OracleSegmenter: the mask of the instance the box (and point) prompts for,
-  within the box plus 3 px (``cgb.perception.oracle_vision``).
+  within the box plus 3 px (``cgb.perception.oracle.vision``).
 
 Answers carry ``Usage(calls=1)`` and no tokens. Noise: ``NoiseModel`` with
-presets ``none`` (exact) and ``paper`` (``cgb.perception.oracle_noise``):
+presets ``none`` (exact) and ``paper`` (``cgb.perception.oracle.noise``):
 detector misses 8%, 0.1 false boxes per phrase, 6 px box jitter, masks
 bleeding 0-8 px (at 1296 px width), 20% wrong image choices, 10% wrong box
 choices (asked only when there are several boxes), 5% flipped Compare
@@ -89,22 +89,22 @@ Every draw is seeded by ``seed`` and the question's content (including
 
 from __future__ import annotations
 
-from cgb.perception.oracle_evidence import (
+from cgb.perception.oracle.backend import OracleVLM
+from cgb.perception.oracle.evidence import (
     RELATION_SOURCE,
     Evidence,
     FrameEvidence,
     Instance,
     frame_evidence,
 )
-from cgb.perception.oracle_noise import PRESETS, NoiseModel, resolve_noise
-from cgb.perception.oracle_text import (
+from cgb.perception.oracle.noise import PRESETS, NoiseModel, resolve_noise
+from cgb.perception.oracle.text import (
     is_large_category,
     normalize_category,
     parse_query,
     same_category,
 )
-from cgb.perception.oracle_vision import OracleDetector, OracleSegmenter, instance_in_box
-from cgb.perception.oracle_vlm import OracleVLM
+from cgb.perception.oracle.vision import OracleDetector, OracleSegmenter, instance_in_box
 
 __all__ = [
     "PRESETS",

@@ -26,9 +26,9 @@ import numpy as np
 
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import Scan, SceneHistory
-from cgb.scenes.objio import write_obj
-from cgb.scenes.plyio import write_ply
-from cgb.scenes.rscan import (
+from cgb.scenes.rscan.objio import write_obj
+from cgb.scenes.rscan.plyio import write_ply
+from cgb.scenes.rscan.reader import (
     INDEX_FILE,
     LABELS_FILE,
     MESH_FILE,
@@ -37,7 +37,7 @@ from cgb.scenes.rscan import (
     is_identity,
     validate_scan_id,
 )
-from cgb.scenes.standardize import z_yaw
+from cgb.scenes.rscan.standardize import z_yaw
 
 MTL_FILE = "mesh.refined.mtl"
 TEXTURE_FILE = "mesh.refined_0.png"

@@ -25,7 +25,7 @@ from scipy import ndimage
 
 from cgb.benchmark.relations import resolve as _resolve
 from cgb.frame import Frame
-from cgb.perception.oracle_text import normalize_category
+from cgb.perception.oracle.text import normalize_category
 
 RELATION_SOURCE = "cgb.benchmark.relations"
 """Where the Sr3D rules the oracle applies come from."""

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cgb.scenes.shapes import MeshBuilder, Shape
+from cgb.scenes.synthetic.shapes import MeshBuilder, Shape
 
 WOOD = [(150, 105, 65), (120, 80, 50), (185, 145, 100), (95, 65, 45), (200, 170, 130)]
 PAINT = [(235, 235, 230), (200, 200, 195), (60, 60, 65), (170, 60, 50), (70, 100, 140), (110, 130, 95)]

@@ -11,10 +11,10 @@ Layout (see REFERENCE.md "3RScan format")::
     ROOT/<scan>/labels.instances.annotated.v2.ply per vertex objectId (+ rgb ...)
     ROOT/<scan>/mesh.refined.v2.obj               mesh; mesh.refined.mtl and
                                                   mesh.refined_0.png when textured
-    ROOT/<scan>/sequence/                         RGB-D frames (``cgb.scenes.sequence``)
+    ROOT/<scan>/sequence/                         RGB-D frames (``cgb.scenes.rscan.sequence``)
 
 Everything is returned in the standardized frame T_s of each scene's
-reference scan (``cgb.scenes.standardize``); ``Scan.to_standard`` maps a scan's
+reference scan (``cgb.scenes.rscan.standardize``); ``Scan.to_standard`` maps a scan's
 native file coordinates to T_s (rescan: ``T_ref_std @ T_rescan2ref``).
 
 Bad input raises ``DatasetError`` naming the file and field. With
@@ -47,9 +47,7 @@ from cgb.scenes.model import (
     Scan,
     SceneHistory,
 )
-from cgb.scenes.objio import read_mtl_texture, read_obj
-from cgb.scenes.plyio import read_ply
-from cgb.scenes.rscan_json import (
+from cgb.scenes.rscan.index import (
     MILLIMETRE_TRANSLATION,
     STATIC_ROTATION,
     STATIC_TRANSLATION,
@@ -59,8 +57,10 @@ from cgb.scenes.rscan_json import (
     parse_transform,
     validate_scan_id,
 )
-from cgb.scenes.sequence import load_sequence_frame, read_sequence, read_sequence_info
-from cgb.scenes.standardize import standardizing_transform, z_yaw
+from cgb.scenes.rscan.objio import read_mtl_texture, read_obj
+from cgb.scenes.rscan.plyio import read_ply
+from cgb.scenes.rscan.sequence import load_sequence_frame, read_sequence, read_sequence_info
+from cgb.scenes.rscan.standardize import standardizing_transform, z_yaw
 
 INDEX_FILE = "3RScan.json"
 OBJECTS_FILE = "objects.json"

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cgb.scenes.layout import WALL_YAW, Layout, Placed, boxes_overlap, wall_point
 from cgb.scenes.model import MOVE_TOLERANCE
-from cgb.scenes.rooms import FLOOR_ADDS, SMALL, Furnisher
+from cgb.scenes.synthetic.layout import WALL_YAW, Layout, Placed, boxes_overlap, wall_point
+from cgb.scenes.synthetic.rooms import FLOOR_ADDS, SMALL, Furnisher
 
 #: Relative chance that a rescan moves (or removes) an object of a category; 0 = fixed.
 MOVE_WEIGHT = {

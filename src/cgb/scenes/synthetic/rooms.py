@@ -14,9 +14,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cgb.scenes import furniture, props
-from cgb.scenes.layout import Layout, Placed, Placer, Room
-from cgb.scenes.shapes import Shape
+from cgb.scenes.synthetic import furniture, props
+from cgb.scenes.synthetic.layout import Layout, Placed, Placer, Room
+from cgb.scenes.synthetic.shapes import Shape
 
 BUILDERS: dict[str, Callable[..., Shape]] = {**furniture.BUILDERS, **props.BUILDERS}
 

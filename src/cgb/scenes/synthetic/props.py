@@ -3,15 +3,15 @@
 Small objects (cups, books, lamps, monitors, ...) rest on the surfaces of
 furniture or stand on the floor; wall fixtures (pictures, clocks, windows,
 doors, curtains) hang on a wall with their back at local -x. Same local-frame
-convention as ``cgb.scenes.furniture``.
+convention as ``cgb.scenes.synthetic.furniture``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from cgb.scenes.furniture import DARK, FABRIC, METAL, PAINT, WHITE, WOOD, _mb, pick
-from cgb.scenes.shapes import MeshBuilder, Shape, rot_axis
+from cgb.scenes.synthetic.furniture import DARK, FABRIC, METAL, PAINT, WHITE, WOOD, _mb, pick
+from cgb.scenes.synthetic.shapes import MeshBuilder, Shape, rot_axis
 
 CERAMIC = [(235, 235, 230), (190, 60, 50), (60, 90, 150), (230, 200, 80), (90, 140, 110), (40, 40, 45)]
 GLASS = [(70, 120, 70), (120, 80, 40), (150, 190, 200), (200, 200, 210)]
