@@ -117,7 +117,7 @@ def module_table(rows: list[dict[str, bool | None]]) -> dict[str, dict[str, floa
 
 def module_success_table(items: Any) -> Any:
     """The paper's module success table: per method, success rate (%) of each module (runs in brackets)."""
-    from cgb.eval.report import Table
+    from cgb.eval.types import Table
 
     cols = ["method", "perception", *MODULES]
     rows = []
@@ -132,7 +132,7 @@ def module_success_table(items: Any) -> Any:
 
 def module_time_table(items: Any, top: int = 12) -> Any:
     """Mean wall seconds per sample spent in each traced module (the most expensive ``top``)."""
-    from cgb.eval.report import Table
+    from cgb.eval.types import Table
 
     per_method = []
     names: dict[str, float] = {}

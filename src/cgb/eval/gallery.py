@@ -95,7 +95,7 @@ def _target_key(events: list[dict[str, Any]]) -> str | None:
 def episode(row: dict[str, Any], bench: Path, *, thumb: tuple[int, int] = (160, 120),
             final: tuple[int, int] = (480, 360), max_thumbs: int = 24) -> Episode:
     """Pictures of one result row (re-rendered at small sizes)."""
-    from cgb.eval.tasks import WorkerCache
+    from cgb.eval.worker_cache import WorkerCache
     from cgb.render import Renderer
 
     cache = WorkerCache()

@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cgb.eval.report import RunData, RunSummary, Table, compact
+from cgb.eval.report import compact
+from cgb.eval.types import RunData, RunSummary, Table
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222}
@@ -85,7 +86,7 @@ def pick_episodes(run: RunData, count: int) -> list[dict[str, Any]]:
 def episode_html(row: dict[str, Any], bench: Path, workdir: Path) -> str:
     from cgb.eval import gallery
     from cgb.eval.plots import plot_topdown
-    from cgb.eval.tasks import WorkerCache
+    from cgb.eval.worker_cache import WorkerCache
 
     ep = gallery.episode(row, bench)
     iou = ep.iou

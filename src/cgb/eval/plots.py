@@ -13,7 +13,7 @@ import numpy as np
 from cgb.benchmark.record import RELATIONS
 
 if TYPE_CHECKING:
-    from cgb.eval.report import RunData, RunSummary
+    from cgb.eval.types import RunData, RunSummary
     from cgb.scenes.model import Scan
 
 
@@ -125,7 +125,7 @@ def plot_topdown(scan: Scan, row: dict[str, Any], path: Path, *, hfov_deg: float
 def plot_maps(run: RunData, out: Path, *, count: int = 3,
               sample_ids: Sequence[str] | None = None) -> list[Path]:
     """Top-down maps for chosen rows of ``run`` (``sample_ids``, else the first ``count``)."""
-    from cgb.eval.tasks import WorkerCache
+    from cgb.eval.worker_cache import WorkerCache
 
     rows = run.rows
     rows = [r for r in rows if r["sample_id"] in set(sample_ids)] if sample_ids else rows[:count]

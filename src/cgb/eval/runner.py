@@ -21,7 +21,8 @@ from cgb.benchmark.record import Sample
 from cgb.eval.executors import Executor, make_executor
 from cgb.eval.metrics import row_iou
 from cgb.eval.store import ResultStore
-from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, WorkerCache, config_dict, config_hash
+from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
+from cgb.eval.worker_cache import WorkerCache
 
 
 @dataclass
