@@ -13,9 +13,11 @@ from cgb.geometry import Intrinsics, Pose
 class Frame:
     """An RGB-D image with its pose and intrinsics.
 
-    ``truth`` is the instance-id image. Only the oracle perception
-    (``cgb.perception.oracle``) and benchmark building may read it; methods
-    never do (a test enforces this for ``cgb.methods``).
+    ``truth`` is the instance-id image, carried only on the evaluator's side
+    (the renderer, the memory store, benchmark building). Frames handed to a
+    method are sealed (``cgb.env.truth.seal``): ``truth`` is None and the
+    image is filed with the evaluator's channel, which only the oracle
+    perception and the evaluator's diagnostics read.
     """
 
     rgb: np.ndarray

@@ -7,6 +7,7 @@ import pytest
 
 from cgb.benchmark.record import Sample
 from cgb.env import BudgetExceeded, EpisodeOver, GroundingEnv, default_start_pose
+from cgb.env.truth import truth_of
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose
 from cgb.scenes.model import Mesh, ObjectInstance, Scan
@@ -65,7 +66,8 @@ def test_observe_charges_and_records():
     assert env.query == "the chair closest to the table"
     p = env.start_pose.yawed(math.pi / 2)
     f = env.observe(p)
-    assert f.truth is not None and r.calls == 1
+    assert f.truth is None and r.calls == 1  # sealed: the instance layer went to the evaluator's channel
+    assert truth_of(f) is not None and int(truth_of(f)[0, 0]) == 7
     assert env.cost.actions == 1 and env.cost.rot_s == pytest.approx(math.pi / 2)
     assert len(env.observations) == 1 and len(env.trajectory) == 2
     assert env.trajectory[0] is env.start_pose
@@ -168,11 +170,12 @@ def test_env_never_exposes_scan_or_target():
     found: list[str] = []
     _walk(env, "env", set(), found)
     assert not found, found
-    text = " ".join(dir(env)) + " ".join(vars(env))
+    text = " ".join(dir(env))
     for n in ("target_id", "gt_box", "objects", "mesh"):
         assert n not in text
-    # The sample's ground truth appears nowhere in the public state.
-    assert all(not isinstance(v, (Sample, Scan, FakeRenderer)) for v in vars(env).values())
+    # The environment has no attributes of its own at all.
+    with pytest.raises(TypeError):
+        vars(env)
 
 
 def test_sequence_with_another_camera_is_rendered():

@@ -42,7 +42,8 @@ def test_build_run_resume_report(tmp_path):
     assert r.exit_code == 0, r.output
     rows = ResultStore(wg_out / "results.sqlite").rows()
     assert all(row["status"] == "ok" for row in rows), rows[0].get("error")
-    assert all(row["trace"]["events"][0] == {"module": "walk", "n": 3, "truth": True} for row in rows)
+    # Sealed for the method: the served frames carry no instance layer.
+    assert all(row["trace"]["events"][0] == {"module": "walk", "n": 3, "truth": False} for row in rows)
     assert all(row["actions"] == 3 for row in rows)
 
     # Observing a sequence pose exactly serves the stored frame: no renderer needed.

@@ -3,26 +3,36 @@
 A method gets the query, the free memory frames of the previous scan S_p, the
 start pose, the poses of S_c's own scan sequence (the Wandering route), and
 ``observe(pose)``, which renders the current scan S_c and charges the move.
-Nothing reachable from the environment's attributes leads to the scan, its
-objects, the target or the sample: the renderer and the pre-rendered sequence
-live in closures, and scoring happens outside (``cgb.eval.tasks``).
+Nothing reachable from the environment leads to the scan, its objects, the
+target, the sample, the renderer, the benchmark's folders or the instance
+layer: the environment object has no attributes of its own (``__slots__``);
+its state sits in a table of this module keyed by the environment, frames
+are handed out sealed (``cgb.env.truth``: no ``truth``, the instance image
+filed for the oracle and the evaluator), and scoring happens outside
+(``cgb.eval.tasks``). The cost meter and the budget are out of the method's
+reach too, so it cannot rewrite what it paid.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cgb.env.cost import Cost, CostMeter
+from cgb.env.memory_view import MemoryView
+from cgb.env.truth import seal
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose, pose_from_yaw_pitch
 
 if TYPE_CHECKING:
     from cgb.benchmark.memory import MemoryStore
     from cgb.benchmark.record import Sample
+    from cgb.perception.base import Perception
     from cgb.render import Renderer
 
 #: Robot start pose in T_s: (0, 0, 1.40) m, looking horizontally along +y.
@@ -90,6 +100,25 @@ def _sequence_lookup(get_sequence: Callable[[], MemoryStore | None]) -> Callable
     return find
 
 
+@dataclass
+class _Episode:
+    """Everything a ``GroundingEnv`` knows, kept where the method does not look."""
+
+    query: str
+    start_pose: Pose
+    budget: int | None
+    memory: Callable[[], MemoryView]
+    sequence: Callable[[], MemoryStore | None]
+    render: Callable[[Pose, int], tuple[Frame, bool]]
+    meter: CostMeter
+    perception: Perception | None = None
+    observations: list[Frame] = field(default_factory=list)
+    submitted: list[Box3D | None] = field(default_factory=list)
+
+
+_EPISODES: weakref.WeakKeyDictionary[GroundingEnv, _Episode] = weakref.WeakKeyDictionary()
+
+
 class GroundingEnv:
     """One episode of grounding in a changed scene.
 
@@ -102,7 +131,11 @@ class GroundingEnv:
     ``intrinsics``, the observation camera (None: assume it was). ``budget``:
     maximum number of observations. ``horizontal_cost``: translation cost on
     x-y distance (the paper's text) or, False, 3D distance (the authors' code).
+    ``perception``: the (sealed) perception bundle offered to whoever drives
+    the episode by hand (``cgb.api``); methods get theirs at construction.
     """
+
+    __slots__ = ("__weakref__",)
 
     def __init__(
         self,
@@ -115,102 +148,133 @@ class GroundingEnv:
         start_pose: Pose | None = None,
         horizontal_cost: bool = True,
         intrinsics: Intrinsics | None = None,
+        perception: Perception | None = None,
     ) -> None:
         if budget is not None and budget < 0:
             raise ValueError(f"GroundingEnv: budget must be >= 0, got {budget}")
         # Only the utterance is kept: the sample (target, ground truth) stays with the evaluator.
         query = sample if isinstance(sample, str) else sample.utterance
-        self.query: str = query
-        """The description D_c of the target."""
-        self.start_pose: Pose = start_pose if start_pose is not None else default_start_pose()
-        """Where the robot stands when the episode begins."""
-        self.budget: int | None = budget
-        """Maximum number of observations, or None for no limit."""
-        self._get_memory = _lazy(memory, "poses")
-        self._get_sequence = _lazy(sequence, "poses")
-        self._render = self._make_render(_lazy(renderer, "render"), self._get_sequence, intrinsics)
-        self._meter = CostMeter(self.start_pose, horizontal=horizontal_cost)
-        self._observations: list[Frame] = []
-        self._submitted: list[Box3D | None] = []
+        start = start_pose if start_pose is not None else default_start_pose()
+        get_store = _lazy(memory, "poses")
+        get_sequence = _lazy(sequence, "poses")
+        view: list[MemoryView] = []
 
-    @staticmethod
-    def _make_render(
-        get_renderer: Callable[[], Renderer], get_sequence: Callable[[], MemoryStore | None],
-        intrinsics: Intrinsics | None,
-    ) -> Callable[[Pose, int], tuple[Frame, bool]]:
-        find = _sequence_lookup(get_sequence)
+        def get_memory() -> MemoryView:
+            if not view:
+                view.append(MemoryView(get_store()))
+            return view[0]
 
-        def render(pose: Pose, index: int) -> tuple[Frame, bool]:
-            seq = get_sequence()
-            # Serve a pre-rendered frame only when it has the observations' camera.
-            same_camera = seq is not None and (intrinsics is None or seq.intrinsics == intrinsics)
-            i = find(pose) if same_camera else None
-            if i is not None:
-                f = get_sequence()[i]
-                served = True
-            else:
-                f = get_renderer().render(pose)
-                served = False
-            return Frame(f.rgb, f.depth, pose, f.intrinsics, f.truth, index, f.scan_id), served
-
-        return render
+        _EPISODES[self] = _Episode(
+            query=query, start_pose=start, budget=budget, memory=get_memory, sequence=get_sequence,
+            render=_make_render(_lazy(renderer, "render"), get_sequence, intrinsics),
+            meter=CostMeter(start, horizontal=horizontal_cost), perception=perception,
+        )
 
     # -- what a method reads ------------------------------------------------
     @property
-    def memory(self) -> MemoryStore:
+    def query(self) -> str:
+        """The description D_c of the target."""
+        return _EPISODES[self].query
+
+    @property
+    def start_pose(self) -> Pose:
+        """Where the robot stands when the episode begins."""
+        return _EPISODES[self].start_pose
+
+    @property
+    def budget(self) -> int | None:
+        """Maximum number of observations, or None for no limit."""
+        return _EPISODES[self].budget
+
+    @property
+    def perception(self) -> Perception | None:
+        """The perception bundle for driving the episode by hand (None inside ``cgb run``)."""
+        return _EPISODES[self].perception
+
+    @property
+    def memory(self) -> MemoryView:
         """Frames of the previous scan S_p with their poses; reading them is free."""
-        return self._get_memory()
+        return _EPISODES[self].memory()
 
     @property
     def sequence_poses(self) -> list[Pose]:
         """Camera poses of S_c's own scan sequence (poses only; observe them to see)."""
-        seq = self._get_sequence()
+        seq = _EPISODES[self].sequence()
         return [] if seq is None else list(seq.poses)
 
     @property
     def observations(self) -> list[Frame]:
         """Frames observed so far, in order."""
-        return list(self._observations)
+        return list(_EPISODES[self].observations)
 
     @property
     def trajectory(self) -> list[Pose]:
         """Start pose followed by every observation pose."""
-        return [self.start_pose, *(f.pose for f in self._observations)]
+        ep = _EPISODES[self]
+        return [ep.start_pose, *(f.pose for f in ep.observations)]
 
     @property
     def cost(self) -> Cost:
         """Exploration cost so far."""
-        return self._meter.cost
+        return _EPISODES[self].meter.cost
 
     @property
     def submitted(self) -> Box3D | None:
         """The box given to ``submit``, if any."""
-        return self._submitted[0] if self._submitted else None
+        ep = _EPISODES[self]
+        return ep.submitted[0] if ep.submitted else None
 
     @property
     def done(self) -> bool:
-        return bool(self._submitted)
+        return bool(_EPISODES[self].submitted)
 
     # -- what a method does ---------------------------------------------------
     def observe(self, pose: Pose | np.ndarray) -> Frame:
         """Look from ``pose`` in the current scan: one action, paid for by the move."""
-        if self._submitted:
+        ep = _EPISODES[self]
+        if ep.submitted:
             raise EpisodeOver("observe: the episode is over (a box was submitted)")
         pose = validate_pose(pose)
-        if self.budget is not None and len(self._observations) >= self.budget:
-            raise BudgetExceeded(f"observe: observation budget of {self.budget} exhausted")
-        frame, _ = self._render(pose, len(self._observations))
-        self._meter.add(pose)
-        self._observations.append(frame)
+        if ep.budget is not None and len(ep.observations) >= ep.budget:
+            raise BudgetExceeded(f"observe: observation budget of {ep.budget} exhausted")
+        frame, _ = ep.render(pose, len(ep.observations))
+        ep.meter.add(pose)
+        ep.observations.append(frame)
         return frame
 
     def submit(self, box: Box3D | None) -> None:
         """Give the final answer (None = no answer); ends the episode."""
-        if self._submitted:
+        ep = _EPISODES[self]
+        if ep.submitted:
             raise EpisodeOver("submit: a box was already submitted")
         if box is not None and not isinstance(box, Box3D):
             raise TypeError(f"submit: expected a Box3D or None, got {type(box).__name__}")
-        self._submitted.append(box)
+        ep.submitted.append(box)
 
     def __repr__(self) -> str:
-        return f"GroundingEnv(query={self.query!r}, observations={len(self._observations)})"
+        ep = _EPISODES[self]
+        return f"GroundingEnv(query={ep.query!r}, observations={len(ep.observations)})"
+
+
+def _make_render(
+    get_renderer: Callable[[], Renderer], get_sequence: Callable[[], MemoryStore | None],
+    intrinsics: Intrinsics | None,
+) -> Callable[[Pose, int], tuple[Frame, bool]]:
+    """``render(pose, index) -> (sealed frame, served from the sequence)``."""
+    find = _sequence_lookup(get_sequence)
+
+    def render(pose: Pose, index: int) -> tuple[Frame, bool]:
+        seq = get_sequence()
+        # Serve a pre-rendered frame only when it has the observations' camera.
+        same_camera = seq is not None and (intrinsics is None or seq.intrinsics == intrinsics)
+        i = find(pose) if same_camera else None
+        if i is not None:
+            f = seq[i]
+            served = True
+        else:
+            f = get_renderer().render(pose)
+            served = False
+        out = Frame(f.rgb, f.depth, pose, f.intrinsics, None, index, f.scan_id)
+        return seal(out, f.truth), served
+
+    return render

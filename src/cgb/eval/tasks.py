@@ -26,6 +26,7 @@ from typing import Any
 from cgb.benchmark.record import Sample
 from cgb.env.cost import trajectory_cost
 from cgb.env.environment import GroundingEnv
+from cgb.env.truth import with_truth
 from cgb.eval.metrics import anchor_group
 from cgb.eval.worker_cache import WorkerCache, load_scene  # noqa: F401 (re-exported)
 from cgb.geometry import Intrinsics, iou_3d
@@ -159,9 +160,11 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         factory = import_object(task.perception_factory)
         perception = factory(task.perception, labels=labels, seed=sample_seed(task.seed, sample.sample_id))
         row["perception"] = perception.name
+        from cgb.env.sealed import seal_perception
         from cgb.methods.factory import make_method
 
-        method = make_method(task.method, perception, dict(task.method_options))
+        # The method gets stand-ins: nothing behind them (the oracle's label map) is in its reach.
+        method = make_method(task.method, seal_perception(perception), dict(task.method_options))
         timings["setup_s"] = time.perf_counter() - tp
 
         env = GroundingEnv(
@@ -219,7 +222,7 @@ def frame_lookup(sample: Sample, env: GroundingEnv, memory: Any) -> Any:
         except ValueError:
             return None
         if scan == sample.current_scan:
-            return obs[i] if 0 <= i < len(obs) else None
+            return with_truth(obs[i]) if 0 <= i < len(obs) else None
         if scan == sample.previous_scan:
             store = memory()
             try:

@@ -292,9 +292,13 @@ class OracleVLM:
     def _good_view_object(ev: Evidence, question: q.GoodViews) -> Instance | None:
         """The object the ring looks at: re-identified from the reference box, else by position."""
         ref = question.reference
-        if ref is not None and question.reference_box is not None and ref.truth is not None:
+        try:  # a reference frame without an instance image is simply not used
+            ref_truth = require_truth(ref) if ref is not None else None
+        except ValueError:
+            ref_truth = None
+        if ref_truth is not None and question.reference_box is not None:
             same = ev.instances.get(
-                (ref.scan_id, instance_in_box(ref.truth, question.reference_box))
+                (ref.scan_id, instance_in_box(ref_truth, question.reference_box))
             )
             if same is not None:
                 return same

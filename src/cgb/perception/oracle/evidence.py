@@ -24,6 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from cgb.benchmark.relations import resolve as _resolve
+from cgb.env.truth import truth_of
 from cgb.frame import Frame
 from cgb.perception.oracle.text import normalize_category
 
@@ -61,13 +62,18 @@ _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDiction
 
 
 def require_truth(frame: Frame) -> np.ndarray:
-    """The frame's instance image, or a clear error."""
-    if frame.truth is None:
+    """The frame's instance image, or a clear error.
+
+    Frames a method hands over carry none themselves: the environment filed
+    their instance image with the evaluator's channel (``cgb.env.truth``).
+    """
+    truth = truth_of(frame)
+    if truth is None:
         raise ValueError(
-            f"oracle perception: frame {frame.frame_id} of scan {frame.scan_id!r} has no truth image "
-            "(Frame.truth); the oracle needs rendered instance ids"
+            f"oracle perception: frame {frame.frame_id} of scan {frame.scan_id!r} has no instance image "
+            "(only frames from env.observe / env.memory, or frames with Frame.truth, can be judged)"
         )
-    return frame.truth
+    return truth
 
 
 def frame_evidence(frame: Frame) -> FrameEvidence:

@@ -1,0 +1,71 @@
+"""The evaluator's channel for the instance layer: ground truth that methods never hold.
+
+Frames handed to a method (``GroundingEnv.observe``, ``env.memory[i]``) carry
+no ``truth`` and no reference that leads to it. The environment, which
+renders or reads them with their instance image, files that image here, keyed
+by the method-facing frame object (weakly: the entry dies with the frame).
+Two readers exist: the oracle perception (``require_truth`` in
+``cgb.perception.oracle.evidence``), which judges the frames a method hands
+it, and the evaluator's diagnostics (``with_truth``), which score a trace.
+
+An entry is an array or a zero-argument loader (read on first use, so that
+lazily read memory frames decode ``instance.png`` only when the oracle or the
+evaluator asks for it). Nothing here is reachable from the attributes of a
+frame, an environment or a perception bundle; a method that imports this
+module to read it is cheating as plainly as one that opens the benchmark's
+files, and the static check over ``cgb.methods`` forbids both for ours.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Callable
+
+import numpy as np
+
+from cgb.frame import Frame
+
+TruthSource = np.ndarray | Callable[[], np.ndarray]
+"""(H, W) int objectId image, or a zero-argument function returning it."""
+
+_TRUTH: weakref.WeakKeyDictionary[Frame, TruthSource] = weakref.WeakKeyDictionary()
+
+
+def seal(frame: Frame, truth: TruthSource | None = None) -> Frame:
+    """The method-facing copy of ``frame``: same pixels, pose and ids, no ``truth``.
+
+    The instance image (``truth``, else ``frame.truth``) is filed for the
+    copy; a frame without either is copied with nothing filed.
+    """
+    source = truth if truth is not None else frame.truth
+    out = Frame(frame.rgb, frame.depth, frame.pose, frame.intrinsics, None, frame.frame_id, frame.scan_id)
+    if source is not None:
+        _TRUTH[out] = source
+    return out
+
+
+def truth_of(frame: Frame) -> np.ndarray | None:
+    """The instance image of ``frame``: its own ``truth``, else the filed one, else None."""
+    if frame.truth is not None:
+        return frame.truth
+    source = _TRUTH.get(frame)
+    if source is None:
+        return None
+    if callable(source):
+        source = _TRUTH[frame] = np.asarray(source())
+    h, w = frame.shape
+    if source.shape != (h, w):
+        raise ValueError(
+            f"frame {frame.frame_id} of scan {frame.scan_id!r}: instance image {source.shape} != {(h, w)}"
+        )
+    return source
+
+
+def with_truth(frame: Frame | None) -> Frame | None:
+    """Evaluator side: a copy of a method-facing frame that carries its instance image."""
+    if frame is None or frame.truth is not None:
+        return frame
+    truth = truth_of(frame)
+    if truth is None:
+        return frame
+    return Frame(frame.rgb, frame.depth, frame.pose, frame.intrinsics, truth, frame.frame_id, frame.scan_id)
