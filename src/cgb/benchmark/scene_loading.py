@@ -69,8 +69,9 @@ def _load_task(root: str, reference_id: str) -> tuple[SceneHistory | None, list[
 def load_scenes(root: str | Path, *, workers: int = 1, progress: bool = True) -> tuple[list[SceneHistory], list[str]]:
     """Lean scenes of a root in ``3RScan.json`` order, and the scans/scenes that failed to read.
 
-    A bad scan is left out (a bad reference scan drops its scene) and listed;
-    root-level files (``3RScan.json``, ``objects.json``) must be valid.
+    A bad scan or ``3RScan.json`` entry is left out (a bad reference scan drops
+    its scene) and listed; root-level files (``3RScan.json``, ``objects.json``)
+    must parse.
     """
     import warnings
 
@@ -79,7 +80,8 @@ def load_scenes(root: str | Path, *, workers: int = 1, progress: bool = True) ->
     from cgb.scenes.rscan.reader import iter_scenes, scene_index
 
     root = Path(root)
-    refs = [e["reference"] for e in scene_index(root)]
+    index_problems: list = []  # unusable 3RScan.json entries; iter_scenes lists them again itself
+    refs = [e["reference"] for e in scene_index(root, skip_bad=True, report=index_problems)]
     bar = tqdm(total=len(refs), desc="scenes", unit="scene", disable=not progress, leave=False)
     problems: list[str] = []
     scenes: list[SceneHistory] = []
@@ -102,4 +104,4 @@ def load_scenes(root: str | Path, *, workers: int = 1, progress: bool = True) ->
                     got[futs[f]] = scene
                 problems += errs
                 bar.update(1)
-    return [got[r] for r in refs if r in got], sorted(problems)
+    return [got[r] for r in refs if r in got], sorted(set(problems) | set(map(str, index_problems)))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,8 @@ STATIC_TRANSLATION = 0.01
 """A rigid entry moving less than this (metres) and ..."""
 STATIC_ROTATION = math.radians(1.0)
 """... rotating less than this (radians) counts as static."""
+RIGID_TOLERANCE = 1e-4
+"""Largest |R^T R - I| entry of a transform's rotation part that still counts as a rotation."""
 
 
 def validate_scan_id(scan_id: object, where: str | Path, field: str) -> str:
@@ -31,6 +34,70 @@ def validate_scan_id(scan_id: object, where: str | Path, field: str) -> str:
     if "/" in scan_id or "\\" in scan_id or "\0" in scan_id or ".." in scan_id or scan_id in (".",):
         raise DatasetError(where, field, f"unsafe scan id {scan_id!r} (path separators or '..')")
     return scan_id
+
+
+@dataclass
+class SceneEntry:
+    """One scene of ``3RScan.json`` with its scan ids checked."""
+
+    position: int
+    """Index of the entry in ``3RScan.json``."""
+    reference: str
+    """Reference scan id."""
+    split: str
+    """``type`` field (train / validation / test), may be empty."""
+    rescans: list[dict | DatasetError]
+    """Per rescan (in file order): its entry, or why it cannot be used."""
+
+    def field(self, j: int | None = None) -> str:
+        return f"[{self.position}]" if j is None else f"[{self.position}].scans[{j}]"
+
+
+def parse_index(data: object, path: Path) -> list[SceneEntry | DatasetError]:
+    """Check the structure and scan ids of ``3RScan.json`` content (a list of scenes).
+
+    A scene entry that is not usable (not an object, bad reference id, a
+    reference already listed, ``scans`` not a list) becomes its
+    ``DatasetError``; so does a rescan with a bad id, the id of its own
+    reference, or an id listed earlier in the file. Every scan id is used once.
+    """
+    if not isinstance(data, list):
+        raise DatasetError(path, "", "expected a list of scenes")
+    seen: dict[str, str] = {}
+
+    def claim(scan_id: object, field: str) -> str:
+        sid = validate_scan_id(scan_id, path, field)
+        if sid in seen:
+            raise DatasetError(path, field, f"scan {sid!r} is already listed at {seen[sid]}")
+        seen[sid] = field
+        return sid
+
+    out: list[SceneEntry | DatasetError] = []
+    for i, e in enumerate(data):
+        try:
+            if not isinstance(e, dict):
+                raise DatasetError(path, f"[{i}]", "scene entry must be an object")
+            scans = e.get("scans")
+            if scans is not None and not isinstance(scans, list):
+                raise DatasetError(path, f"[{i}].scans", f"expected a list of rescans, got {scans!r:.40}")
+            entry = SceneEntry(i, claim(e.get("reference"), f"[{i}].reference"), str(e.get("type") or ""), [])
+        except DatasetError as err:
+            out.append(err)
+            continue
+        for j, r in enumerate(scans or []):
+            field = entry.field(j)
+            try:
+                if not isinstance(r, dict):
+                    raise DatasetError(path, field, "rescan entry must be an object")
+                if r.get("reference") == entry.reference:
+                    raise DatasetError(path, f"{field}.reference",
+                                       f"rescan id {entry.reference!r} is the scene's own reference scan")
+                claim(r.get("reference"), f"{field}.reference")
+                entry.rescans.append(r)
+            except DatasetError as err:
+                entry.rescans.append(err)
+        out.append(entry)
+    return out
 
 
 def load_json(path: Path) -> object:
@@ -46,7 +113,11 @@ def load_json(path: Path) -> object:
 
 
 def parse_transform(values: object, path: str | Path, field: str) -> np.ndarray:
-    """(4, 4) float64 from 3RScan's 16 column-major numbers (``reshape(4, 4).T``)."""
+    """(4, 4) float64 from 3RScan's 16 column-major numbers (``reshape(4, 4).T``).
+
+    The matrix must be rigid: finite, last row 0 0 0 1, rotation part
+    orthonormal within ``RIGID_TOLERANCE`` with determinant +1.
+    """
     try:
         a = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError) as e:
@@ -56,6 +127,13 @@ def parse_transform(values: object, path: str | Path, field: str) -> np.ndarray:
     m = a.reshape(4, 4).T
     if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
         raise DatasetError(path, field, f"transform's last row must be 0 0 0 1 (column-major), got {m[3].tolist()}")
+    r = m[:3, :3]
+    err, det = float(np.abs(r.T @ r - np.eye(3)).max()), float(np.linalg.det(r))
+    if err > RIGID_TOLERANCE or det < 0:
+        # A scale, shear or mirror: the scan would come out wrongly sized (a scale of 1000 makes
+        # every later stage grow without bound) or flattened (a singular matrix).
+        kind = "a mirror (det -1)" if err <= RIGID_TOLERANCE else f"|R^T R - I| up to {err:.3g}, det {det:.3g}"
+        raise DatasetError(path, field, f"not a rigid transform: {kind}")
     if np.linalg.norm(m[:3, 3]) > MILLIMETRE_TRANSLATION:
         # 3RScan's FAQ says some translations are in millimetres; no room is this large in metres.
         warnings.warn(f"{path}: {field}: translation {m[:3, 3].tolist()} read as millimetres", stacklevel=2)

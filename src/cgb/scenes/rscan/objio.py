@@ -79,6 +79,9 @@ def read_obj(path: str | Path) -> ObjData:
     if ncol not in (3, 4, 6, 7) or len(vals) != ncol * len(v_rows):
         raise DatasetError(path, "v", "vertex lines must all have 3 (x y z) or 6 (x y z r g b) numbers")
     table = vals.reshape(len(v_rows), ncol)
+    if not np.all(np.isfinite(table)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(table), axis=1))[0])
+        raise DatasetError(path, "v", f"non-finite number (nan/inf) in vertex {row + 1}: {v_rows[row]!r:.60}")
     vertices = table[:, :3].copy()
     colors = None
     if ncol >= 6:
@@ -92,6 +95,8 @@ def read_obj(path: str | Path) -> ObjData:
         vt_vals = _numbers(vt_rows, path, "vt")
         if vt_cols < 2 or len(vt_vals) != vt_cols * len(vt_rows):
             raise DatasetError(path, "vt", "texture lines must all have the same 2 or 3 numbers")
+        if not np.all(np.isfinite(vt_vals)):
+            raise DatasetError(path, "vt", "non-finite texture coordinate (nan/inf)")
         uv_table = vt_vals.reshape(len(vt_rows), vt_cols)[:, :2].astype(np.float32)
 
     v_idx, vt_idx, tri_corner = _face_indices(f_rows, path)

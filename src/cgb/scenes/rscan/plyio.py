@@ -57,6 +57,8 @@ def _parse_header(raw: bytes, path: Path) -> tuple[str, list[_Element], int]:
         if tok[0] == "format":
             fmt = tok[1] if len(tok) > 1 else ""
         elif tok[0] == "element" and len(tok) == 3:
+            if not tok[2].isdigit():  # also rejects "-5"
+                raise DatasetError(path, f"element {tok[1]}", f"count must be a non-negative integer, got {tok[2]!r}")
             elements.append(_Element(tok[1], int(tok[2]), []))
         elif tok[0] == "property" and elements:
             try:
@@ -132,7 +134,17 @@ def read_ply(path: str | Path) -> PlyData:
                 out.vertex, out.count = props, el.count
             elif el.name == "face":
                 out.faces = tris
+    _check_finite(out, path)
     return out
+
+
+def _check_finite(ply: PlyData, path: Path) -> None:
+    """Positions must be finite numbers: NaN or inf would poison bounds and nearest-vertex lookups."""
+    for k in ("x", "y", "z"):
+        a = ply.vertex.get(k)
+        if a is not None and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            bad = int(np.flatnonzero(~np.isfinite(a))[0])
+            raise DatasetError(path, f"vertex {k}", f"non-finite value {a[bad]} at vertex {bad}")
 
 
 def _read_ascii(body: bytes, elements: list[_Element], path: Path, out: PlyData) -> None:
@@ -158,9 +170,14 @@ def _read_ascii(body: bytes, elements: list[_Element], path: Path, out: PlyData)
                     out.faces = flat.reshape(-1, 4)[:, 1:].astype(np.int32)
                     continue
             tris = []
-            for r in rows:
-                v = [int(x) for x in r.split()]
-                n, idx = v[0], v[1 : 1 + v[0]]
+            for j, r in enumerate(rows):
+                try:
+                    v = [int(x) for x in r.split()]
+                    n, idx = v[0], v[1 : 1 + v[0]]
+                    if n < 3 or len(idx) != n:
+                        raise ValueError(f"{n} corners")
+                except (ValueError, IndexError) as e:
+                    raise DatasetError(path, f"face {j}", f"expected 'n i1 .. in' with n >= 3, got {r!r:.60}") from e
                 tris.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, n - 1))
             out.faces = np.asarray(tris, dtype=np.int32).reshape(-1, 3)
 

@@ -17,8 +17,12 @@ Everything is returned in the standardized frame T_s of each scene's
 reference scan (``cgb.scenes.rscan.standardize``); ``Scan.to_standard`` maps a scan's
 native file coordinates to T_s (rescan: ``T_ref_std @ T_rescan2ref``).
 
-Bad input raises ``DatasetError`` naming the file and field. With
-``load_root(..., skip_bad=True)`` a scan that fails is left out (a bad
+Bad input raises ``DatasetError`` naming the file and field: besides broken
+files, a transform that is not rigid (``index.parse_transform``), a scan
+with a vertex farther than ``MAX_SCENE_EXTENT`` from the scene origin (a
+scale or unit error), and a ``3RScan.json`` that lists a scan id twice or a
+reference as its own rescan (``index.parse_index``). With
+``load_root(..., skip_bad=True)`` a scan that fails, for any reason, is left out (a bad
 reference scan drops its whole scene), a ``warnings.warn`` is issued and the
 error is appended to the optional ``report`` list. ``iter_scenes`` yields
 scenes one at a time (the full 3RScan does not fit in memory at once),
@@ -51,9 +55,11 @@ from cgb.scenes.rscan.index import (
     MILLIMETRE_TRANSLATION,
     STATIC_ROTATION,
     STATIC_TRANSLATION,
+    SceneEntry,
     annotated_changes,
     is_identity,
     load_json,
+    parse_index,
     parse_transform,
     validate_scan_id,
 )
@@ -67,6 +73,8 @@ OBJECTS_FILE = "objects.json"
 MESH_FILE = "mesh.refined.v2.obj"
 LABELS_FILE = "labels.instances.annotated.v2.ply"
 SEMSEG_FILE = "semseg.v2.json"
+MAX_SCENE_EXTENT = 100.0
+"""Metres from the scene origin beyond which a vertex means a scale or unit error (no room is this big)."""
 
 __all__ = [
     "DatasetError", "load_root", "iter_scenes", "load_scene", "scene_index", "read_scan", "parse_transform", "validate_scan_id",
@@ -134,6 +142,8 @@ def _obb(group: dict, to_std: np.ndarray, path: Path, field: str) -> OrientedBox
         c = np.asarray(obb["centroid"], float).reshape(3)
         lengths = np.asarray(obb["axesLengths"], float).reshape(3)
         axes = np.asarray(obb["normalizedAxes"], float).reshape(3, 3)  # row i = axis i
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(lengths)) and np.all(np.isfinite(axes))):
+            raise ValueError("non-finite number")
     except (KeyError, TypeError, ValueError) as e:
         raise DatasetError(path, f"{field}.obb", f"needs centroid (3), axesLengths (3), normalizedAxes (9): {e!r}") from e
     axes_s = axes @ to_std[:3, :3].T
@@ -202,7 +212,9 @@ def _read_native(folder: Path) -> _Native:
             try:
                 with Image.open(folder / tex_name) as im:
                     texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
-            except OSError as e:
+            except Image.DecompressionBombError as e:
+                raise DatasetError(folder / tex_name, "", f"texture too large: {str(e).split(',')[0]}") from e
+            except (OSError, ValueError, SyntaxError) as e:  # PIL: truncated, unidentified, bad chunks
                 raise DatasetError(folder / tex_name, "", f"cannot read texture ({e})") from e
             face_uv = obj.face_uv
         else:
@@ -217,8 +229,14 @@ def _read_native(folder: Path) -> _Native:
 
 
 def _build_scan(scan_id: str, scene_id: str, folder: Path, native: _Native, to_std: np.ndarray,
-                meta: dict[int, _ObjectMeta]) -> Scan:
+                meta: dict[int, _ObjectMeta], transform_field: str = "") -> Scan:
     v = native.obj_vertices @ to_std[:3, :3].T + to_std[:3, 3]
+    far = np.abs(v).max(axis=1)
+    if far.size and far.max() > MAX_SCENE_EXTENT:
+        k = int(np.argmax(far))
+        hint = f" or in {INDEX_FILE} {transform_field}" if transform_field else ""
+        raise DatasetError(folder / MESH_FILE, "v", f"vertex {k + 1} lies at {np.round(v[k], 1).tolist()} m in the "
+                           f"scene frame, beyond {MAX_SCENE_EXTENT:.0f} m: a scale or unit error in the mesh{hint}")
     mesh = Mesh(v.astype(np.float32), native.faces, native.colors, native.vertex_ids,
                 native.face_uv, native.texture, source=str(folder / MESH_FILE))
     yaw0 = z_yaw(to_std)
@@ -246,39 +264,45 @@ def read_scan(root: str | Path, scan_id: str, to_standard: np.ndarray | None = N
     """Read one scan folder; ``to_standard`` defaults to its own standardizing transform."""
     root = Path(root)
     validate_scan_id(scan_id, root, "scan id")
-    native = _read_native(root / scan_id)
+    native = _read_native_safely(root / scan_id)
     if to_standard is None:
         to_standard = standardizing_transform(native.obj_vertices, native.faces)
     meta = _read_objects_index(root).get(scan_id, {}) if (root / OBJECTS_FILE).is_file() else {}
     return _build_scan(scan_id, scene_id or scan_id, root / scan_id, native, to_standard, meta)
 
 
-def _scene_entries(root: Path) -> list[dict]:
+def _read_native_safely(folder: Path) -> _Native:
+    """``_read_native``, with any failure a ``DatasetError`` naming the scan folder."""
+    try:
+        return _read_native(folder)
+    except DatasetError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a damaged scan must name itself, not end in a traceback
+        raise DatasetError(folder, "", f"cannot read scan ({type(e).__name__}: {e})") from e
+
+
+def _scene_entries(root: Path) -> list[SceneEntry | DatasetError]:
     path = root / INDEX_FILE
-    data = load_json(path)
-    if not isinstance(data, list):
-        raise DatasetError(path, "", "expected a list of scenes")
-    return data
+    return parse_index(load_json(path), path)
 
 
-def _load_scene(root: Path, i: int, entry: object, meta: dict, skip_bad: bool,
+def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
                 report: list | None) -> SceneHistory:
     index = root / INDEX_FILE
-    if not isinstance(entry, dict):
-        raise DatasetError(index, f"[{i}]", "scene entry must be an object")
-    ref_id = validate_scan_id(entry.get("reference"), index, f"[{i}].reference")
-    native = _read_native(root / ref_id)
+    ref_id = entry.reference
+    native = _read_native_safely(root / ref_id)
     t_std = standardizing_transform(native.obj_vertices, native.faces)
     reference = _build_scan(ref_id, ref_id, root / ref_id, native, t_std, meta.get(ref_id, {}))
     rescans, annotated = [], {}
-    for j, s in enumerate(entry.get("scans") or []):
-        field = f"[{i}].scans[{j}]"
+    for j, s in enumerate(entry.rescans):
+        field = entry.field(j)
         try:
-            if not isinstance(s, dict):
-                raise DatasetError(index, field, "rescan entry must be an object")
-            sid = validate_scan_id(s.get("reference"), index, f"{field}.reference")
+            if isinstance(s, DatasetError):
+                raise s
+            sid = s["reference"]
             t = parse_transform(s.get("transform"), index, f"{field}.transform")
-            scan = _build_scan(sid, ref_id, root / sid, _read_native(root / sid), t_std @ t, meta.get(sid, {}))
+            scan = _build_scan(sid, ref_id, root / sid, _read_native_safely(root / sid), t_std @ t,
+                               meta.get(sid, {}), f"{field}.transform")
             annotated[sid] = annotated_changes(s, reference, scan, index, field)
         except DatasetError as e:
             if not skip_bad:
@@ -295,7 +319,7 @@ def _report(e: DatasetError, report: list | None) -> None:
         report.append(e)
 
 
-def _open_root(path: str | Path) -> tuple[Path, list]:
+def _open_root(path: str | Path) -> tuple[Path, list[SceneEntry | DatasetError]]:
     root = Path(path)
     if not root.is_dir():
         raise DatasetError(root, "", "root folder does not exist")
@@ -310,11 +334,13 @@ def iter_scenes(path: str | Path, *, skip_bad: bool = False, report: list | None
     """
     root, entries = _open_root(path)
     meta = _read_objects_index(root)
-    for i, entry in enumerate(entries):
-        if only is not None and not (isinstance(entry, dict) and entry.get("reference") in only):
+    for entry in entries:
+        if only is not None and not (isinstance(entry, SceneEntry) and entry.reference in only):
             continue
         try:
-            scene = _load_scene(root, i, entry, meta, skip_bad, report)
+            if isinstance(entry, DatasetError):
+                raise entry
+            scene = _load_scene(root, entry, meta, skip_bad, report)
         except DatasetError as e:
             if not skip_bad:
                 raise
@@ -341,18 +367,19 @@ def load_scene(path: str | Path, reference_id: str, *, skip_bad: bool = False,
     raise KeyError(f"{Path(path) / INDEX_FILE}: no readable scene with reference {reference_id!r}")
 
 
-def scene_index(path: str | Path) -> list[dict]:
+def scene_index(path: str | Path, *, skip_bad: bool = False, report: list | None = None) -> list[dict]:
     """Validated ``3RScan.json`` summary without reading any scan: per scene
-    ``{"reference": id, "type": split, "rescans": [ids]}``."""
-    root, entries = _open_root(path)
-    index = root / INDEX_FILE
+    ``{"reference": id, "type": split, "rescans": [ids]}``. With ``skip_bad``
+    unusable entries are left out (and appended to ``report``)."""
+    _, entries = _open_root(path)
     out = []
-    for i, e in enumerate(entries):
-        if not isinstance(e, dict):
-            raise DatasetError(index, f"[{i}]", "scene entry must be an object")
-        ref = validate_scan_id(e.get("reference"), index, f"[{i}].reference")
-        scans = e.get("scans") or []
-        rescans = [validate_scan_id(s.get("reference") if isinstance(s, dict) else None, index,
-                                    f"[{i}].scans[{j}].reference") for j, s in enumerate(scans)]
-        out.append({"reference": ref, "type": str(e.get("type", "")), "rescans": rescans})
+    for e in entries:
+        bad = [e] if isinstance(e, DatasetError) else [r for r in e.rescans if isinstance(r, DatasetError)]
+        if bad and not skip_bad:
+            raise bad[0]
+        if report is not None:
+            report.extend(bad)
+        if isinstance(e, SceneEntry):
+            out.append({"reference": e.reference, "type": e.split,
+                        "rescans": [r["reference"] for r in e.rescans if isinstance(r, dict)]})
     return out
