@@ -6,12 +6,14 @@ Output (``out``)::
     samples.jsonl         the test samples (S_c = reference scan, S_p = a rescan)
     memory/<scan>/        frames of every S_p (the robot's memory) and of every
                           S_c's own scan sequence (the Wandering baseline)
+    build.json            the settings that define the output, written first (``cgb.benchmark.resume``)
     manifest.json         schema, seed, config, code version, counts, problems,
                           ``root`` (the scene root, relative to ``out``); written
                           last, so its presence marks a finished build
 
 Resumable: descriptions and samples are recomputed deterministically and
-replaced atomically; the memory writer skips frames already on disk. Memory
+replaced atomically; the memory writer skips frames already on disk. Into a
+benchmark of other settings the build refuses unless ``overwrite``. Memory
 is rendered per scan in a process pool (spawned workers each read and render
 their own scan, so no GL context crosses a fork); descriptions are computed
 per scene in forked workers that share the loaded scenes. Problems that do not stop a build
@@ -35,9 +37,17 @@ import numpy as np
 
 from cgb.benchmark.descriptions import class_sets, scan_descriptions, write_descriptions_csv
 from cgb.benchmark.record import RELATIONS, SCHEMA_VERSION
-from cgb.benchmark.samples import make_samples, sample_mix, write_samples
+from cgb.benchmark.resume import (
+    BuildConflict,
+    build_settings,
+    check_out,
+    remove_orphans,
+    start_build,
+)
+from cgb.benchmark.samples import make_samples, quotas, sample_mix, write_samples
 from cgb.geometry import Intrinsics
 from cgb.scenes.categories import CATEGORY_VERSION, UNKNOWN
+from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import Scan, SceneHistory
 
 MANIFEST = "manifest.json"
@@ -63,10 +73,7 @@ class Manifest:
         return asdict(self)
 
     def write(self, path: str | Path) -> None:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
+        atomic_write(path, json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
 
     @classmethod
     def read(cls, path: str | Path) -> Manifest:
@@ -108,22 +115,31 @@ def _count_frames(d: Path) -> int:
     return sum(1 for _ in d.glob("frame-*.pose.txt")) if d.is_dir() else 0
 
 
-def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, seed: int, progress: bool) -> int:
-    from cgb.benchmark.memory import trajectory_for, write_memory
+def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, seed: int, progress: bool,
+                 overwrite: bool = False) -> int:
+    import shutil
+
+    from cgb.benchmark.memory import folder_conflicts, trajectory_for, write_memory
 
     poses = trajectory_for(scan, seed)
+    conflicts = folder_conflicts(out_dir, scan, poses, intrinsics, mode)
+    if conflicts and not overwrite:
+        raise BuildConflict(f"{out_dir} holds other frames ({'; '.join(conflicts)}); pass --overwrite to "
+                            "render them again")
+    if conflicts:
+        shutil.rmtree(out_dir)
     write_memory(scan, out_dir, poses, intrinsics, progress=progress, mode=mode)
     return _count_frames(out_dir)
 
 
 def _memory_task(root: str, scan_id: str, scene_id: str, to_standard: list, out_dir: str,
-                 intrinsics: dict, mode: str, seed: int) -> tuple[str, int, float]:
+                 intrinsics: dict, mode: str, seed: int, overwrite: bool) -> tuple[str, int, float]:
     """Pool task: read one scan from the root and write its memory frames."""
     from cgb.scenes.rscan.reader import read_scan
 
     t0 = time.perf_counter()
     scan = read_scan(root, scan_id, np.asarray(to_standard, dtype=np.float64), scene_id=scene_id)
-    n = _render_scan(scan, Path(out_dir), Intrinsics.from_dict(intrinsics), mode, seed, progress=False)
+    n = _render_scan(scan, Path(out_dir), Intrinsics.from_dict(intrinsics), mode, seed, False, overwrite)
     return scan_id, n, time.perf_counter() - t0
 
 
@@ -184,11 +200,13 @@ def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, see
 
 
 def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intrinsics, mode: str,
-                   seed: int, workers: int, progress: bool) -> tuple[dict[str, int], dict[str, str]]:
+                   seed: int, workers: int, progress: bool,
+                   overwrite: bool = False) -> tuple[dict[str, int], dict[str, str]]:
     """Memory of each job scan: frames written per scan id, and the error of each scan that failed.
 
-    A failing scan (e.g. no room for a trajectory) is reported, not fatal;
-    ``KeyboardInterrupt`` and other non-``Exception`` errors still stop the build.
+    A failing scan (e.g. no room for a trajectory) is reported, not fatal; a
+    ``BuildConflict`` (frames of other settings in the way), ``KeyboardInterrupt``
+    and other non-``Exception`` errors still stop the build.
     """
     from cgb.benchmark.scene_loading import full_scan
 
@@ -198,7 +216,9 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
         for scan in jobs:
             try:
                 frames[scan.id] = _render_scan(full_scan(root, scan), mem_dir / scan.id, intrinsics, mode,
-                                               seed, progress)
+                                               seed, progress, overwrite)
+            except BuildConflict:
+                raise
             except Exception as e:  # noqa: BLE001 - one bad scan must not stop the build
                 failed[scan.id] = f"{type(e).__name__}: {e}"
         return frames, failed
@@ -209,15 +229,21 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, **pool_kw) as pool, \
             _bar(len(jobs), "memory", progress) as bar:
         futs = {pool.submit(_memory_task, str(root), s.id, s.scene_id, s.to_standard.tolist(),
-                            str(mem_dir / s.id), intrinsics.to_dict(), mode, seed): s.id for s in jobs}
+                            str(mem_dir / s.id), intrinsics.to_dict(), mode, seed, overwrite): s.id for s in jobs}
         for f in as_completed(futs):
             try:
                 sid, n, _ = f.result()
                 frames[sid] = n
+            except BuildConflict:
+                raise
             except Exception as e:  # noqa: BLE001
                 failed[futs[f]] = f"{type(e).__name__}: {e}"
             bar.update(1)
     return dict(sorted(frames.items())), failed
+
+
+def _first_problem(bad: list[str]) -> str:
+    return f"; {len(bad)} scan(s) could not be read, first: {bad[0]}" if bad else ""
 
 
 def _without(scenes: list[SceneHistory], excluded: set[str]) -> list[SceneHistory]:
@@ -254,12 +280,15 @@ def build_benchmark(
     intrinsics: Intrinsics | None = None,
     progress: bool = True,
     scenes: list[SceneHistory] | None = None,
+    overwrite: bool = False,
 ) -> Manifest:
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
     ``min_scenes_per_class`` None means min(4, number of scenes). ``scenes``
     may pass the already loaded root (it must be the root's content); by
     default the root is read lean (``cgb.benchmark.scene_loading``).
+    Into an existing benchmark of other settings the build refuses
+    (``BuildConflict``) unless ``overwrite`` (``cgb.benchmark.resume``).
     """
     import cgb
     from cgb.benchmark.scene_loading import load_scenes
@@ -269,6 +298,12 @@ def build_benchmark(
     if memory not in MEMORY_MODES:
         raise ValueError(f"memory must be one of {MEMORY_MODES}, not {memory!r}")
     intrinsics = intrinsics or Intrinsics.scannet()
+    requested = {"n_samples": n_samples, "per_relation": per_relation, "min_scenes_per_class": min_scenes_per_class,
+                 "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance}
+    settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=CATEGORY_VERSION,
+                              root=os.path.relpath(root.resolve(), out.resolve()), config=requested,
+                              mode=memory, intrinsics=intrinsics)
+    diffs = check_out(out, settings, overwrite=overwrite)  # before the (long) read of the root
     bad: list[str] = []
     if scenes is None:
         scenes, bad = load_scenes(root, workers=workers, progress=progress)
@@ -277,8 +312,11 @@ def build_benchmark(
     if memory == "real" and not any(s.sequence_dir is not None for sc in scenes for s in sc.scans):
         raise ValueError(f"{root}: memory 'real' needs scans with a sequence/ folder and none has one "
                          "(synthetic roots have none); use memory 'rendered'")
+    if sum(quotas(per_relation, n_samples).values()) > 0 and not any(sc.rescans for sc in scenes):
+        raise ValueError(f"{root}: no scene has a readable rescan, and every test sample needs one "
+                         f"(a reference scan and a rescan of it){_first_problem(bad)}")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
-    out.mkdir(parents=True, exist_ok=True)
+    start_build(out, settings, diffs)
 
     classes = class_sets(scenes, min_scenes)
     descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, workers, progress)
@@ -299,13 +337,15 @@ def build_benchmark(
             jobs = [j for j in jobs if j.id not in failed]
         if not jobs and not set(roles) & set(failed):
             break
-        got, bad_now = _render_memory(root, jobs, out / "memory", intrinsics, memory, seed, workers, progress)
+        got, bad_now = _render_memory(root, jobs, out / "memory", intrinsics, memory, seed, workers, progress,
+                                      overwrite)
         frames.update(got)
         failed.update(bad_now)
         if not bad_now and not set(roles) & set(failed):
             break
     frames = {k: frames[k] for k in roles}
     write_samples(out / "samples.jsonl", samples)
+    remove_orphans(out / "memory", set(roles))  # a finished build holds exactly the memory it lists
 
     unknown = Counter(o.label for sc in scenes for s in sc.scans for o in s.objects.values()
                       if o.category == UNKNOWN)

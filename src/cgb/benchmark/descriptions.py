@@ -25,7 +25,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from cgb.scenes.categories import (
     LARGE_CATEGORIES,
     referable,
 )
+from cgb.scenes.errors import atomic_open
 from cgb.scenes.model import ChangeStatus, ObjectInstance, Scan, SceneHistory
 
 #: Direction groups for the uniqueness rule (see module docstring).
@@ -253,13 +253,11 @@ def write_descriptions_csv(path: str | Path, descs: list[Description]) -> None:
     """Write ``descriptions.csv`` atomically (temp file + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8", newline="") as f:
+    with atomic_open(path, "w", encoding="utf-8", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, lineterminator="\n")
         w.writeheader()
         for d in descs:
             w.writerow(_row(d))
-    os.replace(tmp, path)
 
 
 def read_descriptions_csv(path: str | Path) -> list[Description]:

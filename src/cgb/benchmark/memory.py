@@ -10,7 +10,7 @@ Layout of one memory folder (``memory/<scan>/``)::
     index.json                 {"format", "scan_id", "mode", "count", "frame_ids", "intrinsics"}; written last
 
 Every file is written atomically (temp file + rename), so a file that exists is
-complete; a frame is complete when its four files exist and its pose matches.
+complete; a frame is complete when its four files exist and its pose and size match.
 ``index.json`` is the completion marker of the folder: rerunning
 ``write_memory`` on an unfinished folder writes only the missing frames.
 
@@ -52,7 +52,8 @@ PNG_LEVEL = 1  # fast; depth and ids compress well anyway
 _SUFFIXES = ("color.jpg", "depth.png", "instance.png", "pose.txt")
 
 __all__ = [
-    "MemoryIndex", "MemoryStore", "MemoryStoreError", "read_index", "save_frame", "scan_trajectory",
+    "MemoryIndex", "MemoryStore", "MemoryStoreError", "folder_conflicts", "read_index", "save_frame",
+    "scan_trajectory",
     "sequence_trajectory", "trajectory_for", "write_memory",
 ]
 
@@ -94,14 +95,58 @@ def pose_text(pose: Pose) -> str:
     return "\n".join(" ".join(f"{v:.9g}" for v in row) for row in pose.matrix) + "\n"
 
 
-def _frame_done(folder: Path, fid: int, pose: Pose) -> bool:
+def _frame_state(folder: Path, fid: int, pose: Pose, k: Intrinsics) -> str:
+    """``done``, ``missing`` (absent, partial or unreadable: written again) or how the frame differs."""
     if not all(frame_path(folder, fid, s).is_file() for s in _SUFFIXES):
-        return False
+        return "missing"
     try:
         m = np.loadtxt(frame_path(folder, fid, "pose.txt")).reshape(4, 4)
+        with Image.open(frame_path(folder, fid, "color.jpg")) as im:
+            size = im.size  # the header only
     except (OSError, ValueError):
-        return False
-    return bool(np.allclose(m, pose.matrix, atol=1e-6))
+        return "missing"
+    if not np.allclose(m, pose.matrix, atol=1e-6):
+        return f"frame {fid} was taken at another pose"
+    if size != (k.width, k.height):
+        return f"frame {fid} is {size[0]}x{size[1]}, not {k.width}x{k.height}"
+    return "done"
+
+
+def _folder_settings(folder: Path, k: Intrinsics, mode: str) -> list[str]:
+    """How the camera (``intrinsics.txt``) and mode (``index.json``) of a folder differ from ``k``, ``mode``."""
+    found: list[str] = []
+    for name in ("intrinsics.txt", "index.json"):
+        path = folder / name
+        if not path.is_file():
+            continue
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+            old_k = Intrinsics.from_dict(d if name == "intrinsics.txt" else d["intrinsics"])
+            old_mode = d.get("mode", mode)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            found.append(f"{name} unreadable ({type(e).__name__})")
+            continue
+        if old_k != k:
+            found.append(f"camera {old_k.width}x{old_k.height} fx {old_k.fx:g}, not {k.width}x{k.height} fx {k.fx:g}")
+        if old_mode != mode:
+            found.append(f"mode {old_mode}, not {mode}")
+    return list(dict.fromkeys(found))
+
+
+def folder_conflicts(folder: Path, scan: Scan, poses: Sequence[Pose], intrinsics: Intrinsics,
+                     mode: str = "rendered") -> list[str]:
+    """How the frames already in ``folder`` differ from what ``write_memory`` with these arguments
+    would write: camera, mode, and per frame image size and pose (empty: a resume keeps them)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    found = _folder_settings(folder, intrinsics, mode)
+    for fid, pose in _plan(scan, poses, mode):
+        state = _frame_state(folder, fid, pose, intrinsics)
+        if state not in ("done", "missing"):
+            found.append(state)
+            break
+    return found
 
 
 def _encode_jpeg(rgb: np.ndarray) -> bytes:
@@ -212,7 +257,9 @@ def write_memory(
 ) -> MemoryIndex:
     """Render (or copy, in ``real`` mode) ``scan``'s frames at ``poses`` into ``out_dir``.
 
-    Resumable: complete frames already on disk are kept. The GL thread renders
+    Resumable: complete frames already on disk are kept when their pose and
+    image size match and the folder's camera and mode are these (otherwise
+    they are written again; ``folder_conflicts`` says beforehand). The GL thread renders
     while ``workers`` threads encode and write (PIL releases the GIL). Returns the
     index that was written last.
     """
@@ -226,8 +273,13 @@ def write_memory(
         raise ValueError(f"memory of {scan.id}: no poses")
     out_dir.mkdir(parents=True, exist_ok=True)
     index = MemoryIndex(out_dir, scan.id, mode, tuple(int(f) for f, _ in plan), intrinsics)
+    if _folder_settings(out_dir, intrinsics, mode):
+        # Another camera or mode: no old frame may survive, not even one an interruption would leave.
+        (out_dir / "index.json").unlink(missing_ok=True)
+        for old in out_dir.glob("frame-*"):
+            old.unlink()
     atomic_write(out_dir / "intrinsics.txt", json.dumps(intrinsics.to_dict(), indent=1) + "\n")
-    todo = [(f, p) for f, p in plan if not _frame_done(out_dir, f, p)]
+    todo = [(f, p) for f, p in plan if _frame_state(out_dir, f, p, intrinsics) != "done"]
     if todo:
         # The folder is about to change: it is incomplete until a new index is written.
         (out_dir / "index.json").unlink(missing_ok=True)

@@ -13,7 +13,6 @@ unique and multiple targets all appear; the mix is reported by ``sample_mix``.
 
 from __future__ import annotations
 
-import os
 import random
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 from cgb.benchmark.descriptions import Description
 from cgb.benchmark.record import RELATIONS, RecordError, Sample
 from cgb.benchmark.relations import min_distance
+from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
 
@@ -160,9 +160,7 @@ def write_samples(path: str | Path, samples: list[Sample]) -> None:
     ids = [s.sample_id for s in samples]
     if len(set(ids)) != len(ids):
         raise ValueError(f"{path}: duplicate sample ids")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(s.to_json() + "\n" for s in samples), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, "".join(s.to_json() + "\n" for s in samples))
 
 
 def read_samples(path: str | Path) -> list[Sample]:

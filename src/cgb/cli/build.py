@@ -24,6 +24,8 @@ def register(app: typer.Typer) -> None:
                                         help="Memory resolution WxH (default ScanNet 1296x968), e.g. 648x484."),
         min_scenes: int = typer.Option(None, "--min-scenes",
                                        help="Scenes a target class must appear in (default min(4, #scenes))."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="OUT holds a benchmark of other settings: "
+                                       "rebuild what they change instead of refusing."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
@@ -49,7 +51,7 @@ def register(app: typer.Typer) -> None:
             quota = parse_per_relation(per_relation) if per_relation else None
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
-                                progress=not quiet)
+                                progress=not quiet, overwrite=overwrite)
         except (DatasetError, ValueError) as e:
             fail(str(e))
         if json_out:
@@ -62,9 +64,12 @@ def register(app: typer.Typer) -> None:
         typer.echo("by relation: " + ", ".join(f"{k} {v}" for k, v in c["descriptions_by_relation"].items()))
         mix = c["sample_mix"]
         typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']}")
-        for key, what in (("bad_scans", "unreadable scans"), ("scans_without_descriptions", "scans without descriptions")):
-            if p.get(key):
-                typer.secho(f"{len(p[key])} {what}: {', '.join(map(str, p[key][:10]))}", fg=typer.colors.YELLOW, err=True)
+        for err in p.get("bad_scans") or []:
+            typer.secho(f"skipped: {err}", fg=typer.colors.YELLOW, err=True)
+        if p.get("scans_without_descriptions"):
+            key = "scans_without_descriptions"
+            typer.secho(f"{len(p[key])} scans without descriptions: {', '.join(map(str, p[key][:10]))}",
+                        fg=typer.colors.YELLOW, err=True)
         for sid, err in (p.get("memory_failed") or {}).items():
             typer.secho(f"no memory for scan {sid} (left out of the samples): {err}", fg=typer.colors.YELLOW, err=True)
         if p.get("unknown_labels"):

@@ -73,7 +73,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
     bench = out / "bench"
     manifest = build_benchmark(
         root, bench, n_samples=plan.samples, workers=workers, seed=0, progress=progress,
-        intrinsics=Intrinsics.scannet().scaled(*plan.memory_size),
+        intrinsics=Intrinsics.scannet().scaled(*plan.memory_size), overwrite=True,  # the demo's own folder
     )
     counts = getattr(manifest, "counts", None) or {}
     typer.echo(f"      {counts.get('samples', '?')} samples, {counts.get('descriptions', '?')} descriptions "

@@ -9,7 +9,6 @@ arrives. Interrupting (Ctrl-C) loses no stored row; re-running continues.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from cgb.eval.metrics import row_iou
 from cgb.eval.store import ResultStore
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.eval.worker_cache import WorkerCache
+from cgb.scenes.errors import atomic_write
 
 
 @dataclass
@@ -150,9 +150,7 @@ def write_config(cfg: RunConfig) -> None:
                 f"{path}: the run folder holds config {old.get('config_hash')} "
                 f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
             )
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(new, indent=2, sort_keys=True, default=str))
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(new, indent=2, sort_keys=True, default=str))
 
 
 def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:

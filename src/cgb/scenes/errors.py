@@ -1,10 +1,13 @@
-"""The error every dataset reader raises for bad input, and an atomic file write."""
+"""The error every dataset reader raises for bad input, and atomic file writes."""
 
 from __future__ import annotations
 
+import contextlib
 import os
-import tempfile
+import secrets
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 
 class DatasetError(ValueError):
@@ -18,17 +21,41 @@ class DatasetError(ValueError):
         super().__init__(f"{where}: {problem}")
 
 
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "wb", **kwargs: Any) -> Iterator[IO]:
+    """A new file that replaces ``path`` (``os.replace``) when the block ends without an error.
+
+    The temp file sits in the same folder (``.<name>.<random>.tmp``) and is
+    created like ``open()`` creates files, mode 0666 minus the umask, so a
+    shared root stays readable by the group or others when the umask allows
+    (``tempfile.mkstemp`` would make it 0600). On an error it is removed and
+    ``path`` is left as it was. ``mode`` is ``"wb"`` or ``"w"`` (then pass
+    ``encoding``, ``newline`` as for ``open``).
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open: mode must be 'w' or 'wb', not {mode!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:  # another writer's temp file: draw another name
+            continue
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
+        with os.fdopen(fd, mode, **kwargs) as f:
+            yield f
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> None:
+    """Write ``data`` (``str`` as UTF-8) to ``path`` atomically (see ``atomic_open``)."""
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    with atomic_open(path, "wb") as f:
+        f.write(raw)

@@ -1,0 +1,75 @@
+"""Atomic writes: all or nothing, and files created with the user's umask (issue 17)."""
+
+from __future__ import annotations
+
+import os
+import stat
+import threading
+
+import pytest
+
+from cgb.scenes.errors import atomic_open, atomic_write
+
+
+def _mode(path) -> int:
+    return stat.S_IMODE(os.stat(path).st_mode)
+
+
+@pytest.fixture
+def umask():
+    """Set the process umask for one test (restored after)."""
+    old = os.umask(0o022)
+    os.umask(old)
+
+    def set_(mask: int) -> None:
+        os.umask(mask)
+
+    yield set_
+    os.umask(old)
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o002, 0o077, 0o027])
+def test_files_get_the_umask(tmp_path, umask, mask):
+    umask(mask)
+    atomic_write(tmp_path / "a.txt", "hello")
+    with atomic_open(tmp_path / "b.csv", "w", encoding="utf-8", newline="") as f:
+        f.write("x,y\n")
+    assert _mode(tmp_path / "a.txt") == _mode(tmp_path / "b.csv") == 0o666 & ~mask
+
+
+def test_failure_keeps_the_old_file_and_leaves_no_temp(tmp_path):
+    path = tmp_path / "f.json"
+    atomic_write(path, "old")
+    with pytest.raises(RuntimeError), atomic_open(path, "w") as f:
+        f.write("half written")
+        raise RuntimeError("killed")
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.json"]
+
+
+def test_concurrent_writers_each_write_a_whole_file(tmp_path):
+    path = tmp_path / "shared.bin"
+    blobs = [bytes([i]) * 200_000 for i in range(8)]
+    threads = [threading.Thread(target=atomic_write, args=(path, b)) for b in blobs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert path.read_bytes() in blobs
+    assert [p.name for p in tmp_path.iterdir()] == ["shared.bin"]
+
+
+def test_mode_is_checked(tmp_path):
+    with pytest.raises(ValueError, match="mode"), atomic_open(tmp_path / "x", "a"):
+        pass
+
+
+def test_synthetic_root_files_follow_the_umask(tmp_path, umask, history):
+    """``write_root`` (what ``cgb synth`` writes) under a group-sharing umask."""
+    from cgb.scenes.rscan.writer import write_root
+
+    umask(0o002)
+    write_root(tmp_path / "root", [history])
+    files = [p for p in (tmp_path / "root").rglob("*") if p.is_file()]
+    assert len(files) >= 8
+    assert {p.name: _mode(p) for p in files if _mode(p) != 0o664} == {}
