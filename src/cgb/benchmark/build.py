@@ -23,6 +23,7 @@ listed in the manifest and returned.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import time
@@ -204,9 +205,10 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
                    overwrite: bool = False) -> tuple[dict[str, int], dict[str, str]]:
     """Memory of each job scan: frames written per scan id, and the error of each scan that failed.
 
-    A failing scan (e.g. no room for a trajectory) is reported, not fatal; a
-    ``BuildConflict`` (frames of other settings in the way), ``KeyboardInterrupt``
-    and other non-``Exception`` errors still stop the build.
+    A failing scan (e.g. no room for a trajectory) is reported, not fatal;
+    ``_fatal`` errors (frames of other settings in the way, a full or read-only
+    output folder), ``KeyboardInterrupt`` and other non-``Exception`` errors
+    still stop the build.
     """
     from cgb.benchmark.scene_loading import full_scan
 
@@ -217,9 +219,9 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
             try:
                 frames[scan.id] = _render_scan(full_scan(root, scan), mem_dir / scan.id, intrinsics, mode,
                                                seed, progress, overwrite)
-            except BuildConflict:
-                raise
             except Exception as e:  # noqa: BLE001 - one bad scan must not stop the build
+                if _fatal(e):
+                    raise
                 failed[scan.id] = f"{type(e).__name__}: {e}"
         return frames, failed
     ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
@@ -234,9 +236,9 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
             try:
                 sid, n, _ = f.result()
                 frames[sid] = n
-            except BuildConflict:
-                raise
             except Exception as e:  # noqa: BLE001
+                if _fatal(e):
+                    raise
                 failed[futs[f]] = f"{type(e).__name__}: {e}"
             bar.update(1)
     return dict(sorted(frames.items())), failed
@@ -244,6 +246,15 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
 
 def _first_problem(bad: list[str]) -> str:
     return f"; {len(bad)} scan(s) could not be read, first: {bad[0]}" if bad else ""
+
+
+_OUTPUT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM})
+
+
+def _fatal(e: Exception) -> bool:
+    """Errors that are no scan's fault and stop the build: frames of other settings in the way, a
+    full, read-only or forbidden output folder (leaving scans out would only hide it)."""
+    return isinstance(e, BuildConflict) or (isinstance(e, OSError) and e.errno in _OUTPUT_ERRNOS)
 
 
 def _without(scenes: list[SceneHistory], excluded: set[str]) -> list[SceneHistory]:

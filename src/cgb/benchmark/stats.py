@@ -9,6 +9,7 @@ same with exact counts).
 
 from __future__ import annotations
 
+import io
 import re
 from collections import Counter
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 from cgb.benchmark.descriptions import Description, read_descriptions_csv
 from cgb.benchmark.record import COARSE_TYPE, RELATIONS
 from cgb.benchmark.samples import read_samples, sample_mix
+from cgb.scenes.errors import atomic_write
 
 #: Words left out of the word frequencies (articles and template glue).
 STOP_WORDS = frozenset({
@@ -79,11 +81,10 @@ def plot_word_frequency(freq: Counter, path: str | Path, *, top: int = 30, title
     ax.set_xlabel("occurrences")
     ax.set_title(title or f"Top {len(items)} words of the utterances")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    tmp.replace(path)
+    atomic_write(path, buf.getvalue())
     return path
 
 

@@ -34,6 +34,10 @@ def _register_all() -> None:
         register = getattr(module, "register", None)
         if register is not None:
             register(app)
+    from cgb.cli._common import one_line_os_errors
+
+    for command in app.registered_commands:  # every command: a failing disk is one line, not a traceback
+        command.callback = one_line_os_errors(command.callback)
 
 
 _register_all()

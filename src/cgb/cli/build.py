@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -47,6 +47,7 @@ def register(app: typer.Typer) -> None:
                 intr = intr.scaled(*parse_size(memory_size))
             except ValueError as e:
                 fail(str(e))
+        check_out_dir(out, "OUT")
         try:
             quota = parse_per_relation(per_relation) if per_relation else None
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,

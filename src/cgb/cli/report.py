@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -34,6 +34,10 @@ def register(app: typer.Typer) -> None:
         items = R.summaries(data)
         if not items:
             fail("no result rows in " + ", ".join(map(str, runs)))
+        if out is not None:
+            check_out_dir(out)
+        elif len(runs) == 1:
+            check_out_dir(runs[0] / "report", "report folder", "; pass --out DIR")
         tables = R.build_tables(items)
         if modules:
             from cgb.eval.diagnostics import module_success_table, module_time_table

@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json
 
 
 def parse_option(text: str) -> tuple[str, Any]:
@@ -142,6 +142,7 @@ def register(app: typer.Typer) -> None:
         )
         if perception_factory:
             cfg.perception_factory = perception_factory
+        check_out_dir(out)
         try:
             outcome = run(cfg, progress=not no_progress)
         except (FileNotFoundError, KeyError, ValueError, ImportError) as e:

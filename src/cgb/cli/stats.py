@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json
 
 
 def _print_tables(st: dict) -> None:
@@ -49,6 +49,8 @@ def register(app: typer.Typer) -> None:
         from cgb.benchmark.record import RecordError
         from cgb.benchmark.stats import benchmark_stats
 
+        if figure:
+            check_out_dir(out, "OUT", "; pass --no-figure to print the counts only", create=False)
         try:
             st = benchmark_stats(out, figure=figure, top_words=top_words)
         except (FileNotFoundError, RecordError) as e:

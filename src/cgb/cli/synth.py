@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json
 
 
 def print_summary(summary: dict, root: Path | None = None) -> None:
@@ -64,8 +64,7 @@ def register(app: typer.Typer) -> None:
         bad = [k for k in kind or [] if k not in KINDS]
         if bad:
             fail(f"unknown room kind(s) {bad}; choose from {list(KINDS)}")
-        if out.exists() and not out.is_dir():
-            fail(f"{out} exists and is not a folder")
+        check_out_dir(out)
         from cgb.scenes.rscan.writer import write_root
 
         histories = generate_scenes(scenes, seed, detail=detail, n_rescans=rescans, kinds=kind or None)

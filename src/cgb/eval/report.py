@@ -33,7 +33,7 @@ def load_run(path: str | Path) -> RunData:
         config = json.loads(cfg_path.read_text()) if cfg_path.is_file() else {}
     except json.JSONDecodeError as e:
         raise ValueError(f"{cfg_path}: invalid JSON ({e.msg})") from None
-    with ResultStore(db) as s:
+    with ResultStore(db, readonly=True) as s:
         rows = s.rows()
     return RunData(db.parent, config, rows)
 

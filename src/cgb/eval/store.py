@@ -62,24 +62,64 @@ KEY = ("sample_id", "method", "perception", "config_hash")
 JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings")
 
 
-class ResultStore:
-    """Results of runs under one SQLite file (``RUN/results.sqlite``)."""
+class StoreError(ValueError):
+    """The results store cannot be opened, read or written (the message names the file)."""
 
-    def __init__(self, path: str | Path) -> None:
+
+class ResultStore:
+    """Results of runs under one SQLite file (``RUN/results.sqlite``).
+
+    ``readonly`` (reports): never writes, so a run folder on a read-only
+    mount or of another user can be read. Any SQLite failure (not a database,
+    disk full, read-only folder) is a ``StoreError`` naming the file.
+    """
+
+    def __init__(self, path: str | Path, *, readonly: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(str(self.path), timeout=30.0)
+        try:
+            self._db = self._open_readonly() if readonly else self._open()
+        except sqlite3.Error as e:
+            raise StoreError(f"{self.path}: cannot open the results store ({e})") from None
         self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        cols = ", ".join(f"{k} {t}" for k, t in COLUMNS.items())
-        self._db.execute(f"CREATE TABLE IF NOT EXISTS results ({cols}, UNIQUE ({', '.join(KEY)}))")
-        # A store written by an older version lacks newer columns: add them (NULL for old rows).
-        have = {r[1] for r in self._db.execute("PRAGMA table_info(results)")}
-        for k, t in COLUMNS.items():
-            if k not in have:
-                self._db.execute(f"ALTER TABLE results ADD COLUMN {k} {t.replace('NOT NULL', '')}")
-        self._db.commit()
+
+    def _open(self) -> sqlite3.Connection:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        db = sqlite3.connect(str(self.path), timeout=30.0)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")
+            cols = ", ".join(f"{k} {t}" for k, t in COLUMNS.items())
+            db.execute(f"CREATE TABLE IF NOT EXISTS results ({cols}, UNIQUE ({', '.join(KEY)}))")
+            # A store written by an older version lacks newer columns: add them (NULL for old rows).
+            have = {r[1] for r in db.execute("PRAGMA table_info(results)")}
+            for k, t in COLUMNS.items():
+                if k not in have:
+                    db.execute(f"ALTER TABLE results ADD COLUMN {k} {t.replace('NOT NULL', '')}")
+            db.commit()
+        except BaseException:
+            db.close()
+            raise
+        return db
+
+    def _open_readonly(self) -> sqlite3.Connection:
+        from urllib.parse import quote
+
+        if not self.path.is_file():
+            raise StoreError(f"{self.path}: no results store")
+        uri = "file:" + quote(str(self.path.resolve()))
+        try:
+            db = sqlite3.connect(uri + "?mode=ro", uri=True, timeout=30.0)
+            db.execute("SELECT COUNT(*) FROM results").fetchone()
+            return db
+        except sqlite3.OperationalError as e:
+            # WAL mode needs a -shm file beside the store: in a read-only folder without one,
+            # read the file as immutable, which is exact only when no write-ahead log is pending.
+            wal = Path(str(self.path) + "-wal")
+            if "unable to open" not in str(e) or (wal.is_file() and wal.stat().st_size > 0):
+                raise
+        db = sqlite3.connect(uri + "?immutable=1", uri=True)
+        db.execute("SELECT COUNT(*) FROM results").fetchone()
+        return db
 
     # -- writing ------------------------------------------------------------
     def put(self, row: Mapping[str, Any]) -> bool:
@@ -99,17 +139,26 @@ class ResultStore:
         # early carries a placeholder: match earlier rows on (sample, method, config) alone.
         same = "sample_id = ? AND method = ? AND config_hash = ?"
         ids = [row["sample_id"], row["method"], row["config_hash"]]
-        with self._db:
-            ok = self._db.execute(f"SELECT 1 FROM results WHERE {same} AND status = 'ok'", ids)
-            if ok.fetchone() is not None:
-                return False
-            if row["status"] == "ok":
-                self._db.execute(f"DELETE FROM results WHERE {same} AND perception != ?",
-                                 [*ids, row["perception"]])
-            cur = self._db.execute(sql, list(values.values()))
+        try:
+            with self._db:
+                ok = self._db.execute(f"SELECT 1 FROM results WHERE {same} AND status = 'ok'", ids)
+                if ok.fetchone() is not None:
+                    return False
+                if row["status"] == "ok":
+                    self._db.execute(f"DELETE FROM results WHERE {same} AND perception != ?",
+                                     [*ids, row["perception"]])
+                cur = self._db.execute(sql, list(values.values()))
+        except sqlite3.Error as e:  # disk full, folder made read-only, file damaged
+            raise StoreError(f"{self.path}: cannot store the row of sample {row['sample_id']} ({e})") from None
         return cur.rowcount > 0
 
     # -- reading --------------------------------------------------------------
+    def _read(self, sql: str, args: list[Any] | tuple = ()) -> list[sqlite3.Row]:
+        try:
+            return self._db.execute(sql, args).fetchall()
+        except sqlite3.Error as e:  # e.g. "database disk image is malformed"
+            raise StoreError(f"{self.path}: cannot read the results store ({e})") from None
+
     def completed(self, method: str, config_hash: str, perception: str | None = None) -> set[str]:
         """Sample ids with an ``ok`` row for this method / perception / config (resume skips them)."""
         sql = "SELECT sample_id FROM results WHERE status = 'ok' AND method = ? AND config_hash = ?"
@@ -117,7 +166,7 @@ class ResultStore:
         if perception is not None:
             sql += " AND perception = ?"
             args.append(perception)
-        return {r[0] for r in self._db.execute(sql, args)}
+        return {r[0] for r in self._read(sql, args)}
 
     def rows(self, **where: Any) -> list[dict[str, Any]]:
         """All rows (decoded), optionally filtered by column equality, ordered by sample id."""
@@ -128,15 +177,15 @@ class ResultStore:
         if where:
             sql += " WHERE " + " AND ".join(f"{k} = ?" for k in where)
         sql += " ORDER BY method, perception, config_hash, sample_id"
-        return [_decode(dict(r)) for r in self._db.execute(sql, list(where.values()))]
+        return [_decode(dict(r)) for r in self._read(sql, list(where.values()))]
 
     def groups(self) -> list[tuple[str, str, str]]:
         """Distinct (method, perception, config_hash) held."""
         sql = "SELECT DISTINCT method, perception, config_hash FROM results ORDER BY 1, 2, 3"
-        return [tuple(r) for r in self._db.execute(sql)]
+        return [tuple(r) for r in self._read(sql)]
 
     def __len__(self) -> int:
-        return int(self._db.execute("SELECT COUNT(*) FROM results").fetchone()[0])
+        return int(self._read("SELECT COUNT(*) FROM results")[0][0])
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         return iter(self.rows())
@@ -191,6 +240,6 @@ def read_rows(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
             p = p / "results.sqlite"
         if not p.is_file():
             raise FileNotFoundError(f"{p}: no results store")
-        with ResultStore(p) as s:
+        with ResultStore(p, readonly=True) as s:
             out.extend(s.rows())
     return out

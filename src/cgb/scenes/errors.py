@@ -44,14 +44,23 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs: Any) -> Iterator[I
             break
         except FileExistsError:  # another writer's temp file: draw another name
             continue
+        except OSError as e:
+            raise _naming(e, path) from e
     try:
         with os.fdopen(fd, mode, **kwargs) as f:
             yield f
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename in (None, str(tmp)):
+            raise _naming(e, path) from e  # e.g. disk full while writing: name the file meant
         raise
+
+
+def _naming(e: OSError, path: Path) -> OSError:
+    """The same error (same subclass) naming ``path`` instead of a temp file."""
+    return OSError(e.errno, e.strerror or str(e), str(path))
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
