@@ -267,3 +267,19 @@ def test_root_whose_rescans_all_fail_names_the_first_problem(tmp_path):
     with pytest.raises(ValueError, match=r"no scene has a readable rescan.*1 scan\(s\) could not be read, "
                                          r"first: .*semseg.v2.json"):
         build_benchmark(tmp_path / "root", tmp_path / "out", **ARGS)
+
+
+def test_build_files_follow_the_umask(room_root, tmp_path):
+    """Every file and folder of a build is as open as the umask allows (not 0600 temp files)."""
+    import os
+    import stat
+
+    old = os.umask(0o002)
+    try:
+        build_benchmark(room_root, tmp_path / "bench", **ARGS)
+    finally:
+        os.umask(old)
+    modes = {str(p.relative_to(tmp_path)): stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "bench").rglob("*")}
+    assert len(modes) > 20
+    wrong = {k: oct(m) for k, m in modes.items() if m != (0o775 if (tmp_path / k).is_dir() else 0o664)}
+    assert wrong == {}
