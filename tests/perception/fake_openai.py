@@ -15,6 +15,15 @@ assistant's text (wrapped into a chat.completion with token usage), or
 a dict is sent as JSON, a str as is). It may sleep to simulate a slow server.
 The server listens on 127.0.0.1 at a random port, in a daemon thread.
 
+Faults (``fault(mode, ...)``, a reply like any other) inject what a real
+server or proxy does wrong: ``"5xx"`` (HTTP 503), ``"429"`` (with Retry-After),
+``"reset"`` (connection closed without a reply), ``"invalid_json"`` (a JSON
+content type over a broken body), ``"html"`` (an HTML page with status 200),
+``"empty_choices"`` (a completion without choices, tokens billed), ``"hang"``
+(no reply for ``seconds``), ``"trickle"`` (a valid reply sent one byte every
+``interval`` seconds) and ``"echo_key"`` (a 400 whose message repeats the
+Authorization header, as some proxies do).
+
 For end-to-end tests of a method, ``by_kind({"box_choice": '{"object_id": 1}',
 "fallback": lambda body: ...})`` answers each question kind with its own script
 (``kind_of(body)`` tells which kind a request asks); a responder that raises
@@ -31,8 +40,41 @@ from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
-Reply = str | tuple[int, Any] | tuple[int, Any, dict[str, str]]
+
+@dataclass(frozen=True)
+class Fault:
+    """A misbehaving reply (see ``fault``)."""
+
+    mode: str
+    seconds: float = 0.0
+    """hang: how long; trickle: seconds between bytes."""
+    text: str = "{}"
+    """trickle: the assistant text of the reply sent slowly."""
+
+
+Reply = str | Fault | tuple[int, Any] | tuple[int, Any, dict[str, str]]
 Responder = Callable[[dict[str, Any]], Reply]
+
+FAULT_MODES = ("5xx", "429", "reset", "invalid_json", "html", "empty_choices", "hang", "trickle", "echo_key")
+
+
+def fault(mode: str, *, seconds: float = 30.0, retry_after: float = 1.0, text: str = "{}") -> Reply:
+    """A reply that injects one of ``FAULT_MODES``."""
+    if mode == "5xx":
+        return error_body(503, "server overloaded")
+    if mode == "429":
+        return (*error_body(429, "rate limited"), {"Retry-After": f"{retry_after:g}"})
+    if mode == "invalid_json":
+        return 200, '{"id": "chatcmpl-x", "choices": [{"message": '
+    if mode == "html":
+        return 200, "<html><body>502 Bad Gateway (proxy)</body></html>", {"Content-Type": "text/html"}
+    if mode == "empty_choices":
+        body = completion("")
+        body["choices"] = []
+        return 200, body
+    if mode in ("reset", "hang", "trickle", "echo_key"):
+        return Fault(mode, seconds, text)
+    raise ValueError(f"unknown fault {mode!r}; modes: {FAULT_MODES}")
 
 
 @dataclass
@@ -157,6 +199,7 @@ class FakeOpenAIServer:
         self.errors: list[Exception] = []
         """Exceptions the responder raised (each answered with HTTP 500)."""
         self._lock = threading.Lock()
+        self._closing = threading.Event()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
 
@@ -191,18 +234,50 @@ class FakeOpenAIServer:
                 except Exception as exc:  # a broken responder shows up as a 500 and in .errors
                     server.errors.append(exc)
                     reply = error_body(500, f"responder raised {exc!r}")
-                if isinstance(reply, str):
+                if isinstance(reply, Fault):
+                    self._fault(reply, body)
+                elif isinstance(reply, str):
                     self._send(200, completion(reply, body.get("model", "fake"),
                                                server.prompt_tokens, server.completion_tokens), {})
                 else:
                     status, payload, *rest = reply
                     self._send(status, payload, rest[0] if rest else {})
 
+            def _fault(self, f: Fault, body: dict[str, Any]) -> None:
+                if f.mode == "echo_key":
+                    auth = self.headers.get("Authorization", "")
+                    self._send(*error_body(400, f"invalid request; you sent {auth}"), {})
+                elif f.mode == "reset":
+                    import socket
+                    import struct
+
+                    # SO_LINGER 0: close() sends a TCP reset instead of a clean end of stream.
+                    self.connection.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+                    self.connection.close()
+                    self.close_connection = True
+                elif f.mode == "hang":
+                    server._closing.wait(f.seconds)
+                    self.close_connection = True
+                elif f.mode == "trickle":
+                    data = json.dumps(completion(f.text, body.get("model", "fake"))).encode()
+                    raw = (f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
+                           f"Content-Length: {len(data)}\r\n\r\n").encode() + data
+                    try:
+                        for i in range(len(raw)):
+                            self.wfile.write(raw[i:i + 1])
+                            self.wfile.flush()
+                            if server._closing.wait(f.seconds):
+                                break
+                    except OSError:
+                        pass  # the client gave up
+                    self.close_connection = True
+
             def _send(self, status: int, payload: Any, headers: dict[str, str]) -> None:
                 data = payload.encode() if isinstance(payload, str) else json.dumps(payload).encode()
                 try:
                     self.send_response(status)
-                    self.send_header("Content-Type", "application/json")
+                    if not any(k.lower() == "content-type" for k in headers):
+                        self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(len(data)))
                     for k, v in headers.items():
                         self.send_header(k, v)
@@ -218,6 +293,7 @@ class FakeOpenAIServer:
         return self
 
     def __exit__(self, *exc: Any) -> None:
+        self._closing.set()  # ends hanging and trickling replies
         if self._httpd is not None:
             self._httpd.shutdown()
             self._httpd.server_close()

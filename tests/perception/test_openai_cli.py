@@ -8,7 +8,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from tests.perception.fake_openai import FakeOpenAIServer, error_body, scripted
+from tests.perception.fake_openai import FakeOpenAIServer, error_body, fault, scripted
 
 REPLY = '{"target_class": "lamp", "anchor_classes": ["nightstand", "bed"], "relation": "on", "conditions": []}'
 SECRET = "sk-test-CLI-SECRET-999"
@@ -43,3 +43,20 @@ def test_vlm_check_errors(tmp_path: Path, monkeypatch) -> None:
     with FakeOpenAIServer(scripted("no json")) as server:
         res = runner.invoke(app, ["vlm-check", "--base-url", server.base_url, "--vlm-cache", "off"])
     assert res.exit_code == 1 and "INVALID" in res.output
+
+
+def test_vlm_check_on_a_broken_body_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET)
+    runner = CliRunner()
+    for mode in ("invalid_json", "html", "empty_choices"):
+        with FakeOpenAIServer(scripted(fault(mode))) as server:
+            res = runner.invoke(app, ["vlm-check", "--base-url", server.base_url, "--vlm-cache", "off",
+                                      "--max-retries", "1"])
+            url = server.base_url
+        assert res.exit_code == 2, res.output
+        assert "Traceback" not in res.output and res.exception is None or isinstance(res.exception, SystemExit)
+        lines = [ln for ln in res.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and url in lines[0] and "2 attempts" in lines[0], res.output
+        assert len(server.requests) == 2
+    res = runner.invoke(app, ["vlm-check", "--base-url", "http://127.0.0.1:9/v1", "--timeout", "0"])
+    assert res.exit_code == 2 and "--timeout" in res.output

@@ -17,7 +17,9 @@ def register(app: typer.Typer) -> None:
         api_key_env: str = typer.Option("OPENAI_API_KEY", "--api-key-env", help="Environment variable holding the key."),
         query: str = typer.Option("the lamp on the nightstand closest to the bed", "--query", help="Query to analyse."),
         vlm_cache: str | None = typer.Option(None, "--vlm-cache", help="Cache file, or 'off' (default: user cache)."),
-        timeout: float = typer.Option(60.0, "--timeout", help="Seconds per request."),
+        timeout: float = typer.Option(60.0, "--timeout", help="Seconds per request (in total)."),
+        max_retries: int = typer.Option(4, "--max-retries", help="Retries of a failed request (429, 5xx, "
+                                        "timeouts, malformed replies)."),
         json_out: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
     ) -> None:
         """Ask one text-only question (query analysis); prints the typed answer, tokens and cost."""
@@ -26,9 +28,14 @@ def register(app: typer.Typer) -> None:
         from cgb.perception.openai_vlm import OpenAIVLM
         from cgb.perception.questions import QueryAnalysis, VLMError
 
+        if timeout <= 0:
+            fail(f"--timeout must be > 0 seconds, got {timeout:g}")
+        if max_retries < 0:
+            fail(f"--max-retries must be >= 0, got {max_retries}")
         cache: str | None = None if vlm_cache == "off" else vlm_cache
         kwargs = {"cache": cache} if vlm_cache is not None else {}
-        vlm = OpenAIVLM(model, base_url=base_url, api_key_env=api_key_env, timeout=timeout, **kwargs)
+        vlm = OpenAIVLM(model, base_url=base_url, api_key_env=api_key_env, timeout=timeout,
+                        max_retries=max_retries, **kwargs)
         try:
             answer = vlm.ask(QueryAnalysis(query=query))
         except VLMError as exc:

@@ -5,10 +5,18 @@ Ollama, a proxy) through ``base_url``. Prompts come from
 ``cgb.perception.prompts``, answers are read by ``cgb.perception.parsing``;
 unusable output becomes an invalid answer that callers re-ask with feedback
 (``ask_with_feedback``). Transport failures are retried here with exponential
-backoff (429, 5xx, timeouts, connection errors; the client's own retries are
-off so behaviour is deterministic); authentication and other request errors
-raise ``VLMError``. Responses are cached (``cgb.perception.cache``), so a
-re-run sends no request, needs no key and costs nothing.
+backoff, at most ``max_retries`` times (429 honouring Retry-After, 5xx,
+timeouts, connection resets, and 200 replies that are not a chat completion:
+an HTML page, a body that is not JSON, no ``choices``); the client's own
+retries are off so behaviour is deterministic. Every request is bounded in
+total time (``cgb.perception.transport``: a server that trickles bytes cannot
+hold it) by ``timeout`` or the run's ``--request-timeout``, and no retry starts
+past the sample's deadline (``cgb.perception.limits``). A refused key (401/403)
+or a missing one raises ``VLMAuthError``, which stops a run; other request
+errors raise ``VLMError``. Only well-formed answers are cached
+(``cgb.perception.cache``), so a re-run sends no request, needs no key and
+costs nothing; a cache that cannot be opened, read or written is reported once
+and the calls go on without it.
 
 The API key is read from the environment variable ``api_key_env`` when the
 first request is sent; it is never logged, cached, put in an error or a
@@ -19,26 +27,58 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import logging
 import os
 import sqlite3
+import threading
 import time
 from pathlib import Path
 from typing import Any, Literal
 
 from PIL import Image
 
+from cgb.perception import limits
 from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, image_hash
 from cgb.perception.parsing import parse_answer
 from cgb.perception.pricing import call_cost
 from cgb.perception.prompts import PromptConfig, PromptSpec, render_prompt
 from cgb.perception.questions import Answer, Question, Usage, VLMError
+from cgb.perception.transport import deadline_client, request_deadline
 
 log = logging.getLogger(__name__)
 
 OPENAI_URL = "https://api.openai.com/v1"
 _RETRY_STATUS = {408, 409, 429}
 _DEFAULT = "default"
+
+
+class VLMAuthError(VLMError):
+    """The server refused the API key, or there is none: every later call would fail too."""
+
+    fatal = True
+    """Runners stop the whole run on it (``cgb.eval``)."""
+
+
+class _BadReply(Exception):
+    """A 200 reply that is not a usable chat completion (retried, never cached)."""
+
+    def __init__(self, what: str, usage: Any = None) -> None:
+        super().__init__(what)
+        self.usage = usage
+
+
+_warned: set[str] = set()
+_warn_lock = threading.Lock()
+
+
+def warn_once(key: str, message: str, *args: Any) -> None:
+    """Log a warning the first time ``key`` is seen in this process."""
+    with _warn_lock:
+        if key in _warned:
+            return
+        _warned.add(key)
+    log.warning(message, *args)
 
 
 def _import_openai() -> Any:
@@ -115,11 +155,17 @@ class OpenAIVLM:
         self.name = name or f"openai:{model}/{detail}"
         if cache == _DEFAULT:
             cache = default_cache_path()
-        self.cache: ResponseCache | None = (
-            cache if isinstance(cache, ResponseCache) or cache is None else ResponseCache(cache)
-        )
+        self.cache: ResponseCache | None = cache if isinstance(cache, ResponseCache) else None
+        if cache is not None and self.cache is None:
+            try:
+                self.cache = ResponseCache(cache)
+            except (sqlite3.Error, OSError) as exc:
+                self._cache_broken(Path(cache), exc)
         self.total = Usage(calls=0)
-        """Usage summed over every ``ask`` of this instance (cached calls count 0 USD)."""
+        """Usage summed over every ``ask`` of this instance (cached calls count 0 USD), plus the
+        tokens and USD of billed replies that were rejected (``unanswered``)."""
+        self.unanswered = Usage(calls=0)
+        """Tokens and USD of replies the server billed but that gave no answer (malformed)."""
         self._client: Any = None
         self._key: str | None = None
         self._warned_price = False
@@ -155,23 +201,28 @@ class OpenAIVLM:
         answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
         return self._count(answer)
 
-    # A broken or locked cache must not lose a paid answer or stop a run: warn and go on.
+    # A broken, locked or read-only cache must not lose a paid answer or stop a run: warn once
+    # (per file and process) and go on without it.
+    def _cache_broken(self, path: Path, exc: Exception) -> None:
+        warn_once(f"cache:{path}", "response cache %s unusable (%s); going on without it", path, exc)
+        self.cache = None
+
     def _cache_get(self, key: str) -> Any:
         if self.cache is None:
             return None
         try:
             return self.cache.get(key)
         except (sqlite3.Error, OSError) as exc:
-            log.warning("response cache %s unreadable (%s); asking the server", self.cache.path, exc)
+            self._cache_broken(self.cache.path, exc)
             return None
 
     def _cache_put(self, key: str, text: str, prompt_tokens: int, completion_tokens: int) -> None:
-        if self.cache is None:
+        if self.cache is None or not text.strip():  # an empty reply is no answer worth keeping
             return
         try:
             self.cache.put(key, text, model=self.model, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens)
         except (sqlite3.Error, OSError) as exc:
-            log.warning("response cache %s not written (%s)", self.cache.path, exc)
+            self._cache_broken(self.cache.path, exc)
 
     def _count(self, answer: Answer) -> Answer:
         u = answer.usage
@@ -223,13 +274,14 @@ class OpenAIVLM:
             key = os.environ.get(self.api_key_env, "").strip()
             if not key:
                 if self.base_url is None:
-                    raise VLMError(
+                    raise VLMAuthError(
                         f"{self._where()}: no API key; set the environment variable {self.api_key_env}"
                     )
                 key = "not-needed"  # local OpenAI-compatible servers often take any key
             self._key = key
             self._client = openai.OpenAI(
-                api_key=key, base_url=self.base_url or OPENAI_URL, timeout=self.timeout, max_retries=0
+                api_key=key, base_url=self.base_url or OPENAI_URL, timeout=self.timeout, max_retries=0,
+                http_client=deadline_client(openai, self.timeout),
             )
         return self._client
 
@@ -249,11 +301,15 @@ class OpenAIVLM:
             kwargs["max_tokens"] = self.max_tokens
         last = ""
         for attempt in range(self.max_retries + 1):
+            limits.check(f"before VLM request to {self._where()}")
+            timeout = limits.request_timeout(self.timeout)
             wait = 0.0
             try:
-                resp = client.chat.completions.create(**kwargs)
+                with request_deadline(timeout):
+                    resp = client.chat.completions.create(**kwargs, timeout=timeout)
+                return self._read(resp)
             except (openai.AuthenticationError, openai.PermissionDeniedError) as exc:
-                raise VLMError(
+                raise VLMAuthError(
                     f"{self._where()}: the server refused the API key (HTTP {exc.status_code}); "
                     f"check the environment variable {self.api_key_env}"
                 ) from None
@@ -265,23 +321,56 @@ class OpenAIVLM:
                 last = f"HTTP {exc.status_code}"
                 wait = _retry_after(exc)
             except openai.APITimeoutError:
-                last = f"timeout after {self.timeout:g} s"
+                last = f"timeout after {timeout:g} s"
             except openai.APIConnectionError as exc:
                 last = f"connection error ({self._scrub(str(exc))[:200]})"
-            else:
-                return self._read(resp)
+            except _BadReply as exc:
+                self._bill_unanswered(exc.usage)
+                last = str(exc)
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:  # the client could not decode the body
+                last = f"the reply body is not valid JSON ({self._scrub(str(exc))[:120]})"
             if attempt < self.max_retries:
                 # The server's Retry-After (429s) wins over our backoff when longer, within backoff_max.
                 delay = min(self.backoff_max, max(self.backoff_base * 2**attempt, wait))
+                left = limits.remaining()
+                if left is not None and left <= delay:
+                    break  # no time for another attempt within the sample's budget
                 log.warning("%s: %s; retry %d/%d in %.2f s", self._where(), last, attempt + 1, self.max_retries, delay)
                 time.sleep(delay)
-        raise VLMError(f"{self._where()}: failed after {self.max_retries + 1} attempts (last: {last})")
+        limits.check(f"VLM request to {self._where()} (last: {last})")
+        raise VLMError(f"{self._where()}: failed after {attempt + 1} attempts (last: {last})")
+
+    def _bill_unanswered(self, usage: Any) -> None:
+        prompt, completion = _tokens(usage)
+        if prompt or completion:
+            cost, _ = call_cost(self.model, prompt, completion)
+            for u in (self.unanswered, self.total):
+                u.prompt_tokens += prompt
+                u.completion_tokens += completion
+                u.cost_usd += cost
 
     def _read(self, resp: Any) -> tuple[str, int, int]:
-        choices = getattr(resp, "choices", None) or []
-        message = choices[0].message if choices else None
-        text = (getattr(message, "content", None) or "") if message is not None else ""
+        """(text, tokens) of a chat completion; ``_BadReply`` for anything else (an HTML page ...)."""
+        if isinstance(resp, (str, bytes)) or not hasattr(resp, "choices"):
+            kind = "text" if isinstance(resp, (str, bytes)) else type(resp).__name__
+            head = resp[:60] if isinstance(resp, str) else ""
+            raise _BadReply(f"HTTP 200 but the body is not a chat completion ({kind}: {head!r})")
         usage = getattr(resp, "usage", None)
-        prompt = int(getattr(usage, "prompt_tokens", 0) or 0) if usage is not None else 0
-        completion = int(getattr(usage, "completion_tokens", 0) or 0) if usage is not None else 0
+        choices = resp.choices or []
+        if not choices:
+            raise _BadReply("HTTP 200 but the reply has no choices", usage)
+        message = getattr(choices[0], "message", None)
+        text = getattr(message, "content", None)
+        if not isinstance(text, str):
+            raise _BadReply("HTTP 200 but the reply's message has no text content", usage)
+        prompt, completion = _tokens(usage)
         return text, prompt, completion
+
+
+def _tokens(usage: Any) -> tuple[int, int]:
+    if usage is None:
+        return 0, 0
+    try:
+        return int(getattr(usage, "prompt_tokens", 0) or 0), int(getattr(usage, "completion_tokens", 0) or 0)
+    except (TypeError, ValueError):
+        return 0, 0

@@ -1,0 +1,206 @@
+"""OpenAIVLM against a fault-injecting local server: every fault is retried, bounded or reported."""
+
+from __future__ import annotations
+
+import logging
+import sqlite3
+import time
+from pathlib import Path
+
+import pytest
+
+from cgb.perception import limits
+from cgb.perception.cache import ResponseCache
+from cgb.perception.openai_vlm import OpenAIVLM, VLMAuthError
+from cgb.perception.questions import VLMError
+from tests.perception.fake_openai import FAULT_MODES, FakeOpenAIServer, error_body, fault, scripted
+from tests.perception.question_samples import example
+
+SECRET = "sk-test-FAULTS-0123456789abcdef"
+OK = '{"object_id": 1}'
+
+
+@pytest.fixture(autouse=True)
+def _key(monkeypatch) -> None:
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET)
+
+
+def make_vlm(server: FakeOpenAIServer, **kw) -> OpenAIVLM:
+    kw.setdefault("cache", None)
+    kw.setdefault("timeout", 2.0)
+    return OpenAIVLM(base_url=server.base_url, backoff_base=0.0, **kw)
+
+
+# Faults a retry gets past: the second request succeeds.
+RETRIED = ["5xx", "429", "reset", "invalid_json", "html", "empty_choices"]
+
+
+@pytest.mark.parametrize("mode", RETRIED)
+def test_fault_is_retried_then_answered(mode: str, tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted(fault(mode, retry_after=0), OK)) as server:
+        vlm = make_vlm(server, cache=db)
+        answer = vlm.ask(example("box_choice"))
+    assert answer.valid and answer.box_index == 1
+    assert len(server.requests) == 2
+    cache = ResponseCache(db)
+    assert len(cache) == 1  # only the well-formed answer
+
+
+@pytest.mark.parametrize("mode", ["invalid_json", "html", "empty_choices", "5xx", "reset"])
+def test_persistent_fault_is_a_clear_error_and_never_cached(mode: str, tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted(fault(mode))) as server:
+        vlm = make_vlm(server, cache=db, max_retries=2)
+        with pytest.raises(VLMError) as info:
+            vlm.ask(example("box_choice"))
+        url = server.base_url
+    message = str(info.value)
+    assert url in message and "3 attempts" in message and SECRET not in message
+    assert len(server.requests) == 3
+    assert len(ResponseCache(db)) == 0
+    # A rerun asks again instead of reading a cached "".
+    with FakeOpenAIServer(scripted(OK)) as server:
+        assert make_vlm(server, cache=db).ask(example("box_choice")).box_index == 1
+
+
+def test_error_messages_per_fault() -> None:
+    expect = {"invalid_json": "not valid JSON", "html": "not a chat completion", "empty_choices": "no choices"}
+    for mode, words in expect.items():
+        with FakeOpenAIServer(scripted(fault(mode))) as server:
+            with pytest.raises(VLMError, match=words):
+                make_vlm(server, max_retries=0).ask(example("compare"))
+
+
+def test_billed_malformed_reply_is_counted() -> None:
+    with FakeOpenAIServer(scripted(fault("empty_choices"), OK)) as server:
+        vlm = make_vlm(server)
+        answer = vlm.ask(example("box_choice"))
+    assert answer.usage.prompt_tokens == 100  # the answer's own call
+    assert vlm.unanswered.prompt_tokens == 100 and vlm.unanswered.cost_usd > 0  # the rejected reply
+    assert vlm.total.prompt_tokens == 200
+
+
+def test_hang_is_bounded_by_the_request_timeout() -> None:
+    with FakeOpenAIServer(scripted(fault("hang", seconds=30))) as server:
+        t0 = time.monotonic()
+        with pytest.raises(VLMError, match="timeout"):
+            make_vlm(server, timeout=0.3, max_retries=1).ask(example("compare"))
+        elapsed = time.monotonic() - t0
+    assert len(server.requests) == 2
+    assert elapsed < 10  # 2 x 0.3 s plus slack; unbounded it would be 60 s
+
+
+def test_trickle_is_bounded_in_total() -> None:
+    """One byte every 0.1 s never trips a 0.5 s read timeout; the request deadline does."""
+    with FakeOpenAIServer(scripted(fault("trickle", seconds=0.1, text=OK))) as server:
+        t0 = time.monotonic()
+        with pytest.raises(VLMError, match="timeout"):
+            make_vlm(server, timeout=0.5, max_retries=1).ask(example("box_choice"))
+        elapsed = time.monotonic() - t0
+    assert elapsed < 10  # the ~400-byte reply would take ~40 s
+
+
+def test_slow_but_steady_trickle_within_the_deadline_is_read() -> None:
+    with FakeOpenAIServer(scripted(fault("trickle", seconds=0.0005, text=OK))) as server:
+        assert make_vlm(server, timeout=20).ask(example("box_choice")).box_index == 1
+
+
+def test_run_request_timeout_overrides_the_backend() -> None:
+    with FakeOpenAIServer(scripted(fault("hang", seconds=30))) as server:
+        vlm = make_vlm(server, timeout=60, max_retries=0)
+        t0 = time.monotonic()
+        with limits.limited(request_timeout=0.3), pytest.raises(VLMError, match="timeout after 0.3 s"):
+            vlm.ask(example("compare"))
+    assert time.monotonic() - t0 < 10
+
+
+def test_sample_deadline_stops_retries() -> None:
+    with FakeOpenAIServer(scripted(fault("hang", seconds=30))) as server:
+        vlm = make_vlm(server, timeout=60, max_retries=4)
+        t0 = time.monotonic()
+        with limits.limited(sample_timeout=0.5), pytest.raises(limits.SampleTimeout, match="0.5 s"):
+            vlm.ask(example("compare"))
+    assert time.monotonic() - t0 < 10
+    assert len(server.requests) == 1
+
+
+@pytest.mark.parametrize("status", [401, 403])
+def test_refused_key_is_fatal_and_not_retried(status: int) -> None:
+    with FakeOpenAIServer(scripted(error_body(status, f"bad key {SECRET}"))) as server:
+        with pytest.raises(VLMAuthError) as info:
+            make_vlm(server).ask(example("compare"))
+    assert info.value.fatal and str(status) in str(info.value) and SECRET not in str(info.value)
+    assert len(server.requests) == 1
+
+
+def test_missing_key_is_fatal(monkeypatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY")
+    with pytest.raises(VLMAuthError, match="OPENAI_API_KEY"):
+        OpenAIVLM(cache=None).ask(example("compare"))
+
+
+def test_key_echoed_in_a_400_is_scrubbed(tmp_path: Path, caplog) -> None:
+    with caplog.at_level(logging.DEBUG), FakeOpenAIServer(scripted(fault("echo_key"))) as server:
+        with pytest.raises(VLMError, match="HTTP 400") as info:
+            make_vlm(server, cache=tmp_path / "c.sqlite").ask(example("compare"))
+    assert "Bearer" in str(info.value) and SECRET not in str(info.value)
+    assert SECRET not in caplog.text
+    for f in tmp_path.iterdir():
+        assert SECRET.encode() not in f.read_bytes()
+
+
+def test_every_fault_mode_has_a_test() -> None:
+    covered = set(RETRIED) | {"hang", "trickle", "echo_key"}
+    assert covered == set(FAULT_MODES)
+
+
+# -- the response cache -------------------------------------------------------------
+
+
+def test_corrupt_cache_warns_once_and_calls_go_on(tmp_path: Path, caplog) -> None:
+    db = tmp_path / "vlm.sqlite"
+    db.write_bytes(b"this is not a database" * 100)
+    with caplog.at_level(logging.WARNING), FakeOpenAIServer(scripted(OK)) as server:
+        for _ in range(3):  # three samples, each with its own backend instance
+            assert make_vlm(server, cache=db).ask(example("box_choice")).box_index == 1
+    assert len(server.requests) == 3
+    assert caplog.text.count("response cache") == 1
+
+
+def test_cache_that_cannot_be_created_warns_once(tmp_path: Path, caplog) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with caplog.at_level(logging.WARNING), FakeOpenAIServer(scripted(OK)) as server:
+        for _ in range(2):
+            assert make_vlm(server, cache=blocker / "vlm.sqlite").ask(example("box_choice")).valid
+    assert caplog.text.count("response cache") == 1
+
+
+def test_read_only_cache_warns_once_and_calls_go_on(tmp_path: Path, caplog, monkeypatch) -> None:
+    db = tmp_path / "vlm.sqlite"
+    ResponseCache(db)
+
+    def read_only(self, *a, **k):
+        raise sqlite3.OperationalError("attempt to write a readonly database")
+
+    monkeypatch.setattr(ResponseCache, "put", read_only)
+    with caplog.at_level(logging.WARNING), FakeOpenAIServer(scripted(OK)) as server:
+        for _ in range(3):
+            assert make_vlm(server, cache=db).ask(example("box_choice")).box_index == 1
+    assert caplog.text.count("readonly") == 1
+
+
+@pytest.mark.skipif(__import__("os").geteuid() == 0, reason="root writes read-only files")
+def test_read_only_cache_file(tmp_path: Path, caplog) -> None:
+    db = tmp_path / "vlm.sqlite"
+    ResponseCache(db)
+    db.chmod(0o444)
+    tmp_path.chmod(0o555)
+    try:
+        with caplog.at_level(logging.WARNING), FakeOpenAIServer(scripted(OK)) as server:
+            for _ in range(2):
+                assert make_vlm(server, cache=db).ask(example("box_choice")).valid
+    finally:
+        tmp_path.chmod(0o755)
+    assert caplog.text.count("response cache") == 1
