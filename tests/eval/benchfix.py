@@ -144,3 +144,48 @@ class SequenceWalker:
         t = Trace()
         t.log("walk", n=len(frames), truth=all(f.truth is not None for f in frames))
         return Prediction(None, t)
+
+
+def openai_perception(cfg, *, labels, seed):
+    """A real OpenAIVLM (``cfg``: base_url, cache, timeout, retries) with the oracle detector/segmenter."""
+    from cgb.perception.openai_vlm import OpenAIVLM
+    from cgb.perception.oracle.vision import OracleDetector, OracleSegmenter
+
+    vlm = OpenAIVLM(base_url=cfg["base_url"], cache=cfg.get("cache"), backoff_base=0.0,
+                    timeout=cfg.get("timeout", 10.0), max_retries=cfg.get("retries", 1))
+    return Perception(vlm, OracleDetector(labels, seed=seed), OracleSegmenter(seed=seed))
+
+
+class AskTwice:
+    """Asks the VLM two questions about the query and looks once; optionally fails afterwards."""
+
+    name = "asktwice"
+
+    def __init__(self, perception, fail: bool = False) -> None:
+        self.perception, self.fail = perception, fail
+
+    def run(self, env):
+        from cgb.perception.questions import QueryClassification, RelationParsing
+
+        t = Trace()
+        for q in (QueryClassification(query=env.query), RelationParsing(query=env.query)):
+            a = self.perception.vlm.ask(q)
+            t.add_usage(a)
+            t.log("ask", kind=q.kind, valid=a.valid, raw=a.raw)
+        env.observe(env.start_pose)
+        if self.fail:
+            raise RuntimeError("planned failure after two paid calls")
+        return Prediction(None, t)
+
+
+class Sleeper:
+    """Sleeps ``seconds`` without any deadline check (a method stuck in its own code)."""
+
+    name = "sleeper"
+
+    def __init__(self, perception, seconds: float = 3.0) -> None:
+        self.seconds = seconds
+
+    def run(self, env):
+        time.sleep(self.seconds)
+        return Prediction(None, Trace())

@@ -18,7 +18,7 @@ def test_ray_executor_runs_the_same_task_function(tmp_path):
     try:
         cfg = RunConfig(bench=bench, out=tmp_path / "ray", method="lookaround", executor="ray",
                         perception_factory=FACTORY, workers=2, render_size=SIZE)
-        o = run(cfg, executor=RayExecutor(2), progress=False)
+        o = run(cfg, executor=RayExecutor(2, concurrency=2), progress=False)
         assert (o.done, o.failed) == (6, 0)
     finally:
         ray.shutdown()

@@ -94,6 +94,12 @@ def register(app: typer.Typer) -> None:
         method: str = typer.Option(..., "--method", "-m", help="Method name or module:Class / file.py:Class."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder (results.sqlite, config.json)."),
         workers: int = typer.Option(2, "--workers", "-j", help="Worker processes (0 = inline)."),
+        concurrency: int = typer.Option(1, "--concurrency", "-c", help="Episodes in flight per worker "
+                                        "process (raise it for a slow VLM server)."),
+        sample_timeout: float = typer.Option(1800.0, "--sample-timeout", help="Seconds a sample may take; "
+                                             "past it the sample is recorded failed (0 = no limit)."),
+        request_timeout: float = typer.Option(None, "--request-timeout", help="Seconds per VLM request, in "
+                                              "total (default: the backend's, 60)."),
         executor: str = typer.Option("local", "--executor", help="local | ray"),
         ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (ray executor)."),
         limit: int = typer.Option(None, "--limit", help="At most this many samples."),
@@ -119,11 +125,17 @@ def register(app: typer.Typer) -> None:
         **perception_params: Any,
     ) -> None:
         """Run METHOD on the samples of BENCH into OUT; re-running resumes (failed samples are retried)."""
-        from cgb.eval.runner import RunConfig, run
+        from cgb.eval.runner import RunAborted, RunConfig, run
         from cgb.methods.factory import MethodError
 
         if executor not in ("local", "ray"):
             fail(f"--executor must be 'local' or 'ray', got {executor!r}")
+        if concurrency < 1:
+            fail(f"--concurrency must be >= 1, got {concurrency}")
+        if sample_timeout < 0:
+            fail(f"--sample-timeout must be >= 0 seconds, got {sample_timeout:g}")
+        if request_timeout is not None and request_timeout <= 0:
+            fail(f"--request-timeout must be > 0 seconds, got {request_timeout:g}")
         try:
             options = dict(parse_option(o) for o in method_option)
             options.update(ablation_options(no_memory, no_fallback, projection))
@@ -138,14 +150,15 @@ def register(app: typer.Typer) -> None:
             bench=bench, out=out, method=method, method_options=options, perception=perception,
             seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
             samples=[s for s in samples.split(",") if s] if samples else None, budget=budget,
-            render_size=render_size,
+            render_size=render_size, concurrency=concurrency,
+            sample_timeout=sample_timeout or None, request_timeout=request_timeout,
         )
         if perception_factory:
             cfg.perception_factory = perception_factory
         check_out_dir(out)
         try:
             outcome = run(cfg, progress=not no_progress)
-        except (FileNotFoundError, KeyError, ValueError, ImportError) as e:
+        except (FileNotFoundError, KeyError, ValueError, ImportError, RunAborted) as e:
             fail(str(e))
         summary = {
             "out": str(out), "config_hash": cfg.hash, "selected": outcome.selected,

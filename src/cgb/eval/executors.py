@@ -1,15 +1,23 @@
 """Executors: run ``run_one`` over tasks and yield rows as they finish.
 
+Every executor keeps ``concurrency`` episodes in flight per process
+(``cgb.eval.episodes.EpisodeRunner``: threads around the VLM calls, rendering
+serialised per process).
+
 ``InlineExecutor`` runs in the calling process (``--workers 0``; debugging and
-tests). ``LocalExecutor`` uses a ``ProcessPoolExecutor`` with the ``spawn``
-context, so every worker makes its own GL context and renderer; workers
-ignore SIGINT so that Ctrl-C reaches only the main process, which stops the
-pool. A worker that dies (segfault, OOM kill) breaks the pool: the pool is
-rebuilt and the tasks that were in flight are rerun one at a time; a task
-that kills its worker ``max_attempts`` times running alone is recorded failed
-("worker process died"), the others complete.
-``RayExecutor`` runs the same function as a Ray remote task (optional extra
-``cgb[ray]``); the benchmark root must be on a path every node can read.
+tests). ``LocalExecutor`` starts ``workers`` processes (``spawn``, so every
+worker makes its own GL context and renderer) and talks to each over its own
+pair of pipes, so the parent always knows which samples a worker holds. Workers
+ignore SIGINT (Ctrl-C is the parent's: it stops them) and exit as soon as the
+parent is gone (kill -9 or SIGTERM of ``cgb run``): their task pipe reaches end
+of file, and a watchdog thread also polls the parent's pid. A worker that dies
+(segfault, OOM kill) is replaced; the samples it held are retried once, each
+alone in a worker (so a sample that kills its worker cannot take a retried
+sample down with it; workers take no new samples while retries wait), and a
+sample lost again is recorded failed ("worker process died").
+``RayExecutor`` runs the same ``EpisodeRunner`` in Ray actors (optional extra
+``cgb[ray]``), ``concurrency`` episodes per actor; the benchmark root must be on
+a path every node can read.
 """
 
 from __future__ import annotations
@@ -18,13 +26,24 @@ import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
+import time
 from collections import deque
 from collections.abc import Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
 
-from cgb.eval.tasks import Task, failure_row, run_one
+from cgb.eval.episodes import GRACE_S, EpisodeRunner
+from cgb.eval.tasks import Task, failure_row
+
+__all__ = [
+    "Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "limit_render_threads", "make_executor",
+    "render_threads_per_worker",
+]
+
+#: Workers dying with nothing in flight this many times in a row: they cannot start at all.
+MAX_IDLE_DEATHS = 3
 
 
 class Executor(Protocol):
@@ -35,21 +54,27 @@ class Executor(Protocol):
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]: ...
 
 
+def _run_with(runner: EpisodeRunner, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
+    pending = deque(range(len(tasks)))
+    while pending or runner.inflight:
+        while pending and runner.free:
+            i = pending.popleft()
+            runner.submit(i, tasks[i])
+        for _, row in runner.collect(timeout=1.0):
+            yield row
+
+
 class InlineExecutor:
-    """Runs tasks one after another in this process."""
+    """Runs tasks in this process, ``concurrency`` at a time."""
 
     workers = 0
 
+    def __init__(self, concurrency: int = 1, *, grace: float = GRACE_S) -> None:
+        self.concurrency = concurrency
+        self.grace = grace
+
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
-        for t in tasks:
-            yield run_one(t)
-
-
-def _worker_init(render_threads: int = 0) -> None:
-    # Ctrl-C is the main process's business; it stops the pool.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    limit_render_threads(render_threads)
+        yield from _run_with(EpisodeRunner(self.concurrency, grace=self.grace), tasks)
 
 
 def limit_render_threads(render_threads: int) -> None:
@@ -67,81 +92,235 @@ def render_threads_per_worker(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, workers))
 
 
-def _terminate(pool: ProcessPoolExecutor) -> None:
-    procs = list(getattr(pool, "_processes", {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        if p.is_alive():
-            p.terminate()
-    for p in procs:
-        p.join(timeout=5)
+def _watch_parent(parent_pid: int, every: float = 0.5) -> None:
+    """Exit this process once its parent is gone (it was re-parented)."""
+    while True:
+        time.sleep(every)
+        if os.getppid() != parent_pid:
+            os._exit(3)
+
+
+def _worker_main(tasks_in: Connection, rows_out: Connection, parent_pid: int, concurrency: int,
+                 render_threads: int, grace: float) -> None:
+    """A worker process: receive (key, task), run up to ``concurrency`` at once, send (key, row)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's business
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    limit_render_threads(render_threads)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="parent-watch").start()
+    runner = EpisodeRunner(concurrency, grace=grace)
+    stop = threading.Event()
+
+    def receive() -> None:
+        while True:
+            try:
+                msg = tasks_in.recv()
+            except (EOFError, OSError):  # the parent died: nobody will read our rows
+                os._exit(0)
+            if msg is None:
+                stop.set()
+                return
+            runner.submit(*msg)
+
+    threading.Thread(target=receive, daemon=True, name="tasks").start()
+    while not (stop.is_set() and runner.inflight == 0):
+        for key, row in runner.collect(timeout=0.2) if runner.inflight else _idle(stop):
+            try:
+                rows_out.send((key, row))
+            except (BrokenPipeError, EOFError, OSError):
+                os._exit(0)
+            except Exception as e:  # a row that cannot be pickled
+                rows_out.send((key, {**failure_row(row_task(row), f"result not sendable: {e}")}))
+    os._exit(0)  # episode threads given up on must not keep the process alive
+
+
+def _idle(stop: threading.Event) -> list:
+    stop.wait(0.05)
+    return []
+
+
+def row_task(row: dict[str, Any]) -> Task:
+    """A stand-in task carrying a row's key fields (for ``failure_row``)."""
+    return Task(bench="", sample={"sample_id": row.get("sample_id", "?")}, method=str(row.get("method", "?")),
+                config_hash=str(row.get("config_hash", "")))
+
+
+@dataclass
+class _Worker:
+    proc: Any
+    tasks: Connection
+    rows: Connection
+    inflight: dict[int, bool] = field(default_factory=dict)
+    """Task index -> whether it is a retry."""
+
+    @property
+    def retrying(self) -> bool:
+        return any(self.inflight.values())
 
 
 class LocalExecutor:
-    """A process pool on this machine; rebuilt when a worker dies."""
+    """Worker processes on this machine, ``concurrency`` episodes each; a dead worker is replaced."""
 
-    def __init__(self, workers: int = 2, *, start_method: str = "spawn", max_attempts: int = 2) -> None:
+    def __init__(self, workers: int = 2, *, concurrency: int = 1, start_method: str = "spawn",
+                 retries: int = 1, grace: float = GRACE_S) -> None:
         if workers < 1:
             raise ValueError(f"LocalExecutor: workers must be >= 1, got {workers}")
+        if concurrency < 1:
+            raise ValueError(f"LocalExecutor: concurrency must be >= 1, got {concurrency}")
         self.workers = workers
+        self.concurrency = concurrency
         self.start_method = start_method
-        self.max_attempts = max_attempts
+        self.retries = retries
+        """How often a sample lost with a dead worker is run again."""
+        self.grace = grace
         self.restarts = 0
-        """How many times the pool was rebuilt after a worker died."""
+        """How many workers died and were replaced."""
+
+    def _spawn(self, ctx: Any) -> _Worker:
+        task_r, task_w = ctx.Pipe(duplex=False)
+        row_r, row_w = ctx.Pipe(duplex=False)
+        proc = ctx.Process(
+            target=_worker_main, daemon=True, name="cgb-worker",
+            args=(task_r, row_w, os.getpid(), self.concurrency, render_threads_per_worker(self.workers),
+                  self.grace),
+        )
+        proc.start()
+        task_r.close()  # the child's ends: closing ours lets each side see the other's death
+        row_w.close()
+        return _Worker(proc, task_w, row_r)
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
-        pending: deque[int] = deque(range(len(tasks)))
-        # Tasks in flight when a worker died; each reruns alone, so only the one that kills
-        # its worker again is blamed (and recorded failed after ``max_attempts`` solo deaths).
-        suspects: deque[int] = deque()
-        solo_deaths = [0] * len(tasks)
-        window = 2 * self.workers  # bounded in-flight work: quick to stop, little to resubmit
         ctx = mp.get_context(self.start_method)
-        while pending or suspects:
-            pool = ProcessPoolExecutor(
-                self.workers, mp_context=ctx, initializer=_worker_init,
-                initargs=(render_threads_per_worker(self.workers),),
-            )
-            inflight: dict[Future, int] = {}
-            broken = False
-            try:
-                while (pending or suspects or inflight) and not broken:
-                    if suspects:
-                        if not inflight:
-                            i = suspects.popleft()
-                            inflight[pool.submit(run_one, tasks[i])] = i
-                    else:
-                        while pending and len(inflight) < window:
-                            i = pending.popleft()
-                            inflight[pool.submit(run_one, tasks[i])] = i
-                    done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = inflight.pop(fut)
-                        try:
-                            yield fut.result()
-                        except BrokenProcessPool:
-                            broken = True
-                            inflight[fut] = i  # handled below with the rest
-                        except Exception as e:  # e.g. a task that cannot be pickled
-                            yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
-                if broken:
+        pending: deque[int] = deque(range(len(tasks)))
+        retry: deque[int] = deque()
+        losses = [0] * len(tasks)
+        idle_deaths = 0
+        pool: list[_Worker] = []
+        try:
+            pool = [self._spawn(ctx) for _ in range(min(self.workers, len(tasks)))]
+            while pending or retry or any(w.inflight for w in pool):
+                for w in pool:
+                    self._fill(w, tasks, pending, retry)
+                wait([w.rows for w in pool] + [w.proc.sentinel for w in pool], timeout=1.0)
+                for k, w in enumerate(pool):
+                    for _, row in self._drain(w):
+                        idle_deaths = 0
+                        yield row
+                    if w.proc.is_alive():
+                        continue
                     self.restarts += 1
-                    lost = sorted(inflight.values())
-                    if len(lost) == 1:
-                        solo_deaths[lost[0]] += 1
-                    for i in lost:
-                        if solo_deaths[i] >= self.max_attempts:
-                            yield failure_row(tasks[i], "worker process died while running this sample")
+                    lost, why = sorted(w.inflight.items()), _death(w.proc.exitcode)
+                    idle_deaths = idle_deaths + 1 if not lost else 0
+                    if idle_deaths >= MAX_IDLE_DEATHS:
+                        raise RuntimeError(f"worker processes die before running anything ({why})")
+                    for i, _ in lost:
+                        losses[i] += 1
+                        if losses[i] > self.retries:
+                            yield failure_row(tasks[i], f"worker process died while running this sample "
+                                                        f"({why}; tried {losses[i]} times)")
                         else:
-                            suspects.append(i)
-            finally:
-                _terminate(pool)
+                            retry.append(i)
+                    _close(w)
+                    pool[k] = self._spawn(ctx) if pending or retry else None  # type: ignore[call-overload]
+                pool = [w for w in pool if w is not None]
+        finally:
+            _shutdown(pool)
+
+    def _fill(self, w: _Worker, tasks: Sequence[Task], pending: deque[int], retry: deque[int]) -> None:
+        while len(w.inflight) < self.concurrency and w.proc.is_alive() and not w.retrying:
+            if retry:  # a retry runs alone: wait until the worker is empty
+                if w.inflight:
+                    return
+                i, is_retry = retry.popleft(), True
+            elif pending:
+                i, is_retry = pending.popleft(), False
+            else:
+                return
+            try:
+                w.tasks.send((i, tasks[i]))
+            except (BrokenPipeError, OSError):  # died meanwhile: the sample counts as lost with it
+                pass
+            w.inflight[i] = is_retry
+
+    @staticmethod
+    def _drain(w: _Worker) -> Iterator[tuple[int, dict[str, Any]]]:
+        """Rows the worker has sent (also after its death: what it sent before is kept)."""
+        while True:
+            try:
+                if not w.rows.poll():
+                    return
+                i, row = w.rows.recv()
+            except (EOFError, OSError):
+                return
+            except Exception:  # a message cut off by the worker's death
+                return
+            if w.inflight.pop(i, None) is not None:
+                yield i, row
+
+
+def _death(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+def _close(w: _Worker) -> None:
+    for c in (w.tasks, w.rows):
+        try:
+            c.close()
+        except OSError:
+            pass
+
+
+def _shutdown(pool: list[_Worker]) -> None:
+    for w in pool:
+        try:
+            w.tasks.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+    for w in pool:
+        if not w.inflight:  # idle: let it exit by itself
+            w.proc.join(timeout=2)
+        if w.proc.is_alive():
+            w.proc.terminate()
+    for w in pool:
+        w.proc.join(timeout=5)
+        if w.proc.is_alive():
+            w.proc.kill()
+            w.proc.join(timeout=5)
+        _close(w)
+
+
+class _RayWorker:
+    """The body of a Ray actor: an ``EpisodeRunner`` answering one task per call."""
+
+    def __init__(self, concurrency: int, grace: float) -> None:
+        self.runner = EpisodeRunner(concurrency, grace=grace)
+        self._lock = threading.Lock()
+        self._rows: dict[int, dict[str, Any]] = {}
+        self._events: dict[int, threading.Event] = {}
+
+    def run(self, key: int, task: Task) -> dict[str, Any]:
+        ev = threading.Event()
+        with self._lock:
+            self._events[key] = ev
+        self.runner.submit(key, task)
+        while not ev.is_set():
+            with self._lock:  # one caller at a time collects; rows go to their callers
+                for k, row in self.runner.collect(timeout=0.2):
+                    self._rows[k] = row
+                    self._events.pop(k).set()
+        with self._lock:
+            return self._rows.pop(key)
 
 
 class RayExecutor:
-    """Ray remote tasks on a local or remote cluster (``address``)."""
+    """Ray actors on a local or remote cluster (``address``), ``concurrency`` episodes each."""
 
-    def __init__(self, workers: int = 2, *, address: str | None = None, max_retries: int = 1) -> None:
+    def __init__(self, workers: int = 2, *, address: str | None = None, concurrency: int = 1,
+                 grace: float = GRACE_S) -> None:
         try:
             import ray
         except ImportError:
@@ -150,6 +329,8 @@ class RayExecutor:
             ) from None
         self._ray = ray
         self.workers = workers
+        self.concurrency = concurrency
+        self.grace = grace
         if not ray.is_initialized():
             if address:
                 ray.init(address=address, log_to_driver=False)
@@ -158,34 +339,45 @@ class RayExecutor:
                 env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
                 ray.init(num_cpus=max(1, workers), runtime_env=env, log_to_driver=False,
                          include_dashboard=False)
-        self._remote = ray.remote(max_retries=max_retries)(run_one)
+        self._actor = ray.remote(num_cpus=1, max_concurrency=concurrency, max_restarts=1)(_RayWorker)
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
         ray = self._ray
+        actors = [self._actor.remote(self.concurrency, self.grace) for _ in range(max(1, self.workers))]
         pending = deque(range(len(tasks)))
-        refs: dict[Any, int] = {}
-        window = 2 * max(1, self.workers)
+        retried: set[int] = set()
+        refs: dict[Any, tuple[int, int]] = {}  # ref -> (task index, actor)
+        load = [0] * len(actors)
         try:
             while pending or refs:
-                while pending and len(refs) < window:
+                while pending and min(load) < self.concurrency:
+                    a = load.index(min(load))
                     i = pending.popleft()
-                    refs[self._remote.remote(tasks[i])] = i
+                    refs[actors[a].run.remote(i, tasks[i])] = (i, a)
+                    load[a] += 1
                 ready, _ = ray.wait(list(refs), num_returns=1)
                 for r in ready:
-                    i = refs.pop(r)
+                    i, a = refs.pop(r)
+                    load[a] -= 1
                     try:
                         yield ray.get(r)
-                    except Exception as e:  # a lost worker or node after Ray's retries
-                        yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
+                    except Exception as e:  # a lost actor or node: retried once (Ray restarts the actor)
+                        if i not in retried:
+                            retried.add(i)
+                            pending.appendleft(i)
+                        else:
+                            yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
         finally:
-            for r in refs:
-                ray.cancel(r, force=True)
+            for a in actors:  # ends their processes and whatever they still run
+                ray.kill(a, no_restart=True)
 
 
-def make_executor(kind: str, workers: int, *, address: str | None = None) -> Executor:
-    """``local`` (process pool; ``workers`` 0 = inline) or ``ray``."""
+def make_executor(kind: str, workers: int, *, address: str | None = None, concurrency: int = 1) -> Executor:
+    """``local`` (processes; ``workers`` 0 = inline) or ``ray``; ``concurrency`` episodes per process."""
     if kind == "local":
-        return InlineExecutor() if workers <= 0 else LocalExecutor(workers)
+        if workers <= 0:
+            return InlineExecutor(concurrency)
+        return LocalExecutor(workers, concurrency=concurrency)
     if kind == "ray":
-        return RayExecutor(max(1, workers), address=address)
+        return RayExecutor(max(1, workers), address=address, concurrency=concurrency)
     raise ValueError(f"unknown executor {kind!r}; use 'local' or 'ray'")

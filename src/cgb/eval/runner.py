@@ -3,14 +3,20 @@
 ``run(cfg)`` reads the benchmark's samples, drops those with an ``ok`` row
 for this method and config hash (resume; ``failed`` rows are retried), writes
 the resolved config to ``RUN/config.json`` and stores each row the moment it
-arrives. Interrupting (Ctrl-C) loses no stored row; re-running continues.
+arrives. Interrupting (Ctrl-C, or SIGTERM) loses no stored row; re-running
+continues. A row marked ``abort`` (a refused API key: every later sample would
+fail the same way) is stored and stops the run at once (``RunAborted``).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +59,12 @@ class RunConfig:
     """Observation budget per episode."""
     render_size: tuple[int, int] | None = None
     """Observation resolution (width, height); None = the benchmark frames' own."""
+    concurrency: int = 1
+    """Episodes in flight per worker process (threads around the VLM calls)."""
+    sample_timeout: float | None = None
+    """Wall-clock budget per sample in seconds (None = none); an overrun sample is recorded failed."""
+    request_timeout: float | None = None
+    """Seconds per VLM request (None = the backend's own timeout)."""
 
     @property
     def hash(self) -> str:
@@ -80,6 +92,9 @@ class RunConfig:
             "render_size": list(self.render_size) if self.render_size else None,
             "executor": self.executor,
             "workers": self.workers,
+            "concurrency": self.concurrency,
+            "sample_timeout": self.sample_timeout,
+            "request_timeout": self.request_timeout,
             "limit": self.limit,
             "samples": self.samples,
             "code_version": code_version(),
@@ -99,6 +114,14 @@ class RunOutcome:
     failed: int = 0
     interrupted: bool = False
     seconds: float = 0.0
+
+
+class RunAborted(RuntimeError):
+    """A sample failed in a way every other sample would (a refused API key); the run stopped."""
+
+    def __init__(self, message: str, outcome: RunOutcome) -> None:
+        super().__init__(message)
+        self.outcome = outcome
 
 
 def code_version() -> str:
@@ -162,6 +185,7 @@ def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
             method_options=dict(cfg.method_options), perception=cfg.perception,
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
+            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout,
         )
         # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
         for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
@@ -184,31 +208,56 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
         if not todo:
             outcome.seconds = time.time() - t0
             return outcome
-        executor = executor or make_executor(cfg.executor, cfg.workers, address=cfg.ray_address)
+        executor = executor or make_executor(cfg.executor, cfg.workers, address=cfg.ray_address,
+                                             concurrency=cfg.concurrency)
         bar = _progress(len(todo), progress)
         hits = actions = 0.0
         rows = executor.run(make_tasks(cfg, todo))
+        abort: str | None = None
         try:
-            for row in rows:
-                _store(store, row)
-                outcome.done += 1
-                outcome.failed += row.get("status") != "ok"
-                hits += row_iou(row) >= 0.25
-                actions += float(row.get("actions") or 0)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(acc25=f"{100 * hits / outcome.done:.1f}%",
-                                    C_a=f"{actions / outcome.done:.2f}", failed=outcome.failed)
+            with _sigterm_as_interrupt():
+                for row in rows:
+                    _store(store, row)
+                    outcome.done += 1
+                    outcome.failed += row.get("status") != "ok"
+                    if row.get("abort"):
+                        abort = str(row["abort"])
+                        break
+                    hits += row_iou(row) >= 0.25
+                    actions += float(row.get("actions") or 0)
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(acc25=f"{100 * hits / outcome.done:.1f}%",
+                                        C_a=f"{actions / outcome.done:.2f}", failed=outcome.failed)
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
             close = getattr(rows, "close", None)
-            if close is not None:  # stops a pool at once, even when interrupted between rows
+            if close is not None:  # stops the workers at once, even when interrupted between rows
                 close()
             if bar is not None:
                 bar.close()
     outcome.seconds = time.time() - t0
+    if abort is not None:
+        raise RunAborted(f"{abort} (run stopped; {outcome.done} stored, re-run to resume)", outcome)
     return outcome
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the run like Ctrl-C: workers stopped, every stored row kept."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _store(store: ResultStore, row: dict[str, Any]) -> None:

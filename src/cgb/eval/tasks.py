@@ -8,6 +8,13 @@ labels of S_c and S_p (the evaluator knows them; the method never sees them),
 runs the method in a ``GroundingEnv``, scores it and returns a row for
 ``ResultStore``. Any exception inside becomes a ``failed`` row with its
 message and traceback; only ``KeyboardInterrupt``/``SystemExit`` escape.
+
+The episode runs under the task's limits (``cgb.perception.limits``: request
+timeout, sample deadline). The VLM is wrapped in a ``MeteredVLM`` that times
+every call and sums its usage, so a failed row still records what the calls it
+made cost, and ``timings["vlm_s"]`` says how long the episode waited on the VLM.
+A failure that dooms every later sample too (a refused API key) marks the row
+with ``abort`` (not stored), which stops the run.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import importlib
 import json
 import os
 import socket
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -30,6 +38,7 @@ from cgb.env.truth import with_truth
 from cgb.eval.metrics import anchor_group
 from cgb.eval.worker_cache import WorkerCache, load_scene  # noqa: F401 (re-exported)
 from cgb.geometry import Intrinsics, iou_3d
+from cgb.perception import limits
 
 DEFAULT_PERCEPTION_FACTORY = "cgb.perception.factory:build_perception"
 
@@ -58,6 +67,10 @@ class Task:
     """Observation budget per episode (None = unlimited)."""
     render_size: tuple[int, int] | None = None
     """(width, height) of observations; None = the resolution of the benchmark's frames."""
+    request_timeout: float | None = None
+    """Seconds per VLM request (None = the backend's own); does not change results."""
+    sample_timeout: float | None = None
+    """Wall-clock budget of the episode in seconds (None = none); does not change results."""
 
 
 def sample_seed(seed: int, sample_id: str) -> int:
@@ -124,9 +137,64 @@ def _labels(history: Any, *scan_ids: str) -> dict[str, dict[int, str]]:
     return {sid: {oid: o.category for oid, o in history.scan(sid).objects.items()} for sid in scan_ids}
 
 
-def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
-    """Evaluate one sample; never raises for a failure of the sample (returns a failed row)."""
+class MeteredVLM:
+    """Forwards to a VLM, timing every ``ask`` and summing the usage of its answers (thread-safe)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.seconds = 0.0
+        self.calls = self.prompt_tokens = self.completion_tokens = 0
+        self.cost_usd = 0.0
+        self._lock = threading.Lock()
+
+    def ask(self, question: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            answer = self.inner.ask(question)
+        finally:
+            with self._lock:
+                self.seconds += time.perf_counter() - t0
+        u = getattr(answer, "usage", None)
+        with self._lock:
+            self.calls += u.calls if u is not None else 1
+            if u is not None:
+                self.prompt_tokens += u.prompt_tokens
+                self.completion_tokens += u.completion_tokens
+                self.cost_usd += u.cost_usd
+        return answer
+
+    def unanswered(self) -> tuple[int, int, float]:
+        """(prompt, completion tokens, USD) the backend was billed for replies that gave no answer."""
+        u = getattr(self.inner, "unanswered", None)
+        if u is None:
+            return 0, 0, 0.0
+        return int(u.prompt_tokens), int(u.completion_tokens), float(u.cost_usd)
+
+    def usage(self) -> dict[str, Any]:
+        """Row fields for every call made so far (answered or billed)."""
+        p, c, usd = self.unanswered()
+        with self._lock:
+            return {"vlm_calls": self.calls, "prompt_tokens": self.prompt_tokens + p,
+                    "completion_tokens": self.completion_tokens + c, "cost_usd": self.cost_usd + usd}
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+def run_one(task: Task, cache: WorkerCache | None = None, live: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Evaluate one sample; never raises for a failure of the sample (returns a failed row).
+
+    ``live``, when given, receives the episode's ``MeteredVLM`` under ``"vlm"`` as soon as it
+    exists (an executor that gives up on a hung episode records its usage from there).
+    """
     cache = cache or _CACHE
+    with limits.limited(request_timeout=task.request_timeout, sample_timeout=task.sample_timeout), \
+            cache.renderer_lease() as lease:
+        return _run(task, cache, lease, {} if live is None else live)
+
+
+def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> dict[str, Any]:
     t0 = time.time()
     timings: dict[str, float] = {}
     row: dict[str, Any] = {
@@ -138,6 +206,7 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         "started": t0,
     }
     env: GroundingEnv | None = None
+    meter: MeteredVLM | None = None
     try:
         sample = Sample.from_dict(task.sample, where=f"{task.bench}/samples.jsonl")
         row.update(_meta(sample))
@@ -160,6 +229,8 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         factory = import_object(task.perception_factory)
         perception = factory(task.perception, labels=labels, seed=sample_seed(task.seed, sample.sample_id))
         row["perception"] = perception.name
+        meter = live["vlm"] = MeteredVLM(perception.vlm)
+        perception.vlm = meter
         from cgb.env.sealed import seal_perception
         from cgb.methods.factory import make_method
 
@@ -170,7 +241,7 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         env = GroundingEnv(
             sample,
             memory=memory,
-            renderer=lambda: cache.renderer(current, intr),
+            renderer=lambda: lease(current, intr),
             sequence=sequence,
             budget=task.budget,
             intrinsics=intr,
@@ -180,19 +251,26 @@ def run_one(task: Task, cache: WorkerCache | None = None) -> dict[str, Any]:
         timings["method_s"] = time.perf_counter() - tm
         box = prediction.box if prediction.box is not None else env.submitted
         trace = prediction.trace
+        p, c, usd = meter.unanswered()  # billed replies that never became an answer
         row.update(
             status="ok",
             pred_box=None if box is None else box.to_list(),
             iou=0.0 if box is None else iou_3d(box, sample.gt_box),
             trace=trace.to_dict(),
             vlm_calls=trace.vlm_calls,
-            prompt_tokens=trace.prompt_tokens,
-            completion_tokens=trace.completion_tokens,
-            cost_usd=trace.cost_usd,
+            prompt_tokens=trace.prompt_tokens + p,
+            completion_tokens=trace.completion_tokens + c,
+            cost_usd=trace.cost_usd + usd,
         )
         row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
     except Exception as e:  # the sample fails, the run goes on
         row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+        if meter is not None:  # what the calls made before the failure cost
+            row.update(meter.usage())
+        if getattr(e, "fatal", False):
+            row["abort"] = str(e)
+    if meter is not None:
+        timings["vlm_s"] = meter.seconds
     if env is not None:
         traj = env.trajectory
         row.update(env.cost.to_dict())

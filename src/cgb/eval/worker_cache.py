@@ -2,12 +2,21 @@
 
 Its own module so that the task function, the runner and the report views
 (maps, gallery) can share it without importing one another.
+
+Thread-safe: a worker runs several episodes at once (``--concurrency``). Each
+entry is built once even when several threads ask for it together, and a
+renderer that falls out of the LRU is released only when no episode holds it
+(``renderer_lease``).
 """
 
 from __future__ import annotations
 
 import json
+import threading
+import weakref
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -15,20 +24,41 @@ from cgb.geometry import Intrinsics
 
 
 class _LRU(OrderedDict):
-    """Tiny LRU dict; ``on_evict`` releases what falls out (renderers hold GL memory)."""
+    """Tiny thread-safe LRU dict; ``on_evict`` releases what falls out (renderers hold GL memory)."""
 
     def __init__(self, size: int, on_evict: Any = None) -> None:
         super().__init__()
         self.size, self.on_evict = size, on_evict
+        self._lock = threading.Lock()
+        self._building: dict[Any, threading.Event] = {}
 
     def get_or(self, key: Any, make: Any) -> Any:
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = self[key] = make()
-        while len(self) > self.size:
-            _, old = self.popitem(last=False)
-            if self.on_evict is not None:
+        while True:
+            with self._lock:
+                if key in self:
+                    self.move_to_end(key)
+                    return self[key]
+                ev = self._building.get(key)
+                if ev is None:  # this thread builds it; others asking meanwhile wait
+                    ev = self._building[key] = threading.Event()
+                    break
+            ev.wait()
+        try:
+            value = make()
+        except BaseException:
+            with self._lock:
+                del self._building[key]
+            ev.set()
+            raise
+        evicted = []
+        with self._lock:
+            self[key] = value
+            del self._building[key]
+            while len(self) > self.size:
+                evicted.append(self.popitem(last=False)[1])
+        ev.set()
+        if self.on_evict is not None:
+            for old in evicted:
                 self.on_evict(old)
         return value
 
@@ -46,7 +76,11 @@ class WorkerCache:
         self.manifests: dict[str, dict[str, Any]] = {}
         self.scenes = _LRU(scenes)
         self.stores = _LRU(stores)
-        self.renderers = _LRU(renderers, _release)
+        self.renderers = _LRU(renderers, self._retire)
+        self._uses: dict[int, int] = {}  # id(renderer) -> episodes holding it
+        self._retired: dict[int, Any] = {}  # evicted while held: released by the last holder
+        self._released: weakref.WeakSet = weakref.WeakSet()
+        self._use_lock = threading.Lock()
 
     def scene_root(self, bench: str) -> Path:
         """The scene root named by ``BENCH/manifest.json`` (key ``root``; relative to BENCH)."""
@@ -84,6 +118,41 @@ class WorkerCache:
 
         key = (scan.id, intrinsics)
         return self.renderers.get_or(key, lambda: Renderer(scan, intrinsics))
+
+    @contextmanager
+    def renderer_lease(self) -> Iterator[Any]:
+        """``get(scan, intrinsics)`` for one episode: what it hands out stays usable until the block ends."""
+        held: list[Any] = []
+
+        def get(scan: Any, intrinsics: Intrinsics) -> Any:
+            while True:
+                r = self.renderer(scan, intrinsics)
+                with self._use_lock:
+                    if id(r) not in self._retired and r not in self._released:
+                        self._uses[id(r)] = self._uses.get(id(r), 0) + 1
+                        held.append(r)
+                        return r
+                # evicted (or released) between the lookup and the lease: look up again
+
+        try:
+            yield get
+        finally:
+            for r in held:
+                with self._use_lock:
+                    n = self._uses[id(r)] = self._uses[id(r)] - 1
+                    last = n == 0 and self._retired.pop(id(r), None) is not None
+                    if n == 0:
+                        del self._uses[id(r)]
+                if last:
+                    _release(r)
+
+    def _retire(self, renderer: Any) -> None:
+        with self._use_lock:
+            if self._uses.get(id(renderer), 0) > 0:
+                self._retired[id(renderer)] = renderer
+                return
+            self._released.add(renderer)
+        _release(renderer)
 
 
 def load_scene(root: Path, scene_id: str) -> Any:
