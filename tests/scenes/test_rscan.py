@@ -284,6 +284,20 @@ def test_sequence_poses_and_frames(root):
     assert np.allclose(fc.depth[fc.depth > 0], 1.5)
 
 
+def test_damaged_sequence_images_name_the_file(root):
+    path, _, _ = root
+    [scene] = load_root(path)
+    write_sequence(path / REF, scene.reference.to_standard)
+    color = path / REF / "sequence" / "frame-000000.color.jpg"
+    color.write_bytes(color.read_bytes()[:40])
+    with pytest.raises(DatasetError, match=r"frame-000000.color.jpg: cannot read colour image"):
+        load_sequence_frame(scene.reference, 0)
+    depth = path / REF / "sequence" / "frame-000001.depth.pgm"
+    depth.write_bytes(b"P5\n30000 30000\n65535\n" + b"\0" * 64)  # a header claiming 900 M pixels
+    with pytest.raises(DatasetError, match=r"frame-000001.depth.pgm: depth image too large"):
+        load_sequence_frame(scene.reference, 1)
+
+
 def test_rigid_entry_including_scan_alignment_is_static(root):
     path, _, _ = root
     index = json.loads((path / "3RScan.json").read_text())

@@ -65,7 +65,12 @@ from cgb.scenes.rscan.index import (
 )
 from cgb.scenes.rscan.objio import read_mtl_texture, read_obj
 from cgb.scenes.rscan.plyio import read_ply
-from cgb.scenes.rscan.sequence import load_sequence_frame, read_sequence, read_sequence_info
+from cgb.scenes.rscan.sequence import (
+    load_sequence_frame,
+    read_image,
+    read_sequence,
+    read_sequence_info,
+)
 from cgb.scenes.rscan.standardize import standardizing_transform, z_yaw
 
 INDEX_FILE = "3RScan.json"
@@ -207,15 +212,7 @@ def _read_native(folder: Path) -> _Native:
         mtl = folder / obj.mtllib
         tex_name = read_mtl_texture(mtl) if mtl.is_file() else None
         if tex_name and (folder / tex_name).is_file():
-            from PIL import Image
-
-            try:
-                with Image.open(folder / tex_name) as im:
-                    texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
-            except Image.DecompressionBombError as e:
-                raise DatasetError(folder / tex_name, "", f"texture too large: {str(e).split(',')[0]}") from e
-            except (OSError, ValueError, SyntaxError) as e:  # PIL: truncated, unidentified, bad chunks
-                raise DatasetError(folder / tex_name, "", f"cannot read texture ({e})") from e
+            texture = read_image(folder / tex_name, "RGB", "texture").astype(np.uint8)
             face_uv = obj.face_uv
         else:
             warnings.warn(f"{mesh_path}: has texture coordinates but {obj.mtllib} names no readable "

@@ -63,6 +63,21 @@ def sequence_intrinsics(scan: Scan, which: str = "color") -> Intrinsics:
         raise DatasetError(path, key, str(e)) from e
 
 
+def read_image(path: Path, mode: str | None = None, what: str = "image") -> np.ndarray:
+    """An image file as an array (``mode``: PIL mode to convert to); ``DatasetError`` if unreadable."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert(mode) if mode else im)
+    except Image.DecompressionBombError as e:
+        raise DatasetError(path, "", f"{what} too large: {str(e).split(',')[0]}") from e
+    except FileNotFoundError:
+        raise DatasetError(path, "", "missing file") from None
+    except (OSError, ValueError, SyntaxError) as e:  # PIL: truncated, unidentified, bad chunks
+        raise DatasetError(path, "", f"cannot read {what} ({e})") from e
+
+
 def read_pose_file(path: Path) -> np.ndarray:
     """(4, 4) float64 from a pose text file of 16 numbers (row-major)."""
     try:
@@ -118,13 +133,9 @@ def load_sequence_frame(scan: Scan, index: int, *, resolution: str = "depth") ->
     ``resolution="color"``: the colour camera's grid, depth points splatted in
     with a z-buffer (sparse; 0 = no hit).
     """
-    from PIL import Image
-
     color_p, depth_p, pose_p = _frame_paths(scan, index)
-    with Image.open(color_p) as im:
-        rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
-    with Image.open(depth_p) as im:
-        raw = np.asarray(im, dtype=np.float64)
+    rgb = read_image(color_p, "RGB", "colour image").astype(np.uint8)
+    raw = read_image(depth_p, None, "depth image").astype(np.float64)
     shift = float(read_sequence_info(scan).get("m_depthShift", 1000) or 1000)
     depth = (raw / shift).astype(np.float32)
     k_color, k_depth = sequence_intrinsics(scan, "color"), sequence_intrinsics(scan, "depth")
