@@ -166,3 +166,23 @@ def test_store_names_its_file_when_a_write_fails(tmp_path, monkeypatch):
         assert [r["sample_id"] for r in ro.rows()] == ["s1"]
     with pytest.raises(StoreError, match="no results store"):
         ResultStore(tmp_path / "nope.sqlite", readonly=True)
+
+
+def test_run_stops_when_the_store_cannot_be_written(tmp_path, bench, monkeypatch):
+    """Disk full after the first row: the run ends with one line instead of recording every sample failed."""
+    real = ResultStore.put
+    calls = {"n": 0}
+
+    def put(self, row):
+        calls["n"] += 1
+        if calls["n"] > 1 and row["status"] == "ok":  # a nearly full disk: a short failure row would fit
+            raise StoreError(f"{self.path}: cannot store the row of sample {row['sample_id']} (database or disk "
+                             "is full)")
+        return real(self, row)
+
+    monkeypatch.setattr(ResultStore, "put", put)
+    one_line_error(invoke("run", bench, "-o", tmp_path / "r", *RUN), "results.sqlite", "disk is full")
+    monkeypatch.undo()
+    with ResultStore(tmp_path / "r" / "results.sqlite", readonly=True) as s:
+        rows = s.rows()
+    assert len(rows) == 1 and rows[0]["status"] == "ok"

@@ -25,7 +25,7 @@ import cgb
 from cgb.benchmark.record import Sample
 from cgb.eval.executors import Executor, make_executor
 from cgb.eval.metrics import row_iou
-from cgb.eval.store import ResultStore
+from cgb.eval.store import ResultStore, StoreError
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.eval.worker_cache import WorkerCache
 from cgb.scenes.errors import atomic_write
@@ -264,6 +264,8 @@ def _store(store: ResultStore, row: dict[str, Any]) -> None:
     """Store a row; a row that cannot be stored becomes a failed row saying why."""
     try:
         store.put(row)
+    except StoreError:
+        raise  # the store itself failed (disk full, read-only): no row can be stored, stop
     except (TypeError, ValueError, OverflowError) as e:
         keep = ("sample_id", "method", "perception", "config_hash", "scene_id", "current_scan",
                 "previous_scan", "relation", "coarse_type", "unique_target", "target_label",
