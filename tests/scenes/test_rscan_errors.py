@@ -385,3 +385,28 @@ def test_inspect_prints_one_line(root, damage):
     assert "Traceback" not in r.output
     r = CliRunner().invoke(app, ["inspect", str(root), "--skip-bad"])
     assert r.exit_code == 0 and r.stderr.startswith("skipped: ") and r.stderr.count("\n") == 1, r.output
+
+
+@pytest.mark.parametrize("where,nth,bad,kept", [
+    ("standardizing_transform", 2, "scene1_ref", {REF: [RE]}),  # scene 1's reference: its scene goes
+    ("_build_scan", 4, "scene1_re1", {REF: [RE], "scene1_ref": []}),
+    ("annotated_changes", 2, "scene1_re1", {REF: [RE], "scene1_ref": []}),
+])
+def test_any_failure_while_building_a_scan_names_it(root, monkeypatch, where, nth, bad, kept):
+    import cgb.scenes.rscan.reader as reader
+
+    real, calls = getattr(reader, where), {"n": 0}
+
+    def broken(*a, **kw):
+        calls["n"] += 1
+        if calls["n"] == nth:
+            raise IndexError("injected")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(reader, where, broken)
+    report: list = []
+    with pytest.warns(UserWarning):
+        scenes = load_root(root, skip_bad=True, report=report)
+    assert {s.id: [r.id for r in s.rescans] for s in scenes} == kept
+    assert len(report) == 1 and "cannot read scan (IndexError: injected)" in str(report[0])
+    assert report[0].path == str(root / bad)

@@ -32,6 +32,7 @@ scans, ``read_scan`` reads one scan given its ``to_standard``.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import os
@@ -261,17 +262,19 @@ def read_scan(root: str | Path, scan_id: str, to_standard: np.ndarray | None = N
     """Read one scan folder; ``to_standard`` defaults to its own standardizing transform."""
     root = Path(root)
     validate_scan_id(scan_id, root, "scan id")
-    native = _read_native_safely(root / scan_id)
-    if to_standard is None:
-        to_standard = standardizing_transform(native.obj_vertices, native.faces)
     meta = _read_objects_index(root).get(scan_id, {}) if (root / OBJECTS_FILE).is_file() else {}
-    return _build_scan(scan_id, scene_id or scan_id, root / scan_id, native, to_standard, meta)
+    with _scan_errors(root / scan_id):
+        native = _read_native(root / scan_id)
+        if to_standard is None:
+            to_standard = standardizing_transform(native.obj_vertices, native.faces)
+        return _build_scan(scan_id, scene_id or scan_id, root / scan_id, native, to_standard, meta)
 
 
-def _read_native_safely(folder: Path) -> _Native:
-    """``_read_native``, with any failure a ``DatasetError`` naming the scan folder."""
+@contextlib.contextmanager
+def _scan_errors(folder: Path) -> Iterator[None]:
+    """Any failure while reading the scan in ``folder`` becomes a ``DatasetError`` naming it."""
     try:
-        return _read_native(folder)
+        yield
     except DatasetError:
         raise
     except Exception as e:  # noqa: BLE001 - a damaged scan must name itself, not end in a traceback
@@ -287,9 +290,10 @@ def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
                 report: list | None) -> SceneHistory:
     index = root / INDEX_FILE
     ref_id = entry.reference
-    native = _read_native_safely(root / ref_id)
-    t_std = standardizing_transform(native.obj_vertices, native.faces)
-    reference = _build_scan(ref_id, ref_id, root / ref_id, native, t_std, meta.get(ref_id, {}))
+    with _scan_errors(root / ref_id):
+        native = _read_native(root / ref_id)
+        t_std = standardizing_transform(native.obj_vertices, native.faces)
+        reference = _build_scan(ref_id, ref_id, root / ref_id, native, t_std, meta.get(ref_id, {}))
     rescans, annotated = [], {}
     for j, s in enumerate(entry.rescans):
         field = entry.field(j)
@@ -298,9 +302,10 @@ def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
                 raise s
             sid = s["reference"]
             t = parse_transform(s.get("transform"), index, f"{field}.transform")
-            scan = _build_scan(sid, ref_id, root / sid, _read_native_safely(root / sid), t_std @ t,
-                               meta.get(sid, {}), f"{field}.transform")
-            annotated[sid] = annotated_changes(s, reference, scan, index, field)
+            with _scan_errors(root / sid):
+                scan = _build_scan(sid, ref_id, root / sid, _read_native(root / sid), t_std @ t,
+                                   meta.get(sid, {}), f"{field}.transform")
+                annotated[sid] = annotated_changes(s, reference, scan, index, field)
         except DatasetError as e:
             if not skip_bad:
                 raise
