@@ -238,6 +238,7 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
                 frames[sid] = n
             except Exception as e:  # noqa: BLE001
                 if _fatal(e):
+                    pool.shutdown(wait=False, cancel_futures=True)  # queued scans would fail the same way
                     raise
                 failed[futs[f]] = f"{type(e).__name__}: {e}"
             bar.update(1)
