@@ -193,3 +193,25 @@ def test_lean_scenes_keep_objects_and_reload_meshes(root):
     again = full_scan(root, a)
     assert not is_lean(again) and len(again.mesh.faces) == len(b.mesh.faces)
     assert abs(again.mesh.vertices - b.mesh.vertices).max() < 1e-5
+
+
+def test_build_with_another_category_table(tmp_path):
+    from tests.benchmark.bench_layouts import living_room, scene_of
+
+    table = tmp_path / "mine.tsv"
+    table.write_text("Label\tcategory\nchair\tseat\nsofa\tseat\ntable\ttable\nlamp\tlight\nwall\twall\n"
+                     "cabinet\tcabinet\n", encoding="utf-8")
+    m = build_benchmark(tmp_path / "root", tmp_path / "out", scenes=[scene_of(living_room("r"))],
+                        n_samples=0, min_scenes_per_class=1, progress=False, categories=table)
+    assert m.category_version.startswith("table sha256:")
+    assert (tmp_path / "out" / "categories.tsv").read_bytes() == table.read_bytes()
+    assert m.problems["unknown_labels"] == {"plant": 2}  # not in this table
+    descs = read_descriptions_csv(tmp_path / "out" / "descriptions.csv")
+    labels = {d.target_label for d in descs} | {a for d in descs for a in d.anchor_labels}
+    assert labels and labels <= {"seat", "table", "light", "cabinet"}
+    assert "seat" in labels  # chairs and the sofa merged
+    bad = tmp_path / "bad.tsv"
+    bad.write_text("label,category\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="bad.tsv.*missing column"):
+        build_benchmark(tmp_path / "root", tmp_path / "out2", scenes=[scene_of(living_room("r"))],
+                        n_samples=0, progress=False, categories=bad)

@@ -83,7 +83,7 @@ def test_target_classes_frequency_or_change():
     classes = D.class_sets([scene_of(a), scene_of(b)], min_scenes_per_class=2)
     assert "table" in classes.targets and "chair" in classes.targets
     assert "lamp" not in classes.targets and "plant" not in classes.targets
-    assert "sofa" in classes.anchors and "cabinet" in classes.anchors  # large categories
+    assert "sofa" in classes.anchors and "cabinet" not in classes.anchors  # extra anchors: large or frequent
     # a lamp that moves between two scans of a scene makes lamp a target class
     moved = living_room("a2", scene_id="a")
     moved.objects[2] = obj(2, "lamp", [0.1, 0.1, 0.76], [0.3, 0.3, 1.2])

@@ -37,3 +37,18 @@ def test_inspect_errors_and_skip_bad(tmp_path, history):
     doc = json.loads(res.stdout)
     assert doc["totals"]["scans"] == 1 and len(doc["skipped"]) == 1
     assert doc["skipped"][0]["path"].endswith("semseg.v2.json")
+
+
+def test_inspect_reports_unknown_labels(tmp_path, history):
+    for scan in history.scans:
+        scan.objects[13 if 13 in scan.objects else 14].label = "Flux Capacitors"
+    write_root(tmp_path, [history])
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["totals"]["unknown_labels"] == {"flux capacitors": 2}
+    assert doc["totals"]["categories"]["unknown"] == 2
+    text = CliRunner().invoke(app, ["inspect", str(tmp_path)])
+    assert text.exit_code == 0
+    assert "2 objects with labels outside the category table" in text.stderr
+    assert "flux capacitors (2)" in text.stderr

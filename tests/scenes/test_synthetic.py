@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cgb.scenes import ChangeStatus
+from cgb.scenes.categories import UNKNOWN, category_of
 from cgb.scenes.synthetic.changes import move_weight
 from cgb.scenes.synthetic.generator import FLOOR_ID, WALL_IDS, generate_scene, generate_scenes
 from cgb.scenes.synthetic.rooms import KINDS
@@ -114,7 +115,7 @@ def test_rescans_change_the_room(scenes):
         assert 1 <= len(sc.rescans) <= 3
         ref = sc.reference
         counts = Counter(o.category for o in ref.non_structure().values())
-        movable = [o for o in ref.non_structure().values() if move_weight(o.category) > 0]
+        movable = [o for o in ref.non_structure().values() if move_weight(o.label) > 0]
         for r in sc.rescans:
             st = sc.status(ref.id, r.id)
             assert st == {k: v for k, v in sc.annotated[r.id].items()}, "geometry and record disagree"
@@ -147,7 +148,7 @@ def test_categories_groups_and_anchors(scenes):
         assert max(c.values()) <= 6, f"{scan.id}: {c.most_common(1)}"
         group_sizes.update(v for v in c.values() if v >= 2)
         singletons += sum(1 for v in c.values() if v == 1)
-    assert len(cats) >= 25, sorted(cats)
+    assert len(cats) >= 22, sorted(cats)
     assert sum(group_sizes.values()) >= 10 and singletons >= 20
     assert {sc.reference.objects[FLOOR_ID].attributes["room_kind"][0] for sc in scenes} == set(KINDS)
 
@@ -156,7 +157,8 @@ def test_objects_have_front_yaw_obb_and_labels(scenes):
     for scan in _scans(scenes):
         for o in scan.non_structure().values():
             assert o.front_yaw is not None and -math.pi <= o.front_yaw <= math.pi
-            assert o.obb is not None and o.label == o.category and o.label == o.label.lower()
+            assert o.obb is not None and o.label == o.label.lower()
+            assert o.category == category_of(o.label) != UNKNOWN  # official 3RScan labels
             c, s = math.cos(o.obb.yaw), math.sin(o.obb.yaw)
             d = o.vertices - o.obb.center
             local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)

@@ -47,11 +47,13 @@ from cgb.benchmark.resume import (
 )
 from cgb.benchmark.samples import make_samples, quotas, sample_mix, write_samples
 from cgb.geometry import Intrinsics
-from cgb.scenes.categories import CATEGORY_VERSION, UNKNOWN
+from cgb.scenes.categories import UNKNOWN, CategoryTable, default_table, recategorize
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import Scan, SceneHistory
 
 MANIFEST = "manifest.json"
+CATEGORIES_FILE = "categories.tsv"
+"""Copy of a ``--categories`` table inside the benchmark root."""
 MEMORY_MODES = ("rendered", "real")
 
 
@@ -293,6 +295,7 @@ def build_benchmark(
     progress: bool = True,
     scenes: list[SceneHistory] | None = None,
     overwrite: bool = False,
+    categories: str | Path | None = None,
 ) -> Manifest:
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
@@ -301,6 +304,9 @@ def build_benchmark(
     default the root is read lean (``cgb.benchmark.scene_loading``).
     Into an existing benchmark of other settings the build refuses
     (``BuildConflict``) unless ``overwrite`` (``cgb.benchmark.resume``).
+    ``categories`` is a label -> category table to use instead of the
+    paper's (``CategoryTable.read``: tab-separated, ``Label`` and ``category``
+    columns); it is copied to ``OUT/categories.tsv``.
     """
     import cgb
     from cgb.benchmark.scene_loading import load_scenes
@@ -310,9 +316,10 @@ def build_benchmark(
     if memory not in MEMORY_MODES:
         raise ValueError(f"memory must be one of {MEMORY_MODES}, not {memory!r}")
     intrinsics = intrinsics or Intrinsics.scannet()
+    table = CategoryTable.read(categories) if categories is not None else default_table()
     requested = {"n_samples": n_samples, "per_relation": per_relation, "min_scenes_per_class": min_scenes_per_class,
                  "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance}
-    settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=CATEGORY_VERSION,
+    settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=table.version,
                               root=os.path.relpath(root.resolve(), out.resolve()), config=requested,
                               mode=memory, intrinsics=intrinsics)
     diffs = check_out(out, settings, overwrite=overwrite)  # before the (long) read of the root
@@ -329,6 +336,9 @@ def build_benchmark(
                          f"(a reference scan and a rescan of it){_first_problem(bad)}")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
     start_build(out, settings, diffs)
+    if categories is not None:
+        recategorize(scenes, table)
+        atomic_write(out / CATEGORIES_FILE, Path(categories).read_bytes())
 
     classes = class_sets(scenes, min_scenes)
     descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, workers, progress)
@@ -363,7 +373,7 @@ def build_benchmark(
                       if o.category == UNKNOWN)
     manifest = Manifest(
         schema_version=SCHEMA_VERSION, seed=seed, code_version=cgb.__version__,
-        category_version=CATEGORY_VERSION, root=os.path.relpath(root.resolve(), out.resolve()),
+        category_version=table.version, root=os.path.relpath(root.resolve(), out.resolve()),
         config={"n_samples": n_samples, "per_relation": per_relation, "workers": workers,
                 "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,
                 "max_anchor_distance": max_anchor_distance},

@@ -7,7 +7,7 @@ unambiguous becomes a ``Description``:
   of the root, plus every class with an object that changes between two scans
   of its scene; a target needs at most ``max_distractors`` same-class
   distractors in its scan;
-- anchor classes: the target classes plus ``LARGE_CATEGORIES``; an anchor is
+- anchor classes: the target classes plus ``EXTRA_ANCHORS``; an anchor is
   the only instance of its class in the scan and differs from the target class;
   excluded anchors per relation family; structure and vague classes never;
 - between: the anchor nearer to the target comes first;
@@ -35,7 +35,7 @@ from cgb.benchmark.utterances import make_utterance
 from cgb.scenes.categories import (
     EXCLUDED_ANCHORS_HORIZONTAL,
     EXCLUDED_ANCHORS_VERTICAL,
-    LARGE_CATEGORIES,
+    EXTRA_ANCHORS,
     referable,
 )
 from cgb.scenes.errors import atomic_open
@@ -109,7 +109,7 @@ def class_sets(scenes: list[SceneHistory], min_scenes_per_class: int = 4) -> Cla
                     changing.add(cats[oid])
     targets = {c for c, s in scenes_with.items() if len(s) >= min_scenes_per_class} | changing
     targets = frozenset(c for c in targets if referable(c))
-    anchors = frozenset(c for c in targets | LARGE_CATEGORIES if referable(c))
+    anchors = frozenset(c for c in targets | EXTRA_ANCHORS if referable(c))
     return Classes(targets, anchors)
 
 

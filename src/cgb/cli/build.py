@@ -26,6 +26,9 @@ def register(app: typer.Typer) -> None:
                                        help="Scenes a target class must appear in (default min(4, #scenes))."),
         overwrite: bool = typer.Option(False, "--overwrite", help="OUT holds a benchmark of other settings: "
                                        "rebuild what they change instead of refusing."),
+        categories: Path = typer.Option(None, "--categories",
+                                        help="Label -> category table (TSV with Label and category columns) "
+                                             "instead of the paper's 528 -> 225 merge."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
@@ -52,7 +55,7 @@ def register(app: typer.Typer) -> None:
             quota = parse_per_relation(per_relation) if per_relation else None
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
-                                progress=not quiet, overwrite=overwrite)
+                                progress=not quiet, overwrite=overwrite, categories=categories)
         except (DatasetError, ValueError) as e:
             fail(str(e))
         if json_out:

@@ -4,7 +4,10 @@ JSON output (``--json``), one object:
 
 - ``root``: the root folder as given.
 - ``totals``: ``scenes``, ``scans``, ``objects`` (all scans, structure
-  included), ``categories`` ({category: objects over all scans}).
+  included), ``categories`` ({category: objects over all scans}),
+  ``unknown_labels`` ({raw label: objects over all scans} for labels the
+  category table does not know: category ``unknown``, left out of the
+  benchmark).
 - ``scenes``: list, one per scene in ``3RScan.json`` order, each with
   ``id`` (reference scan id), ``scans`` (ids, reference first),
   ``reference`` and ``rescans``. A scan entry has ``id``, ``objects``
@@ -35,6 +38,12 @@ def _counts(statuses) -> dict[str, int]:
     return {k: int(c.get(k, 0)) for k in _STATUSES}
 
 
+def _unknown(scan) -> Counter:
+    from cgb.scenes.categories import UNKNOWN, normalize_label
+
+    return Counter(normalize_label(o.label) for o in scan.objects.values() if o.category == UNKNOWN)
+
+
 def _scan_summary(scan) -> dict:
     cats = Counter(o.category for o in scan.objects.values())
     return {
@@ -50,6 +59,7 @@ def _scan_summary(scan) -> dict:
 def summarize(root: Path, scenes, skipped) -> dict:
     """The ``--json`` document for ``scenes`` (any iterable; see the module docstring)."""
     total_cats: Counter = Counter()
+    unknown: Counter = Counter()
     out_scenes = []
     n_scans = n_objects = 0
     for scene in scenes:
@@ -61,6 +71,8 @@ def summarize(root: Path, scenes, skipped) -> dict:
             entry["changes"] = _counts(scene.annotated.get(r.id, geo).values())
             entry["changes_geometric"] = _counts(geo.values())
             rescans.append(entry)
+        for scan in scene.scans:
+            unknown.update(_unknown(scan))
         for s in [ref, *rescans]:
             total_cats.update(s["categories"])
             n_objects += s["objects"]
@@ -70,7 +82,8 @@ def summarize(root: Path, scenes, skipped) -> dict:
     return {
         "root": str(root),
         "totals": {"scenes": len(out_scenes), "scans": n_scans, "objects": n_objects,
-                   "categories": dict(sorted(total_cats.items()))},
+                   "categories": dict(sorted(total_cats.items())),
+                   "unknown_labels": dict(sorted(unknown.items()))},
         "scenes": out_scenes,
         "skipped": [{"path": e.path, "field": e.field, "error": e.problem} for e in skipped],
     }
@@ -90,6 +103,11 @@ def _print_text(doc: dict) -> None:
     typer.echo("objects per category (all scans):")
     for cat, n in sorted(t["categories"].items(), key=lambda kv: (-kv[1], kv[0])):
         typer.echo(f"  {cat:<24} {n}")
+    if t["unknown_labels"]:
+        n = sum(t["unknown_labels"].values())
+        labels = ", ".join(f"{k} ({v})" for k, v in t["unknown_labels"].items())
+        typer.secho(f"{n} objects with labels outside the category table (category 'unknown', "
+                    f"left out of the benchmark): {labels}", fg=typer.colors.YELLOW, err=True)
     for s in doc["skipped"]:
         typer.echo(f"skipped: {s['path']}: {s['field']}: {s['error']}", err=True)
 

@@ -143,9 +143,9 @@ def make_rescan(reference: Layout, rng: np.random.Generator, next_id: int,
     ch = Changes()
     movable = [o for o in lay.objects.values() if move_weight(o.category) > 0]
     target = max(1, int(round(rng.uniform(0.1, 0.3) * len(movable))))
-    counts = Counter(o.category for o in lay.objects.values())
+    counts = Counter(o.merged for o in lay.objects.values())
     order = _weighted_order(rng, [o.id for o in movable], [move_weight(o.category) for o in movable])
-    anchors = [i for i in order if counts[lay.objects[i].category] == 1]
+    anchors = [i for i in order if counts[lay.objects[i].merged] == 1]
     if anchors and rng.uniform() < 0.7:  # move a one-of-a-kind object (an anchor) first
         order.remove(anchors[0])
         order.insert(0, anchors[0])

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cgb.geometry import OrientedBox
+from cgb.scenes.categories import category_of
 from cgb.scenes.model import ChangeStatus, Mesh, ObjectInstance, Scan, SceneHistory
 from cgb.scenes.synthetic.changes import Changes, make_rescan
 from cgb.scenes.synthetic.layout import Layout, Placed
@@ -31,7 +32,7 @@ from cgb.scenes.synthetic.rooms import KINDS, furnish
 from cgb.scenes.synthetic.shapes import MeshBuilder, shade
 
 #: Bumped whenever the generator's output changes for a given seed.
-GENERATOR_VERSION = "cgb-synth-2"
+GENERATOR_VERSION = "cgb-synth-3"
 FLOOR_ID, CEILING_ID = 1, 6
 WALL_IDS = (2, 3, 4, 5)
 FIRST_OBJECT_ID = 7
@@ -116,7 +117,7 @@ def build_scan(layout: Layout, scan_id: str, scene_id: str, structure: list, to_
             attrs["mounted"] = [p.mount]
         sx, sy, sz = p.shape.size
         obb = OrientedBox((p.x, p.y, p.z + sz / 2), (sx, sy, sz), math.remainder(p.yaw, 2 * math.pi))
-        objects[oid] = ObjectInstance(oid, p.category, p.category, v, obb=obb, front_yaw=obb.yaw,
+        objects[oid] = ObjectInstance(oid, p.category, category_of(p.category), v, obb=obb, front_yaw=obb.yaw,
                                       attributes=attrs)
     mesh = Mesh(np.concatenate(verts), np.concatenate(faces).astype(np.int32), np.concatenate(cols),
                 np.concatenate(ids), source=f"synthetic:{scan_id}")

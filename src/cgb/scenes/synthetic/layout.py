@@ -17,11 +17,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cgb.scenes.categories import category_of
 from cgb.scenes.synthetic.shapes import Shape, Surface
 
 #: Overlap (metres) along every axis below which two boxes only touch.
 TOUCH = 1e-4
-#: Most instances of one category in a room (Sr3D drops classes with more).
+#: Most instances of one merged category in a room (Sr3D drops classes with more).
 MAX_PER_CATEGORY = 6
 #: Objects with a face to look at: on a support they face the way the support faces.
 FRONT_FACING = frozenset({"clock", "monitor", "tv", "laptop", "microwave"})
@@ -84,7 +85,13 @@ class Placed:
 
     @property
     def category(self) -> str:
+        """The shape's label (an official 3RScan label)."""
         return self.shape.category
+
+    @property
+    def merged(self) -> str:
+        """The label's merged category (``cgb.scenes.categories``)."""
+        return category_of(self.shape.category)
 
     def matrix(self) -> np.ndarray:
         """(4, 4) local -> T_s."""
@@ -132,7 +139,8 @@ class Layout:
         return [o for o in self.objects.values() if o.support == oid]
 
     def count(self, category: str) -> int:
-        return sum(1 for o in self.objects.values() if o.category == category)
+        """Objects whose merged category is ``category``."""
+        return sum(1 for o in self.objects.values() if o.merged == category)
 
     def inside(self, box: tuple[np.ndarray, np.ndarray], eps: float = 1e-6) -> bool:
         hx, hy = self.room.half
@@ -183,8 +191,8 @@ class Placer:
         self.next_id += 1
         return self.next_id - 1
 
-    def allowed(self, category: str) -> bool:
-        return self.layout.count(category) < MAX_PER_CATEGORY
+    def allowed(self, label: str) -> bool:
+        return self.layout.count(category_of(label)) < MAX_PER_CATEGORY
 
     def _commit(self, cand: Placed, ignore: Iterable[int] = ()) -> Placed | None:
         if not self.allowed(cand.category) or not self.layout.fits(cand, ignore):
