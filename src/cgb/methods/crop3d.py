@@ -146,7 +146,9 @@ class MemoryCropped3DGrounding:
             i: c for i, c in enumerate(targets)
             if np.linalg.norm(c.mean(axis=0)[:2] - np.asarray(centre)[:2]) <= CROP_RADIUS
         } or dict(enumerate(targets))
-        choice = self.grounder3d(relation, inside, anchors) if anchors else None
+        # "between" with only one anchor seen cannot be grounded by the relation
+        enough = len(anchors) >= (2 if relation == "between" else 1)
+        choice = self.grounder3d(relation, inside, anchors) if enough else None
         if choice is None:  # unresolved: the candidate nearest the anchor / scan centre
             choice = min(inside, key=lambda i: float(np.linalg.norm(inside[i].mean(0) - np.asarray(centre))))
         box = proj.box_of(inside[choice])
