@@ -307,6 +307,7 @@ def test_nearly_rigid_transform_is_accepted(root):
     assert [s.id for s in load_root(root)[0].scans] == [REF, RE]
 
 
+@pytest.mark.filterwarnings("ignore:.*mapping objectIds by nearest vertex")
 def test_scan_beyond_a_plausible_extent(root):
     path = root / RE / MESH
     text = path.read_text()
