@@ -46,7 +46,7 @@ def _settings(**kw):
     ({"config": {"per_relation": {"closest": 3}}}, '--per-relation default, not {"closest": 3}'),
     ({"config": {"min_scenes_per_class": 2}}, "--min-scenes default, not 2"),
     ({"config": {"queries": "sr3d.csv"}}, "--queries default, not sr3d.csv"),  # keys added later
-    ({"category_version": "c2"}, "category table c1, not c2"),
+    ({"category_version": "c2"}, "--categories c1, not c2"),
     ({"root": "../other"}, "scene root ../root, not ../other"),
 ])
 def test_differences_name_the_setting(change, expected):

@@ -186,3 +186,23 @@ def test_run_stops_when_the_store_cannot_be_written(tmp_path, bench, monkeypatch
     with ResultStore(tmp_path / "r" / "results.sqlite", readonly=True) as s:
         rows = s.rows()
     assert len(rows) == 1 and rows[0]["status"] == "ok"
+
+
+def test_os_errors_of_any_command_are_one_line_and_a_closed_pipe_is_quiet():
+    import typer
+
+    from cgb.cli._common import one_line_os_errors
+
+    app_ = typer.Typer()
+    what = {"error": OSError(errno.EACCES, "Permission denied", "/data/x.bin")}
+
+    @app_.command()
+    def go() -> None:
+        raise what["error"]
+
+    app_.registered_commands[0].callback = one_line_os_errors(app_.registered_commands[0].callback)
+    r = CliRunner().invoke(app_, [])
+    assert r.exit_code == 2 and r.stderr == "error: /data/x.bin: Permission denied\n"
+    what["error"] = BrokenPipeError(errno.EPIPE, "Broken pipe")
+    r = CliRunner().invoke(app_, [])
+    assert r.exit_code == 141 and r.stderr == ""

@@ -38,7 +38,7 @@ MEMORY_KEYS = frozenset({"schema_version", "seed", "root", "memory"})
 FLAGS = {
     "n_samples": "--samples", "per_relation": "--per-relation", "min_scenes_per_class": "--min-scenes",
     "seed": "--seed", "root": "scene root", "schema_version": "benchmark schema",
-    "category_version": "category table", "memory.mode": "--memory", "memory.size": "--memory-size",
+    "category_version": "--categories", "memory.mode": "--memory", "memory.size": "--memory-size",
     "memory.intrinsics": "memory camera intrinsics",
 }
 

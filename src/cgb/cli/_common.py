@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import sys
 import tempfile
 from collections.abc import Callable
@@ -51,6 +52,15 @@ def check_out_dir(path: Path, flag: str = "--out", hint: str = "", *, create: bo
         fail(f"{flag} {path}: cannot write there ({e.strerror or e}){hint}")
 
 
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush cannot fail again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no real file descriptor (tests)
+        pass
+
+
 def one_line_os_errors(command: Callable) -> Callable:
     """Wrap a command so an ``OSError`` (disk full, folder made read-only, ...) ends it with one line, exit 2."""
 
@@ -58,6 +68,9 @@ def one_line_os_errors(command: Callable) -> Callable:
     def run(*args: Any, **kwargs: Any) -> Any:
         try:
             return command(*args, **kwargs)
+        except BrokenPipeError:
+            _quiet_stdout()  # the reader went away (`| head`): stop quietly, as Unix tools do
+            raise typer.Exit(141) from None
         except OSError as e:
             fail(os_error_line(e))
 
