@@ -24,7 +24,7 @@ CHROMIUM_FLAGS = [
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    r = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), "--no-progress"])
+    r = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
     return out, r.output
 
@@ -48,7 +48,7 @@ def test_demo_prints_table1_for_the_four_methods(demo):
 @pytest.mark.slow
 def test_second_run_reuses_everything(demo):
     out, _ = demo
-    r = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), "--no-progress"])
+    r = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
     assert r.output.count(" 0 run,") == 4  # every method's rows were reused
 

@@ -145,7 +145,7 @@ def test_cli_build_and_stats(root, tmp_path):
     from cgb.cli import app
 
     out = tmp_path / "bench"
-    r = CliRunner().invoke(app, ["build", str(root), str(out), "--samples", "7", "--memory-size", "64x48", "-j", "2",
+    r = CliRunner().invoke(app, ["build", str(root), "--out", str(out), "--samples", "7", "--memory-size", "64x48", "-j", "2",
                                  "--quiet", "--json"])
     assert r.exit_code == 0, r.output
     m = json.loads(r.output)

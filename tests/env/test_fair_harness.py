@@ -23,9 +23,8 @@ import numpy as np
 import pytest
 from tests.eval.benchfix import FACTORY, SIZE, make_bench, oracle_perception
 
-from cgb.benchmark.memory import MemoryStore, write_memory
+from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.record import Sample
-from cgb.env import default_start_pose
 from cgb.env.truth import truth_of
 from cgb.eval.runner import RunConfig, run
 from cgb.eval.store import ResultStore
@@ -176,13 +175,7 @@ class Cheater:
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory) -> Path:
-    path = make_bench(tmp_path_factory.mktemp("fair"))
-    (history,) = load_root(path / "root")
-    prev = history.rescans[0]
-    k = Intrinsics.scannet().scaled(*SIZE)
-    poses = [default_start_pose().yawed(0.8 * i) for i in range(8)]
-    write_memory(prev, path / "memory" / prev.id, poses, k, progress=False)
-    return path
+    return make_bench(tmp_path_factory.mktemp("fair"), memory_frames=8)
 
 
 def test_probes_find_ground_truth_where_it_is(bench):

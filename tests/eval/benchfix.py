@@ -32,12 +32,21 @@ SPECS = [
 ]
 
 
-def make_bench(path: Path, repeat: int = 1) -> Path:
-    """BENCH with manifest.json (root = a 3RScan-layout root), samples.jsonl; no memory frames."""
+def make_bench(path: Path, repeat: int = 1, memory_frames: int = 4) -> Path:
+    """BENCH with manifest.json (root = a 3RScan-layout root), samples.jsonl and ``memory_frames``
+    memory frames of S_p at ``SIZE`` (a turn on the spot at the start pose)."""
+    from cgb.benchmark.memory import write_memory
+    from cgb.env import default_start_pose
+    from cgb.geometry import Intrinsics
+
     path.mkdir(parents=True, exist_ok=True)
     write_root(path / "root", [make_history()])
     (history,) = load_root(path / "root")
     cur, prev = history.reference, history.rescans[0]
+    if memory_frames:
+        poses = [default_start_pose().yawed(2 * 3.14159 * i / memory_frames) for i in range(memory_frames)]
+        write_memory(prev, path / "memory" / prev.id, poses, Intrinsics.scannet().scaled(*SIZE),
+                     progress=False, workers=1)
     status = history.status(prev.id, cur.id)
     lines = []
     for k in range(repeat):
@@ -53,7 +62,8 @@ def make_bench(path: Path, repeat: int = 1) -> Path:
             )
             lines.append(s.to_json())
     (path / "samples.jsonl").write_text("\n".join(lines) + "\n")
-    (path / "manifest.json").write_text(json.dumps({"schema_version": 1, "root": "root"}))
+    memory = {"mode": "rendered", "width": SIZE[0], "height": SIZE[1], "dir": "memory"} if memory_frames else {}
+    (path / "manifest.json").write_text(json.dumps({"schema_version": 1, "root": "root", "memory": memory}))
     return path
 
 

@@ -13,7 +13,7 @@ def test_cgb_run_with_the_default_oracle_perception_then_resume(tmp_path):
     bench = make_bench(tmp_path / "bench")
     out = tmp_path / "run"
     args = ["run", str(bench), "-m", "lookaround", "-o", str(out), "-j", "0", "--size", "96x72",
-            "--json", "--no-progress", "-O", "views=6"]
+            "--json", "--quiet", "-O", "views=6"]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)

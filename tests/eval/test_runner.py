@@ -126,7 +126,7 @@ def test_cli_killed_mid_run_then_resumed(tmp_path, sig):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "cgb", "run", str(bench), "-m", "tests.eval.benchfix:Slow",
            "-o", str(out), "-j", "2", "--size", "96x72", "--perception-factory", FACTORY,
-           "--no-progress", "-O", "seconds=0.4"]
+           "--quiet", "-O", "seconds=0.4"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          start_new_session=True)

@@ -24,7 +24,7 @@ def test_build_run_resume_report(tmp_path):
     build_benchmark(tmp_path / "root", bench, n_samples=8, progress=False,
                     intrinsics=Intrinsics.scannet().scaled(96, 72))
     out = tmp_path / "run"
-    base = ["run", str(bench), "-m", "lookaround", "-o", str(out), "-j", "2", "--json", "--no-progress"]
+    base = ["run", str(bench), "-m", "lookaround", "-o", str(out), "-j", "2", "--json", "--quiet"]
     r = CliRunner().invoke(app, [*base, "--limit", "4"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["done"] == 4
@@ -38,7 +38,7 @@ def test_build_run_resume_report(tmp_path):
     # A method that walks S_c's own pre-rendered sequence is served those frames.
     wg_out = tmp_path / "wg"
     r = CliRunner().invoke(app, ["run", str(bench), "-m", "tests.eval.benchfix:SequenceWalker",
-                                 "-o", str(wg_out), "-j", "0", "--json", "--no-progress", "--limit", "2"])
+                                 "-o", str(wg_out), "-j", "0", "--json", "--quiet", "--limit", "2"])
     assert r.exit_code == 0, r.output
     rows = ResultStore(wg_out / "results.sqlite").rows()
     assert all(row["status"] == "ok" for row in rows), rows[0].get("error")

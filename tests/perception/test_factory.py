@@ -152,7 +152,7 @@ def _app() -> typer.Typer:
 
 def test_cli_options_build_a_config():
     res = CliRunner().invoke(_app(), [
-        "demo", "B", "--n", "2", "--vlm", "openai:gpt-4o", "--base-url", "http://h/v1", "--detail", "low",
+        "demo", "B", "--n", "2", "--vlm", "openai:gpt-4o", "--base-url", "http://h/v1", "--image-detail", "low",
         "--detector", "gdino:/m", "--segmenter", "sam", "--vlm-cache", "off",
     ])
     assert res.exit_code == 0, res.output
@@ -162,8 +162,11 @@ def test_cli_options_build_a_config():
     res = CliRunner().invoke(_app(), ["demo", "B"])
     assert "'vlm': 'oracle'" in res.output and "'noise': 'none'" in res.output
     help_text = CliRunner().invoke(_app(), ["demo", "--help"]).output
-    for flag in ("--vlm", "--base-url", "--detail", "--detector", "--segmenter", "--noise", "--vlm-cache"):
+    for flag in ("--vlm", "--base-url", "--image-detail", "--detector", "--segmenter", "--noise", "--vlm-cache"):
         assert flag in help_text
+    # The old spelling still works for one release, with a deprecation line.
+    res = CliRunner().invoke(_app(), ["demo", "B", "--detail", "low"])
+    assert res.exit_code == 0 and "'detail': 'low'" in res.output and "deprecated" in res.output
 
 
 def test_cli_errors_name_the_flag():

@@ -21,9 +21,26 @@ app = typer.Typer(
 )
 
 
+def _version(value: bool) -> None:
+    if value:
+        import cgb
+
+        typer.echo(f"cgb {cgb.__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
-    """ChangingGrounding benchmark tools."""
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """ChangingGrounding benchmark tools.
+
+    Conventions of every command: inputs are positional, outputs are --out,
+    counts are --samples N / --limit N, sample ids are --sample-ids, --quiet
+    turns off progress bars and status lines. A user error prints one line on
+    stderr and exits 2; a run with failed samples exits 1.
+    """
 
 
 def _register_all() -> None:
@@ -43,5 +60,23 @@ def _register_all() -> None:
 _register_all()
 
 
-def main() -> None:
-    app()
+def main(argv: list[str] | None = None) -> None:
+    """The console script: usage errors (unknown option, bad number) as one line on stderr, exit 2."""
+    import sys
+
+    command = typer.main.get_command(app)
+    try:
+        code = command.main(args=argv, prog_name="cgb", standalone_mode=False)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(130)
+    except typer.TyperException as e:  # Click's usage errors, as vendored by Typer
+        if type(e).__name__ == "NoArgsIsHelpError":
+            e.show()  # type: ignore[attr-defined]
+            sys.exit(0)
+        message = e.format_message() if hasattr(e, "format_message") else str(e)
+        ctx = getattr(e, "ctx", None)
+        where = f" (see: {ctx.command_path} --help)" if ctx is not None else ""
+        typer.secho(f"error: {' '.join(message.split())}{where}", fg=typer.colors.RED, err=True)
+        sys.exit(getattr(e, "exit_code", 2))
+    sys.exit(code if isinstance(code, int) else 0)

@@ -1,4 +1,4 @@
-"""Helpers shared by CLI commands."""
+"""Helpers shared by CLI commands: one-line errors, deprecated spellings, checks of numbers."""
 
 from __future__ import annotations
 
@@ -13,11 +13,58 @@ from typing import Any
 
 import typer
 
+MAX_IMAGE_SIDE = 8192
+"""Largest image side a command renders (a GL framebuffer limit on most drivers)."""
+
 
 def fail(message: str, code: int = 2) -> None:
     """Print a one-line error to stderr and exit (no traceback for user errors)."""
-    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    typer.secho(f"error: {' '.join(str(message).split())}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
+
+
+def warn(message: str) -> None:
+    """One yellow line on stderr."""
+    typer.secho(f"warning: {message}", fg=typer.colors.YELLOW, err=True)
+
+
+def deprecated(old: str, new: str) -> None:
+    """Say that a spelling still works for this release and what replaces it."""
+    warn(f"{old} is deprecated and will be removed in the next release; use {new}")
+
+
+def at_least(flag: str, value: int | float | None, minimum: int | float) -> None:
+    """Fail (exit 2) when a given number is below ``minimum``."""
+    if value is not None and value < minimum:
+        fail(f"{flag} must be >= {minimum}, got {value}")
+
+
+def choice(flag: str, value: str | None, choices: tuple[str, ...] | list[str]) -> None:
+    """Fail (exit 2) when ``value`` is not one of ``choices``."""
+    if value is not None and value not in choices:
+        fail(f"{flag} must be one of {' | '.join(choices)}, got {value!r}")
+
+
+def image_side(flag: str, value: int) -> None:
+    """An image width or height: 8 .. MAX_IMAGE_SIDE pixels."""
+    if not 8 <= value <= MAX_IMAGE_SIDE:
+        fail(f"{flag} must be between 8 and {MAX_IMAGE_SIDE} pixels, got {value}")
+
+
+def png_path(flag: str, path: Path) -> None:
+    """An output that will be written as PNG must be named so."""
+    if path.suffix.lower() != ".png":
+        fail(f"{flag} {path}: the output is a PNG image; give a file name ending in .png")
+
+
+def one_of_old_new(old_flag: str, old: Any, new_flag: str, new: Any) -> Any:
+    """The value of a renamed option: the new spelling, else the old one (with a deprecation line)."""
+    if old is None or old is False:
+        return new
+    if new is not None and new is not False and new != old:
+        fail(f"give {new_flag} only (its old spelling {old_flag} says something else)")
+    deprecated(old_flag, new_flag)
+    return old
 
 
 def print_json(obj: Any) -> None:

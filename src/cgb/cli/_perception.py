@@ -1,7 +1,7 @@
 """The perception options every command that runs a method shares.
 
 ``@with_perception_options`` on a command whose signature ends in
-``**perception_params`` adds ``--vlm --base-url --detail --detector
+``**perception_params`` adds ``--vlm --base-url --image-detail --detector
 --segmenter --noise --vlm-cache`` to it; the command turns what it receives
 into a ``PerceptionConfig`` with ``config_from_options(**perception_params)``
 (a ``ValueError`` naming the option when a value is bad)::
@@ -24,8 +24,11 @@ import typer
 if typing.TYPE_CHECKING:
     from cgb.perception.factory import PerceptionConfig
 
-#: The shared options' parameter names, in help order.
-PERCEPTION_OPTIONS = ("vlm", "base_url", "detail", "detector", "segmenter", "noise", "vlm_cache")
+#: The shared options' parameter names, in help order (``detail``: the old spelling of ``image_detail``).
+PERCEPTION_OPTIONS = ("vlm", "base_url", "image_detail", "detector", "segmenter", "noise", "vlm_cache", "detail")
+DETAILS = ("low", "high")
+NOISE_HELP = "none | paper"
+"""The oracle's noise presets as listed in --help (a test keeps it equal to the presets)."""
 
 
 def _options() -> dict[str, tuple[Any, Any]]:
@@ -35,39 +38,51 @@ def _options() -> dict[str, tuple[Any, Any]]:
             "oracle", "--vlm", help="Vision-language model: oracle | openai[:MODEL] (default model gpt-4.1).")),
         "base_url": (str | None, typer.Option(
             None, "--base-url", help="OpenAI-compatible server URL (vLLM, Ollama); default api.openai.com.")),
-        "detail": (str, typer.Option("high", "--detail", help="Image detail sent to the VLM: low | high.")),
+        "image_detail": (str | None, typer.Option(
+            None, "--image-detail", help="Image detail sent to the VLM: low | high (default high).")),
         "detector": (str, typer.Option(
             "oracle", "--detector", help="2D detector: oracle | gdino[:PATH] (GroundingDINO, needs the hf extra).")),
         "segmenter": (str, typer.Option(
             "oracle", "--segmenter", help="Segmenter: oracle | sam[:PATH] (SAM, needs the hf extra).")),
-        "noise": (str, typer.Option("none", "--noise", help="Oracle noise preset: none | paper.")),
+        "noise": (str, typer.Option("none", "--noise", help=f"Oracle noise preset: {NOISE_HELP}.")),
         "vlm_cache": (str | None, typer.Option(
             None, "--vlm-cache", help="VLM response cache file, or 'off' (default: the user cache).")),
+        "detail": (str | None, typer.Option(None, "--detail", hidden=True, help="Old spelling of --image-detail.")),
     }
 
 
 def config_from_options(
     vlm: str = "oracle",
     base_url: str | None = None,
-    detail: str = "high",
+    image_detail: str | None = None,
     detector: str = "oracle",
     segmenter: str = "oracle",
     noise: str = "none",
     vlm_cache: str | None = None,
+    detail: str | None = None,
     seed: int = 0,
 ) -> PerceptionConfig:
-    """A validated ``PerceptionConfig``; ``ValueError`` (``PerceptionConfigError``) names the bad option."""
+    """A validated ``PerceptionConfig``; ``ValueError`` (``PerceptionConfigError``) names the bad option.
+
+    ``detail`` is the old spelling of ``image_detail`` (works for one release, with a warning).
+    """
+    from cgb.cli._common import deprecated
     from cgb.perception.factory import PerceptionConfig, PerceptionConfigError
 
+    if detail is not None:
+        if image_detail is not None and image_detail != detail:
+            raise PerceptionConfigError("--image-detail: given twice (also as its old spelling --detail)")
+        deprecated("--detail", "--image-detail")
+        image_detail = detail
     cfg = PerceptionConfig(
-        vlm=vlm, base_url=base_url or None, detail=detail, detector=detector,
+        vlm=vlm, base_url=base_url or None, detail=image_detail or "high", detector=detector,
         segmenter=segmenter, noise=noise, cache=vlm_cache or None, seed=seed,
     )
     try:
         return cfg.validate()
     except PerceptionConfigError as exc:
         field, sep, rest = str(exc).partition(": ")
-        flag = {"cache": "vlm-cache", "base_url": "base-url"}.get(field, field)
+        flag = {"cache": "vlm-cache", "base_url": "base-url", "detail": "image-detail"}.get(field, field)
         raise PerceptionConfigError(f"--{flag}: {rest}" if sep else str(exc)) from exc
 
 

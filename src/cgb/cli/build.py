@@ -1,4 +1,4 @@
-"""``cgb build ROOT OUT``: descriptions, test samples, memory frames and a manifest."""
+"""``cgb build ROOT --out BENCH``: descriptions, test samples, memory frames and a manifest."""
 
 from __future__ import annotations
 
@@ -6,17 +6,19 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import check_out_dir, fail, print_json
+from cgb.cli._common import at_least, check_out_dir, fail, one_of_old_new, print_json
 
 
 def register(app: typer.Typer) -> None:
     @app.command("build")
     def build_cmd(
         root: Path = typer.Argument(..., help="Scene root in 3RScan layout (real or synthetic)."),
-        out: Path = typer.Argument(..., help="Benchmark root to write (resumed when it exists)."),
-        samples: int = typer.Option(250, "--samples", "-n", help="Test samples, balanced over relations."),
-        workers: int = typer.Option(1, "--workers", "-j", help="Processes rendering memory (one scan each)."),
-        seed: int = typer.Option(0, "--seed", help="Seed of S_p choice, sampling, utterances, trajectories."),
+        out_old: Path = typer.Argument(None, hidden=True, show_default=False,
+                                       help="Old spelling of --out (a second positional argument)."),
+        out: Path = typer.Option(None, "--out", "-o", help="Benchmark root to write (resumed when it exists)."),
+        samples: int = typer.Option(250, "--samples", "-n", help="Test samples (>= 1), balanced over relations."),
+        workers: int = typer.Option(1, "--workers", "-j", help="Processes rendering memory (>= 1, one scan each)."),
+        seed: int = typer.Option(0, "--seed", help="Seed (>= 0) of S_p choice, sampling, utterances, trajectories."),
         per_relation: str = typer.Option(None, "--per-relation",
                                          help="Samples per relation: N for each, or e.g. closest=10,between=5."),
         memory: str = typer.Option("rendered", "--memory", help="rendered | real (3RScan's own frames)."),
@@ -32,7 +34,7 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
-        """Build the benchmark from a scene root (resumable)."""
+        """Build the benchmark from ROOT into --out (resumable)."""
         from cgb.benchmark.build import (
             MEMORY_MODES,
             build_benchmark,
@@ -42,6 +44,13 @@ def register(app: typer.Typer) -> None:
         from cgb.geometry import Intrinsics
         from cgb.scenes.errors import DatasetError
 
+        out = one_of_old_new("positional OUT", out_old, "--out OUT", out)
+        if out is None:
+            fail("--out is required: the benchmark folder to write (cgb build ROOT --out BENCH)")
+        at_least("--samples", samples, 1)
+        at_least("--workers", workers, 1)
+        at_least("--seed", seed, 0)
+        at_least("--min-scenes", min_scenes, 1)
         if memory not in MEMORY_MODES:
             fail(f"--memory must be one of {', '.join(MEMORY_MODES)}, not {memory!r}")
         intr = Intrinsics.scannet()
@@ -53,6 +62,9 @@ def register(app: typer.Typer) -> None:
         check_out_dir(out, "OUT")
         try:
             quota = parse_per_relation(per_relation) if per_relation else None
+            for rel, n in ({"each": quota} if isinstance(quota, int) else quota or {}).items():
+                if n < 1:
+                    fail(f"--per-relation: {rel}={n}: counts must be >= 1 (leave a relation out to skip it)")
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
                                 progress=not quiet, overwrite=overwrite, categories=categories)

@@ -108,10 +108,15 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
 def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo_cmd(
-        out: Path = typer.Option(Path("out/demo"), "--out", help="Folder of the demo outputs."),
+        out: Path = typer.Option(Path("out/demo"), "--out", "-o", help="Folder of the demo outputs."),
         quick: bool = typer.Option(False, "--quick", help="A smaller demo (4 scenes, 14 samples, smaller images)."),
-        workers: int = typer.Option(2, "--workers", "-j", help="Worker processes."),
-        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
+        workers: int = typer.Option(2, "--workers", "-j", help="Worker processes (>= 1)."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+        no_progress: bool = typer.Option(False, "--no-progress", hidden=True, help="Old spelling of --quiet."),
     ) -> None:
         """Generate rooms, build the benchmark, run WG/CRG/MOG/MCG, print Table 1, write the report."""
-        run_demo(out, QUICK if quick else FULL, workers=workers, progress=not no_progress)
+        from cgb.cli._common import at_least, one_of_old_new
+
+        quiet = bool(one_of_old_new("--no-progress", no_progress, "--quiet", quiet))
+        at_least("--workers", workers, 1)
+        run_demo(out, QUICK if quick else FULL, workers=workers, progress=not quiet)

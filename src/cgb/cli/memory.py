@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import at_least, choice, fail, image_side, one_of_old_new, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -15,26 +15,31 @@ def register(app: typer.Typer) -> None:
     def memory_cmd(
         root: Path = typer.Argument(..., help="Scene root in 3RScan layout (real or synthetic)."),
         scan: str = typer.Argument(..., help="Scan id."),
-        out: Path = typer.Option(..., "--out", help="Memory folder to write (resumable)."),
-        seed: int = typer.Option(0, "--seed", help="Trajectory seed (scans without a recorded sequence)."),
-        width: int = typer.Option(1296, "--width", min=8, help="Image width (ScanNet camera scaled)."),
-        height: int = typer.Option(968, "--height", min=8, help="Image height."),
-        mode: str = typer.Option("rendered", "--mode", help="rendered | real (3RScan sequence images)."),
-        quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+        out: Path = typer.Option(..., "--out", "-o", help="Memory folder to write (resumable)."),
+        seed: int = typer.Option(0, "--seed", help="Trajectory seed, >= 0 (scans without a recorded sequence)."),
+        width: int = typer.Option(1296, "--width", help="Image width, 8-8192 (ScanNet camera scaled)."),
+        height: int = typer.Option(968, "--height", help="Image height, 8-8192."),
+        memory: str = typer.Option(None, "--memory", help="rendered | real (3RScan sequence images); "
+                                   "default rendered."),
+        mode_old: str = typer.Option(None, "--mode", hidden=True, help="Old spelling of --memory."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     ) -> None:
         """Write frame-XXXXXX.{color.jpg,depth.png,instance.png,pose.txt}, intrinsics.txt and index.json."""
         from cgb.benchmark.memory import MODES, trajectory_for, write_memory
         from cgb.cli.render import find_scan
         from cgb.geometry import Intrinsics
 
-        if mode not in MODES:
-            fail(f"--mode must be one of {list(MODES)}, got {mode!r}")
+        mode = one_of_old_new("--mode", mode_old, "--memory", memory) or "rendered"
+        choice("--memory", mode, list(MODES))
+        at_least("--seed", seed, 0)
+        image_side("--width", width)
+        image_side("--height", height)
         try:
             s = find_scan(root, scan)
         except (KeyError, ValueError, OSError) as e:
             fail(str(e).strip("'\""))
         if mode == "real" and s.sequence_dir is None:
-            fail(f"scan {scan} has no sequence/ folder; --mode real needs the scan's own images")
+            fail(f"scan {scan} has no sequence/ folder; --memory real needs the scan's own images")
         t0 = time.perf_counter()
         try:
             poses = [] if mode == "real" else trajectory_for(s, seed)

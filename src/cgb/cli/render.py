@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from cgb.cli._common import fail, print_json
+from cgb.cli._common import fail, image_side, png_path, print_json
 
 
 def find_scan(root: Path, scan_id: str):
@@ -72,9 +72,10 @@ def register(app: typer.Typer) -> None:
         scan: str = typer.Argument(..., help="Scan id."),
         pose: Path = typer.Option(None, "--pose", help="Pose file: 4x4 camera-to-world in T_s (16 numbers)."),
         start: bool = typer.Option(False, "--start", help="The robot's start pose (0, 0, 1.4) looking along +y."),
-        out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
-        width: int = typer.Option(640, "--width", min=8, help="Image width (ScanNet camera scaled)."),
-        height: int = typer.Option(480, "--height", min=8, help="Image height."),
+        out: Path = typer.Option(Path("render.png"), "--out", "-o", help="PNG to write (name ending in .png)."),
+        width: int = typer.Option(640, "--width", help="Image width, 8-8192 (ScanNet camera scaled)."),
+        height: int = typer.Option(480, "--height", help="Image height, 8-8192."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="Write the PNG; print no JSON summary."),
     ) -> None:
         """Render a scan from a pose and write colour, depth and instances side by side."""
         from PIL import Image
@@ -82,6 +83,11 @@ def register(app: typer.Typer) -> None:
         from cgb.geometry import Intrinsics, pose_from_yaw_pitch
         from cgb.render import Renderer
 
+        png_path("--out", out)
+        image_side("--width", width)
+        image_side("--height", height)
+        if out.is_dir():
+            fail(f"--out {out}: is a folder; give a file name ending in .png")
         if pose is not None and start:
             fail("give either --pose or --start, not both")
         try:
@@ -94,6 +100,8 @@ def register(app: typer.Typer) -> None:
         out.parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(side_by_side(frame)).save(out)
         hit = frame.depth > 0
+        if quiet:
+            return
         print_json({
             "out": str(out), "scan": scan, "pose": p.to_list(), "size": [width, height],
             "hit_fraction": float(hit.mean()),

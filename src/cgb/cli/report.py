@@ -23,6 +23,7 @@ def register(app: typer.Typer) -> None:
         html_out: bool = typer.Option(False, "--html", help="Also write a self-contained HTML page "
                                       "(tables, plots, episode gallery) as OUT/index.html."),
         episodes: int = typer.Option(4, "--episodes", help="Episodes per run in the HTML gallery."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No status line about the files written."),
     ) -> None:
         """Summarise runs in the paper's Table 1 layout (costs: s per sample, paper unit ks beside)."""
         from cgb.eval import report as R
@@ -62,7 +63,7 @@ def register(app: typer.Typer) -> None:
                            "per-relation accuracy": Path(target) / "relations.png"},
                 )
                 files.append(page)
-            if not json_out:
+            if not json_out and not quiet:
                 typer.echo(f"wrote {len(files)} files to {target}")
         elif html_out:
             fail("--html with several runs needs --out DIR")

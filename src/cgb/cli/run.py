@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from cgb.cli._common import check_out_dir, fail, print_json
+from cgb.cli._common import at_least, check_out_dir, choice, fail, one_of_old_new, print_json
 
 
 def parse_option(text: str) -> tuple[str, Any]:
@@ -65,23 +65,8 @@ def check_memory_mode(bench: Path, mode: str) -> None:
         )
 
 
-def _check_method(name: str, options: dict[str, Any]) -> None:
-    """Fail before the run when the method is unknown or rejects its options.
-
-    The method is built once with no perception; a method that needs its
-    perception at construction fails here for another reason, which is ignored
-    (the workers build it properly).
-    """
-    from cgb.methods.factory import MethodError, make_method, resolve_method_class
-
-    resolve_method_class(name)
-    try:
-        make_method(name, None, options)  # type: ignore[arg-type]
-    except MethodError as e:
-        if "bad options" in str(e):
-            raise
-    except Exception:
-        pass
+def _parse_ids(text: str | None) -> list[str] | None:
+    return [s.strip() for s in text.split(",") if s.strip()] if text else None
 
 
 def register(app: typer.Typer) -> None:
@@ -91,7 +76,8 @@ def register(app: typer.Typer) -> None:
     @_perception.with_perception_options
     def run_cmd(
         bench: Path = typer.Argument(..., help="Benchmark root (manifest.json, samples.jsonl, memory/)."),
-        method: str = typer.Option(..., "--method", "-m", help="Method name or module:Class / file.py:Class."),
+        method: str = typer.Option(..., "--method", "-m", help="Method: mcg | wg | crg | mog | crop3d | "
+                                   "lookaround | noop, or module:Class / file.py:Class."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder (results.sqlite, config.json)."),
         workers: int = typer.Option(2, "--workers", "-j", help="Worker processes (0 = inline)."),
         concurrency: int = typer.Option(1, "--concurrency", "-c", help="Episodes in flight per worker "
@@ -102,12 +88,13 @@ def register(app: typer.Typer) -> None:
                                               "total (default: the backend's, 60)."),
         executor: str = typer.Option("local", "--executor", help="local | ray"),
         ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (ray executor)."),
-        limit: int = typer.Option(None, "--limit", help="At most this many samples."),
-        samples: str = typer.Option(None, "--samples", help="Comma-separated sample ids."),
+        limit: int = typer.Option(None, "--limit", help="At most this many samples (file order)."),
+        sample_ids: str = typer.Option(None, "--sample-ids", help="Comma-separated sample ids."),
+        samples_old: str = typer.Option(None, "--samples", hidden=True, help="Old spelling of --sample-ids."),
         method_option: list[str] = typer.Option(
             [], "--method-option", "-O", help="Method option key=value (repeatable)."),
         seed: int = typer.Option(0, "--seed", help="Run seed (per-sample perception seeds derive from it)."),
-        budget: int = typer.Option(None, "--budget", help="Observation budget per episode."),
+        budget: int = typer.Option(None, "--budget", help="Observation budget per episode (>= 0)."),
         size: str = typer.Option(None, "--size", help="Observation resolution WxH (default: the benchmark's)."),
         no_memory: bool = typer.Option(False, "--no-memory", help="MCG ablation: explore along Wandering's "
                                        "route instead of reading memory (= -O use_memory=false)."),
@@ -117,21 +104,31 @@ def register(app: typer.Typer) -> None:
                                        "(= -O projection=...)."),
         memory_mode: str = typer.Option(None, "--memory", help="rendered | real: require the benchmark's memory "
                                         "to be of this kind (built with `cgb build --memory`)."),
+        fail_fast: bool = typer.Option(False, "--fail-fast", help="Stop at the first failed sample."),
         json_out: bool = typer.Option(False, "--json", help="Print the outcome as JSON."),
-        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+        no_progress: bool = typer.Option(False, "--no-progress", hidden=True, help="Old spelling of --quiet."),
         perception_factory: str = typer.Option(
             None, "--perception-factory",
             help="module:function (cfg, *, labels, seed) -> Perception, for custom perception backends."),
         **perception_params: Any,
     ) -> None:
-        """Run METHOD on the samples of BENCH into OUT; re-running resumes (failed samples are retried)."""
-        from cgb.eval.runner import RunAborted, RunConfig, run
+        """Run METHOD on the samples of BENCH into OUT; re-running resumes (failed samples are retried).
+
+        Exit codes: 0 all samples ok, 1 some samples failed (counted by error
+        kind), 2 a setup error (one line naming the flag or file), 130 interrupted.
+        """
+        from cgb.eval.preflight import PreflightError, check_run
+        from cgb.eval.runner import RunAborted, RunConfig, read_samples, run, select
         from cgb.methods.factory import MethodError
 
-        if executor not in ("local", "ray"):
-            fail(f"--executor must be 'local' or 'ray', got {executor!r}")
-        if concurrency < 1:
-            fail(f"--concurrency must be >= 1, got {concurrency}")
+        quiet = bool(one_of_old_new("--no-progress", no_progress, "--quiet", quiet))
+        ids = _parse_ids(one_of_old_new("--samples", samples_old, "--sample-ids", sample_ids))
+        choice("--executor", executor, ("local", "ray"))
+        at_least("--workers", workers, 0)
+        at_least("--limit", limit, 1)
+        at_least("--budget", budget, 0)
+        at_least("--concurrency", concurrency, 1)
         if sample_timeout < 0:
             fail(f"--sample-timeout must be >= 0 seconds, got {sample_timeout:g}")
         if request_timeout is not None and request_timeout <= 0:
@@ -139,7 +136,6 @@ def register(app: typer.Typer) -> None:
         try:
             options = dict(parse_option(o) for o in method_option)
             options.update(ablation_options(no_memory, no_fallback, projection))
-            _check_method(method, options)
             if memory_mode is not None:
                 check_memory_mode(bench, memory_mode)
             render_size = parse_size(size) if size else None
@@ -149,21 +145,27 @@ def register(app: typer.Typer) -> None:
         cfg = RunConfig(
             bench=bench, out=out, method=method, method_options=options, perception=perception,
             seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
-            samples=[s for s in samples.split(",") if s] if samples else None, budget=budget,
-            render_size=render_size, concurrency=concurrency,
+            samples=ids, budget=budget, render_size=render_size, concurrency=concurrency,
             sample_timeout=sample_timeout or None, request_timeout=request_timeout,
         )
         if perception_factory:
             cfg.perception_factory = perception_factory
-        check_out_dir(out)
         try:
-            outcome = run(cfg, progress=not no_progress)
+            selected = select(read_samples(Path(bench)), cfg.samples, cfg.limit)
+            check_run(cfg, selected)
+        except (PreflightError, FileNotFoundError, KeyError, ValueError) as e:
+            fail(str(e).strip("'\""))
+        check_out_dir(out)
+        watch = FailureWatch(fail_fast=fail_fast, quiet=quiet)
+        try:
+            outcome = run(cfg, progress=not quiet, on_row=watch)
         except (FileNotFoundError, KeyError, ValueError, ImportError, RunAborted) as e:
             fail(str(e))
         summary = {
             "out": str(out), "config_hash": cfg.hash, "selected": outcome.selected,
             "skipped": outcome.skipped, "done": outcome.done, "failed": outcome.failed,
-            "interrupted": outcome.interrupted, "seconds": round(outcome.seconds, 2),
+            "interrupted": outcome.interrupted, "stopped": outcome.stopped,
+            "errors": dict(watch.kinds), "seconds": round(outcome.seconds, 2),
         }
         if json_out:
             print_json(summary)
@@ -172,6 +174,48 @@ def register(app: typer.Typer) -> None:
                 f"{outcome.done} run ({outcome.failed} failed), {outcome.skipped} already done, "
                 f"of {outcome.selected} selected -> {out}/results.sqlite"
                 + (" [interrupted; re-run to resume]" if outcome.interrupted else "")
+                + (" [stopped at the first failure (--fail-fast); re-run to resume]" if outcome.stopped else "")
             )
         if outcome.interrupted:
             raise typer.Exit(130)
+        if outcome.failed:
+            kinds = ", ".join(f"{n} {k}" for k, n in watch.kinds.most_common())
+            typer.secho(f"{outcome.failed} of {outcome.done} samples failed: {kinds} "
+                        f"(errors in the 'error' column of {out}/results.sqlite; `cgb export {out}` lists them)",
+                        fg=typer.colors.RED, err=True)
+            raise typer.Exit(1)
+
+
+class FailureWatch:
+    """``on_row`` of a CLI run: prints the first failure as it happens, counts kinds, stops on --fail-fast."""
+
+    def __init__(self, *, fail_fast: bool = False, quiet: bool = False) -> None:
+        from collections import Counter
+
+        self.fail_fast = fail_fast
+        self.quiet = quiet
+        self.kinds: Counter[str] = Counter()
+
+    def __call__(self, row: dict[str, Any]) -> bool:
+        from cgb.eval.preflight import failure_kind, failure_line
+
+        if row.get("status") == "ok" or row.get("abort"):  # an aborting row is reported by the run's own error
+            return True
+        first = not self.kinds
+        self.kinds[failure_kind(row)] += 1
+        if first:
+            line = "error: " + failure_line(row) + ("" if self.fail_fast else " (the run goes on)")
+            _echo_over_bar(line, bar=not self.quiet)
+        return not self.fail_fast
+
+
+def _echo_over_bar(line: str, bar: bool) -> None:
+    """Print one red line on stderr; through tqdm while its progress bar is on screen."""
+    import sys
+
+    if not bar:
+        typer.secho(line, fg=typer.colors.RED, err=True)
+        return
+    from tqdm import tqdm
+
+    tqdm.write(line, file=sys.stderr)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import check_out_dir, fail, print_json
+from cgb.cli._common import at_least, check_out_dir, fail, one_of_old_new, print_json
 
 
 def print_summary(summary: dict, root: Path | None = None) -> None:
@@ -49,21 +49,32 @@ def print_summary(summary: dict, root: Path | None = None) -> None:
 def register(app: typer.Typer) -> None:
     @app.command("synth")
     def synth_cmd(
-        out: Path = typer.Option(..., "--out", help="Root folder to write (3RScan layout)."),
-        scenes: int = typer.Option(8, "--scenes", min=1, help="Number of scenes (rooms)."),
-        seed: int = typer.Option(0, "--seed", help="Random seed; same seed, same files."),
-        detail: int = typer.Option(1, "--detail", min=1, help="Mesh detail (1: ~10-25k triangles per room)."),
-        rescans: int = typer.Option(None, "--rescans", min=0, max=9, help="Rescans per scene (default 1-3)."),
-        kind: list[str] = typer.Option(None, "--kind", help="Room kinds to cycle through (default all)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Root folder to write (3RScan layout)."),
+        scenes: int = typer.Option(8, "--scenes", help="Number of scenes (rooms), >= 1."),
+        seed: int = typer.Option(0, "--seed", help="Random seed (>= 0); same seed, same files."),
+        mesh_detail: int = typer.Option(None, "--mesh-detail",
+                                        help="Mesh detail, >= 1 (default 1: ~10-25k triangles per room)."),
+        detail_old: int = typer.Option(None, "--detail", hidden=True, help="Old spelling of --mesh-detail."),
+        rescans: int = typer.Option(None, "--rescans", help="Rescans per scene, 0-9 (default 1-3)."),
+        kind: list[str] = typer.Option(None, "--kind", help="Room kinds to cycle through (default all): "
+                                       "bedroom | 'living room' | office | kitchen | 'dining room' (repeatable)."),
         json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="Write the files; print no summary."),
     ) -> None:
         """Generate furnished rooms with rescans (moved, removed, added objects) and print a summary."""
         from cgb.scenes.synthetic.generator import generate_scenes, summarize
         from cgb.scenes.synthetic.rooms import KINDS
 
+        detail = one_of_old_new("--detail", detail_old, "--mesh-detail", mesh_detail) or 1
+        at_least("--scenes", scenes, 1)
+        at_least("--seed", seed, 0)
+        at_least("--mesh-detail", detail, 1)
+        at_least("--rescans", rescans, 0)
+        if rescans is not None and rescans > 9:
+            fail(f"--rescans must be <= 9, got {rescans}")
         bad = [k for k in kind or [] if k not in KINDS]
         if bad:
-            fail(f"unknown room kind(s) {bad}; choose from {list(KINDS)}")
+            fail(f"--kind: unknown room kind(s) {', '.join(bad)}; choose from {' | '.join(KINDS)}")
         check_out_dir(out)
         from cgb.scenes.rscan.writer import write_root
 
@@ -72,5 +83,5 @@ def register(app: typer.Typer) -> None:
         summary = summarize(histories)
         if json_out:
             print_json({"root": str(out), **summary})
-        else:
+        elif not quiet:
             print_summary(summary, out)

@@ -15,7 +15,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -113,6 +113,8 @@ class RunOutcome:
     """Rows stored in this run."""
     failed: int = 0
     interrupted: bool = False
+    stopped: bool = False
+    """``on_row`` asked to stop (``cgb run --fail-fast``); the rest stays to do on a re-run."""
     seconds: float = 0.0
 
 
@@ -154,6 +156,8 @@ def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> l
             raise KeyError(f"unknown sample id(s): {', '.join(unknown[:5])}")
         wanted = set(ids)
         samples = [s for s in samples if s.sample_id in wanted]
+    if limit is not None and limit < 0:
+        raise ValueError(f"limit must be >= 0, got {limit}")
     return samples[:limit] if limit is not None else samples
 
 
@@ -192,8 +196,13 @@ def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
     ]
 
 
-def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = True) -> RunOutcome:
-    """Evaluate ``cfg.method`` on the selected samples, resuming a previous run in ``cfg.out``."""
+def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = True,
+        on_row: Callable[[dict[str, Any]], bool | None] | None = None) -> RunOutcome:
+    """Evaluate ``cfg.method`` on the selected samples, resuming a previous run in ``cfg.out``.
+
+    ``on_row(row)`` sees every stored row as it arrives (the CLI prints the
+    first failure there); returning False stops the run (``outcome.stopped``).
+    """
     t0 = time.time()
     samples = select(read_samples(Path(cfg.bench)), cfg.samples, cfg.limit)
     root = WorkerCache().scene_root(str(Path(cfg.bench).resolve()))
@@ -220,6 +229,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
                     _store(store, row)
                     outcome.done += 1
                     outcome.failed += row.get("status") != "ok"
+                    stop = on_row is not None and on_row(row) is False
                     if row.get("abort"):
                         abort = str(row["abort"])
                         break
@@ -229,6 +239,9 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
                         bar.update(1)
                         bar.set_postfix(acc25=f"{100 * hits / outcome.done:.1f}%",
                                         C_a=f"{actions / outcome.done:.2f}", failed=outcome.failed)
+                    if stop:
+                        outcome.stopped = True
+                        break
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
