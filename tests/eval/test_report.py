@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from cgb.cli import app
 from cgb.eval.report import (
     build_tables,
-    compact,
+    display,
     load_run,
     summaries,
     table1,
@@ -54,12 +54,16 @@ def test_table1_values(run_dir):
     assert wg["C_trans_s"] == pytest.approx(200) and wg["C_trans_ks"] == pytest.approx(0.6)
     assert wg["C_m_s"] == pytest.approx(230) and wg["C_m_ks"] == pytest.approx(0.69)
     assert rec["crg"]["acc25"] == 0 and rec["crg"]["C_rot_s"] == pytest.approx(6)
-    c = compact(t).records()
-    assert c[0]["C_m s (ks)"] in ("6.0 (0.01)", "230.0 (0.69)")
-    md = to_markdown(compact(t))
-    assert "| wg | vlm=x | 3 | 1 | 66.7 / 100.0 / 50.0 | 33.3 / 100.0 / 0.0 | 50.00 |" in md
+    assert wg["C_a_k"] == pytest.approx(0.15)  # the paper's unit: total over samples / 1000
+    acc, cost = display(t)
+    rec_cost = {r[0]: r for r in cost.rows}
+    assert rec_cost["Wandering Grounding (wg)"][4] == "230.0 (0.69)"
+    assert rec_cost["Central Rotation Grounding (crg)"][4] == "6.0 (0.01)*"  # lowest is marked
+    md = to_markdown(acc)
+    assert "| Wandering Grounding (wg) | 3 | 1 | 66.7* | 100.0* | 50.0 | 33.3* | 100.0* | 0.0 |" in md
+    assert "- Acc@0.25, Acc@0.5: % of samples" in md
     rows = list(csv.reader(io.StringIO(to_csv(t))))
-    assert rows[0][:3] == ["method", "perception", "n"] and len(rows) == 3
+    assert rows[0][:4] == ["method", "display", "perception", "n"] and len(rows) == 3
 
 
 def test_group_tables(run_dir):
@@ -69,7 +73,10 @@ def test_group_tables(run_dir):
     assert rel["crg"]["above@0.25"] is None and rel["crg"]["above_n"] == 0
     st = {r["method"]: r for r in tables["change_status"].records()}
     assert st["wg"]["target_moved@0.25"] == 100 and st["wg"]["target_static_n"] == 2
-    assert "between" in compact(tables["relations"]).columns
+    shown = display(tables["relations"])[0]
+    assert shown.columns == ["relation", "n", "crg", "wg"]  # groups are rows, methods columns
+    assert shown.rows[0] == ["closest", "1", "0.0/0.0", "100.0/100.0*"]
+    assert next(r for r in shown.rows if r[0] == "between") == ["between", "1", "-/-", "0.0/0.0"]
 
 
 def test_write_report_and_maps(tmp_path):
@@ -85,17 +92,27 @@ def test_write_report_and_maps(tmp_path):
     maps = [f for f in files if f.parent.name == "maps"]
     assert len(maps) == 2 and all(f.stat().st_size > 10_000 for f in maps)
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
-    assert summary[0]["method"] == "lookaround" and summary[0]["n"] == 2
+    (m,) = summary["methods"]
+    assert m["method"] == "lookaround" and m["n"] == 2 and m["display"] == "Look-Around (reference) (lookaround)"
+    assert "percent" in summary["units"]["accuracy"] and summary["warning"] is None
+    assert "hash" in summary["provenance"][0] and data[0].config["bench_hash"] in summary["provenance"][0]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert md.startswith("## Provenance") and str(bench.resolve()) in md
 
 
 def test_report_cli(run_dir, tmp_path):
     r = CliRunner().invoke(app, ["report", str(run_dir), "--json", "--no-plots", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     data = json.loads(r.output)
-    assert {d["method"] for d in data} == {"wg", "crg"}
+    assert {d["method"] for d in data["methods"]} == {"wg", "crg"}
+    wg = next(d for d in data["methods"] if d["method"] == "wg")
+    # The same units as the tables: percent, and costs per sample and in the paper's unit.
+    assert wg["overall"]["acc25"] == pytest.approx(200 / 3)
+    assert wg["cost"]["C_m_s"] == {"per_sample": pytest.approx(230), "paper": pytest.approx(0.69)}
+    assert wg["cost"]["C_a"] == {"per_sample": pytest.approx(50), "paper": pytest.approx(0.15)}
     assert (tmp_path / "o" / "table1.csv").is_file()
     r = CliRunner().invoke(app, ["report", str(run_dir), "--no-plots"])
-    assert r.exit_code == 0 and "Accuracy (%) and exploration cost" in r.output
+    assert r.exit_code == 0 and "Accuracy (%)" in r.output and "Exploration cost" in r.output
     r = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
     assert r.exit_code == 2
 

@@ -93,8 +93,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper
     data = [R.load_run(r) for r in runs]
     items = R.summaries(data)
     tables = [*R.build_tables(items), module_success_table(items)]
-    for t in tables[:1] + tables[-1:]:
-        R.print_table(t)
+    R.print_tables(tables[:1] + tables[-1:])
     target = out / "report"
     R.write_report(items, target, tables, plots=True, maps=0, runs=data)
     page = write_html(

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import typer
 
-from cgb.cli._common import check_out_dir, fail, print_json
+from cgb.cli._common import check_out_dir, fail, print_json, warn
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +26,11 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(4, "--episodes", help="Episodes per run in the HTML gallery."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No status line about the files written."),
     ) -> None:
-        """Summarise runs in the paper's Table 1 layout (costs: s per sample, paper unit ks beside)."""
+        """Summarise runs in the paper's Table 1 layout; every number's meaning is in the legend under its table.
+
+        Costs appear in both units: the mean per sample, and in brackets the
+        paper's unit (total over the samples / 1000), which its Table 1 uses.
+        """
         from cgb.eval import report as R
 
         try:
@@ -44,11 +49,22 @@ def register(app: typer.Typer) -> None:
             from cgb.eval.diagnostics import module_success_table, module_time_table
 
             tables += [module_success_table(items), module_time_table(items)]
+        from cgb.eval.provenance import mixed_benchmarks, report_provenance
+
+        warning = mixed_benchmarks(data)
+        if warning:
+            warn(warning)
         if json_out:
-            print_json(R.report_json(items))
+            print_json(R.report_json(items, data))
         else:
-            for t in tables:
-                R.print_table(t)
+            R.print_tables(tables, perception=len({it.perception for it in items}) > 1)
+            if not quiet:
+                import shutil
+                import textwrap
+
+                width = shutil.get_terminal_size((100, 24)).columns if sys.stdout.isatty() else 100
+                for line in report_provenance(data, items):
+                    typer.echo(textwrap.fill(f"provenance: {line}", width - 1, subsequent_indent="    "))
         target = out if out is not None else (runs[0] / "report" if len(runs) == 1 else None)
         if target is not None:
             ids = [s for s in map_samples.split(",") if s] if map_samples else None

@@ -93,12 +93,12 @@ def _target_key(events: list[dict[str, Any]]) -> str | None:
 
 
 def episode(row: dict[str, Any], bench: Path, *, thumb: tuple[int, int] = (160, 120),
-            final: tuple[int, int] = (480, 360), max_thumbs: int = 24) -> Episode:
-    """Pictures of one result row (re-rendered at small sizes)."""
+            final: tuple[int, int] = (480, 360), max_thumbs: int = 24, cache: Any = None) -> Episode:
+    """Pictures of one result row (re-rendered at small sizes); ``cache`` shares scenes between rows."""
     from cgb.eval.worker_cache import WorkerCache
     from cgb.render import Renderer
 
-    cache = WorkerCache()
+    cache = cache or WorkerCache()
     trace = row.get("trace") or {}
     events = trace.get("events", []) if isinstance(trace, dict) else []
     poses = [Pose.from_matrix(m) for m in (row.get("trajectory") or [])]

@@ -17,7 +17,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cgb.eval.report import compact
 from cgb.eval.types import RunData, RunSummary, Table
 
 CSS = """
@@ -30,6 +29,8 @@ td:first-child,th:first-child{text-align:left}
 .thumbs img{width:120px;margin:2px;border:1px solid #ccc}
 .row{display:flex;gap:1em;flex-wrap:wrap;align-items:flex-start}
 .row figure{margin:0}.ok{color:#187a2f}.bad{color:#b3261e}figcaption{font-size:.8em;color:#555}
+.side{display:flex;gap:1em;overflow-x:auto;align-items:flex-start}.method{flex:0 0 380px}
+.method figure{margin:.3em 0}.legend{font-size:.8em;color:#444;margin-top:0}
 """
 
 
@@ -50,13 +51,23 @@ def img_tag(png: bytes, alt: str, width: int | None = None) -> str:
     return f'<img src="{data_uri(png)}" alt="{html.escape(alt)}"{w}>'
 
 
-def table_html(t: Table) -> str:
-    t = compact(t)
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in t.columns)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(t.cell(i, v))}</td>" for i, v in enumerate(r)) + "</tr>" for r in t.rows
-    )
-    return f"<h3>{html.escape(t.title)}</h3><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+def table_html(t: Table, *, perception: bool = False) -> str:
+    """The display tables of ``t`` with their legends; best values in bold."""
+    from cgb.eval.display import BEST, display, legend_lines
+
+    parts = []
+    for d in display(t, perception=perception):
+        head = "".join(f"<th>{html.escape(c).replace(chr(10), '<br>')}</th>" for c in d.columns)
+
+        def cell(text: str) -> str:
+            esc = html.escape(text)
+            return f"<td><b>{esc}</b></td>" if BEST in text else f"<td>{esc}</td>"
+
+        body = "".join("<tr>" + "".join(cell(d.cell(i, v)) for i, v in enumerate(r)) + "</tr>" for r in d.rows)
+        legend = "".join(f"<li>{html.escape(line)}</li>" for line in legend_lines(d))
+        parts.append(f"<h3>{html.escape(d.title)}</h3><table><thead><tr>{head}</tr></thead>"
+                     f"<tbody>{body}</tbody></table><ul class='legend'>{legend}</ul>")
+    return "".join(parts)
 
 
 def _queries(bench: Path) -> dict[str, str]:
@@ -83,43 +94,58 @@ def pick_episodes(run: RunData, count: int) -> list[dict[str, Any]]:
     return out
 
 
-def episode_html(row: dict[str, Any], bench: Path, workdir: Path) -> str:
+def method_html(row: dict[str, Any], bench: Path, workdir: Path, label: str, cache: Any,
+                samples: dict[str, dict[str, Any]]) -> str:
+    """One method's episode of a sample: IoU and cost, change-aware map, final view, observations."""
     from cgb.eval import gallery
-    from cgb.eval.plots import plot_topdown
-    from cgb.eval.worker_cache import WorkerCache
+    from cgb.eval.plots import episode_map
 
-    ep = gallery.episode(row, bench)
-    iou = ep.iou
-    verdict = "ok" if iou >= 0.25 else "bad"
-    parts = [
-        f'<div class="ep"><h3>{html.escape(ep.method)} · {html.escape(ep.sample_id)} · '
-        f'<span class="{verdict}">IoU {iou:.2f}</span></h3>',
-        f"<p><b>Query:</b> {html.escape(ep.query)} — {ep.n_observations} observations</p>",
-        '<div class="row">',
-    ]
-    if ep.memory_image is not None:
-        parts.append(f"<figure>{img_tag(gallery.png_bytes(ep.memory_image), 'memory frame')}"
-                     "<figcaption>retrieved memory frame</figcaption></figure>")
-    if ep.final_view is not None:
-        parts.append(f"<figure>{img_tag(gallery.png_bytes(ep.final_view), 'final view', 480)}"
-                     "<figcaption>final view: prediction red, ground truth green</figcaption></figure>")
+    ep = gallery.episode(row, bench, cache=cache)
+    verdict = "ok" if ep.iou >= 0.25 else "bad"
+    parts = [f'<div class="method"><h4>{html.escape(label)} · <span class="{verdict}">IoU {ep.iou:.2f}</span>'
+             f" · C_a {ep.n_observations}</h4>"]
     try:
-        cache = WorkerCache()
-        scan = cache.scene(cache.scene_root(str(bench)), row["scene_id"]).scan(row["current_scan"])
         maps = workdir / "maps"
         maps.mkdir(parents=True, exist_ok=True)
-        name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_")
-        map_path = maps / name if (maps / name).is_file() else plot_topdown(scan, row, maps / name)
-        parts.append(f"<figure>{img_tag(map_path.read_bytes(), 'top-down map', 360)}"
-                     "<figcaption>top-down map of the trajectory</figcaption></figure>")
+        name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_").replace(":", "_")
+        path = maps / name if (maps / name).is_file() else episode_map(cache, str(bench), row, maps / name, samples)
+        parts.append(f"<figure>{img_tag(path.read_bytes(), 'top-down map', 360)}<figcaption>target now (green), "
+                     "in S_p (dashed green), anchors (purple), distractors (red), prediction (red dashed)"
+                     "</figcaption></figure>")
     except Exception as e:  # a map is a nicety; say why it is missing
         parts.append(f"<p>(no map: {html.escape(str(e))})</p>")
-    parts.append("</div>")
+    if ep.final_view is not None:
+        parts.append(f"<figure>{img_tag(gallery.png_bytes(ep.final_view), 'final view', 360)}"
+                     "<figcaption>final view: prediction red, ground truth green</figcaption></figure>")
+    if ep.memory_image is not None:
+        parts.append(f"<figure>{img_tag(gallery.png_bytes(ep.memory_image), 'memory frame', 240)}"
+                     "<figcaption>retrieved memory frame</figcaption></figure>")
     if ep.observations:
         thumbs = "".join(img_tag(gallery.png_bytes(im), f"observation {i}") for i, im in enumerate(ep.observations))
         parts.append(f'<p>Observations in order:</p><div class="thumbs">{thumbs}</div>')
     parts.append("</div>")
     return "".join(parts)
+
+
+def sample_html(sample_id: str, entries: list[tuple[str, dict[str, Any], Path]], workdir: Path,
+                query: str, cache: Any, samples: dict[Path, dict[str, dict[str, Any]]]) -> str:
+    """One sample, every method of the report side by side."""
+    cols = []
+    for label, row, bench in entries:
+        try:
+            cols.append(method_html(row, bench, workdir, label, cache, samples.setdefault(bench, _samples(bench))))
+        except Exception as e:
+            warnings.warn(f"episode {sample_id} of {label}: {e}", stacklevel=2)
+            cols.append(f"<div class='method'><h4>{html.escape(label)}</h4><p>(could not be drawn: "
+                        f"{html.escape(str(e))})</p></div>")
+    return (f'<div class="ep"><h3>{html.escape(sample_id)}: {html.escape(query)}</h3>'
+            f'<div class="side">{"".join(cols)}</div></div>')
+
+
+def _samples(bench: Path) -> dict[str, dict[str, Any]]:
+    from cgb.eval.plots import sample_records
+
+    return sample_records(bench)
 
 
 def write_html(
@@ -129,28 +155,23 @@ def write_html(
     """Write ``out/index.html``; returns its path."""
     out.mkdir(parents=True, exist_ok=True)
     body = [f"<h1>{html.escape(title)}</h1>"]
-    methods = ", ".join(sorted({f"{it.method} ({it.perception})" for it in items}))
-    body.append(f"<p>Runs: {len(runs)}. Methods and perception: {html.escape(methods)}.</p>")
-    body.append("<h2>Tables</h2>" + "".join(table_html(t) for t in tables))
+    from cgb.eval.provenance import mixed_benchmarks, report_provenance
+
+    warning = mixed_benchmarks(runs)
+    if warning:
+        body.append(f"<p class='bad'><b>Warning:</b> {html.escape(warning)}</p>")
+    prov = "".join(f"<li>{html.escape(line)}</li>" for line in report_provenance(runs, items))
+    body.append(f"<h2>Provenance</h2><ul>{prov}</ul>")
+    several = len({it.perception for it in items}) > 1
+    body.append("<h2>Tables</h2>" + "".join(table_html(t, perception=several) for t in tables))
     if plots:
         body.append("<h2>Plots</h2>")
         for name, path in plots.items():
             if Path(path).is_file():
                 body.append(f"<figure>{img_tag(Path(path).read_bytes(), name, 560)}<figcaption>{html.escape(name)}"
                             "</figcaption></figure>")
-    body.append("<h2>Episodes</h2>")
-    for run in runs:
-        bench = run.config.get("bench")
-        if not bench:
-            continue
-        queries = _queries(Path(bench))
-        for row in pick_episodes(run, episodes):
-            row = {**row, "utterance": queries.get(row["sample_id"], "")}
-            try:
-                body.append(episode_html(row, Path(bench), out))
-            except Exception as e:
-                warnings.warn(f"episode {row['sample_id']}: {e}", stacklevel=2)
-                body.append(f"<p>(episode {html.escape(row['sample_id'])} could not be drawn: {html.escape(str(e))})</p>")
+    body.append("<h2>Episodes: the same samples, every method side by side</h2>")
+    body += _gallery(items, runs, out, episodes)
     page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body>{''.join(body)}<script>{CHECK_JS}</script></body></html>")
     path = out / "index.html"
@@ -158,3 +179,28 @@ def write_html(
     tmp.write_text(page)
     tmp.replace(path)
     return path
+
+
+def _gallery(items: Sequence[RunSummary], runs: Sequence[RunData], out: Path, episodes: int) -> list[str]:
+    """Samples picked from the first run (hits and misses in turn), shown for every method."""
+    from cgb.eval.worker_cache import WorkerCache
+
+    groups = [it for it in items if it.run is not None]
+    if not groups or not runs:
+        return ["<p>(no runs)</p>"]
+    first = next((r for r in runs if r.path == groups[0].run), runs[0])
+    picked = [r["sample_id"] for r in pick_episodes(RunData(first.path, first.config, groups[0].rows), episodes)]
+    bench_of = {run.path: run.config.get("bench") for run in runs}
+    cache, samples, parts = WorkerCache(), {}, []
+    for sid in picked:
+        entries, query = [], ""
+        for it in groups:
+            bench = bench_of.get(it.run)
+            row = next((r for r in it.rows if r["sample_id"] == sid and r.get("status") == "ok"), None)
+            if row is None or not bench:
+                continue
+            query = query or _queries(Path(bench)).get(sid, "")
+            entries.append((it.label, row, Path(bench)))
+        if entries:
+            parts.append(sample_html(sid, entries, out, query, cache, samples))
+    return parts or ["<p>(no finished episodes)</p>"]

@@ -11,12 +11,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from cgb.benchmark.record import RELATIONS
+from cgb.eval.display import compact, display, print_table, print_tables, to_markdown  # noqa: F401
 from cgb.eval.metrics import Summary, summarize
 from cgb.eval.store import ResultStore
 from cgb.eval.types import RunData, RunSummary, Table
@@ -40,6 +40,8 @@ def load_run(path: str | Path) -> RunData:
 
 def summaries(runs: Iterable[RunData]) -> list[RunSummary]:
     """One summary per (run, method, perception, config hash), in input order."""
+    from cgb.eval.names import method_name, method_title, short_label
+
     out: list[RunSummary] = []
     for run in runs:
         groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -53,20 +55,26 @@ def summaries(runs: Iterable[RunData]) -> list[RunSummary]:
             merged.setdefault(key, []).extend(rows)
         options = run.config.get("method_options") or {}
         for (m, p, h), rows in merged.items():
-            it = RunSummary(m, p, h, run.path, summarize(rows), rows)
-            if options and h == run.config.get("config_hash"):  # ablation rows say what they change
-                it.label = f"{m} [{', '.join(f'{k}={v}' for k, v in sorted(options.items()))}]"
+            cfg = run.config if h == run.config.get("config_hash") else {}
+            name = method_name(m, cfg)
+            it = RunSummary(m, p, h, run.path, summarize(rows), rows, name=name,
+                            title=method_title(name, m, cfg))
+            if options and cfg:  # ablation rows say what they change
+                it.tags.append(", ".join(f"{k}={v}" for k, v in sorted(options.items())))
+            it.label = short_label(it.name, it.tags)
             out.append(it)
     _disambiguate(out)
     return out
 
 
 def _disambiguate(items: list[RunSummary]) -> None:
-    """Label groups that share a method name by perception, then by config hash."""
-    by_method: dict[str, list[RunSummary]] = {}
+    """Tag groups that share a label by perception, then by config hash."""
+    from cgb.eval.names import short_label
+
+    by_label: dict[str, list[RunSummary]] = {}
     for it in items:
-        by_method.setdefault(it.label, []).append(it)
-    for group in by_method.values():
+        by_label.setdefault(it.label, []).append(it)
+    for group in by_label.values():
         if len(group) < 2:
             continue
         vlms = {it.perception.split(",")[0] for it in group}
@@ -78,7 +86,8 @@ def _disambiguate(items: list[RunSummary]) -> None:
                 tag = it.perception
             else:
                 tag = it.config_hash[:6]
-            it.label = f"{it.label} [{tag}]"
+            it.tags.append(tag)
+            it.label = short_label(it.name, it.tags)
 
 
 def _pct(x: float) -> float:
@@ -93,26 +102,27 @@ def _pct_of(acc: Any, name: str) -> float | None:
 def table1(items: Sequence[RunSummary]) -> Table:
     """The paper's Table 1: accuracy overall/unique/multiple and exploration cost.
 
-    Costs: per-sample means in seconds, and beside them the paper's unit
-    (totals over the run's samples, in 1,000 s); C_a is a per-sample mean.
+    Costs in both units: per-sample means (C_a actions, the others seconds)
+    and the paper's unit, the total over the run's samples / 1000 (C_a_k:
+    thousands of actions; *_ks: thousands of seconds).
     """
-    cols = ["method", "perception", "n", "failed",
+    cols = ["method", "display", "perception", "n", "failed",
             "acc25", "acc25_unique", "acc25_multiple", "acc50", "acc50_unique", "acc50_multiple",
-            "C_a", "C_trans_s", "C_trans_ks", "C_rot_s", "C_rot_ks", "C_m_s", "C_m_ks"]
+            "C_a", "C_a_k", "C_trans_s", "C_trans_ks", "C_rot_s", "C_rot_ks", "C_m_s", "C_m_ks"]
     rows = []
     for it in items:
         s, c = it.summary, it.summary.cost
         rows.append([
-            it.label, it.perception, s.n, s.failed + s.missing,
+            it.label, it.display, it.perception, s.n, s.failed + s.missing,
             *(_pct_of(a, "acc25") for a in (s.overall, s.unique, s.multiple)),
             *(_pct_of(a, "acc50") for a in (s.overall, s.unique, s.multiple)),
-            c.mean("actions"), c.mean("trans_s"), c.paper("trans_s"), c.mean("rot_s"),
+            c.mean("actions"), c.paper("actions"), c.mean("trans_s"), c.paper("trans_s"), c.mean("rot_s"),
             c.paper("rot_s"), c.mean("total_s"), c.paper("total_s"),
         ])
-    fmts = {k: ".1f" for k in cols[4:10]}
-    fmts.update({"C_a": ".2f", "C_trans_s": ".1f", "C_rot_s": ".1f", "C_m_s": ".1f",
+    fmts = {k: ".1f" for k in cols[5:11]}
+    fmts.update({"C_a": ".2f", "C_a_k": ".3f", "C_trans_s": ".1f", "C_rot_s": ".1f", "C_m_s": ".1f",
                  "C_trans_ks": ".2f", "C_rot_ks": ".2f", "C_m_ks": ".2f"})
-    return Table("table1", "Accuracy (%) and exploration cost (s per sample; paper unit: total ks)",
+    return Table("table1", "Accuracy (%) and exploration cost (per sample; paper unit: total / 1000)",
                  cols, rows, fmts)
 
 
@@ -122,7 +132,7 @@ def _group_table(items: Sequence[RunSummary], name: str, title: str,
     for it in items:
         keys += [k for k in groups(it.summary) if k not in keys]
     keys = [k for k in keys if any(k in groups(it.summary) for it in items)]
-    cols = ["method", "perception"] + [f"{k}@{t}" for k in keys for t in ("0.25", "0.5")] + \
+    cols = ["method", "display", "perception"] + [f"{k}@{t}" for k in keys for t in ("0.25", "0.5")] + \
            [f"{k}_n" for k in keys]
     rows = []
     for it in items:
@@ -131,7 +141,7 @@ def _group_table(items: Sequence[RunSummary], name: str, title: str,
         for k in keys:
             a = g.get(k)
             accs += [None, None] if a is None else [_pct(a.acc25), _pct(a.acc50)]
-        rows.append([it.label, it.perception, *accs, *[(g[k].n if k in g else 0) for k in keys]])
+        rows.append([it.label, it.display, it.perception, *accs, *[(g[k].n if k in g else 0) for k in keys]])
     fmts = {c: ".1f" for c in cols if "@" in c}
     return Table(name, title, cols, rows, fmts)
 
@@ -166,42 +176,6 @@ def build_tables(items: Sequence[RunSummary]) -> list[Table]:
     return [b(items) for b in TABLE_BUILDERS]
 
 
-# -- rendering ------------------------------------------------------------------
-def _f(v: Any, fmt: str) -> str:
-    return "-" if v is None else format(v, fmt)
-
-
-def compact(t: Table) -> Table:
-    """A display form: Table 1 with accuracies as ``all / unique / multiple`` and costs as
-    ``s per sample (paper ks)``; group tables with ``Acc@0.25 / Acc@0.5 (n)`` per group."""
-    rec = t.records()
-    if t.name == "table1":
-        cols = ["method", "perception", "n", "failed", "Acc@0.25 all/uni/mul", "Acc@0.5 all/uni/mul",
-                "C_a", "C_trans s (ks)", "C_rot s (ks)", "C_m s (ks)"]
-        rows = []
-        for r in rec:
-            acc = [" / ".join(_f(r[f"{a}{g}"], ".1f") for g in ("", "_unique", "_multiple"))
-                   for a in ("acc25", "acc50")]
-            cost = [f"{_f(r[f'{c}_s'], '.1f')} ({_f(r[f'{c}_ks'], '.2f')})" for c in ("C_trans", "C_rot", "C_m")]
-            rows.append([r["method"], r["perception"], r["n"], r["failed"], *acc, _f(r["C_a"], ".2f"), *cost])
-        return Table(t.name, t.title, cols, rows)
-    keys = [c[:-2] for c in t.columns if c.endswith("_n")]
-    if not keys:
-        return t
-    cols = ["method", "perception", *keys]
-    rows = [[r["method"], r["perception"],
-             *(f"{_f(r[f'{k}@0.25'], '.1f')} / {_f(r[f'{k}@0.5'], '.1f')} ({r[f'{k}_n']})" for k in keys)]
-            for r in rec]
-    return Table(t.name, t.title + " — Acc@0.25 / Acc@0.5 (n)", cols, rows)
-
-
-def to_markdown(t: Table) -> str:
-    head = "| " + " | ".join(t.columns) + " |"
-    sep = "|" + "|".join("---" for _ in t.columns) + "|"
-    body = ["| " + " | ".join(t.cell(i, v) for i, v in enumerate(r)) + " |" for r in t.rows]
-    return "\n".join([f"### {t.title}", "", head, sep, *body, ""])
-
-
 def to_csv(t: Table) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
@@ -210,46 +184,65 @@ def to_csv(t: Table) -> str:
     return buf.getvalue()
 
 
-def print_table(t: Table, console: Any = None) -> None:
-    from rich.console import Console
-    from rich.table import Table as RichTable
-
-    # Piped output (CI logs, `| tee`) gets a wide console instead of 80 columns of wrapped cells.
-    console = console or Console(width=None if sys.stdout.isatty() else 180)
-    t = compact(t)
-    rt = RichTable(title=t.title)
-    for c in t.columns:
-        rt.add_column(c, justify="left" if c in ("method", "perception") else "right", overflow="fold")
-    for r in t.rows:
-        rt.add_row(*(t.cell(i, v) for i, v in enumerate(r)))
-    console.print(rt)
+UNITS = {
+    "accuracy": "percent of samples (Acc@0.25, Acc@0.5), as in the tables",
+    "per_sample": "mean over the samples: C_a in actions, C_trans/C_rot/C_m in seconds",
+    "paper": "the paper's Table 1 unit: total over the samples / 1000 (thousands of actions or seconds)",
+}
 
 
-def report_json(items: Sequence[RunSummary]) -> list[dict[str, Any]]:
-    return [
-        {"run": str(it.run), "method": it.method, "perception": it.perception,
-         "config_hash": it.config_hash, **it.summary.to_dict()}
-        for it in items
-    ]
+def _acc_json(acc: Any) -> dict[str, Any]:
+    return {"n": acc.n, "acc25": _pct_of(acc, "acc25"), "acc50": _pct_of(acc, "acc50")}
+
+
+def report_json(items: Sequence[RunSummary], runs: Sequence[RunData] = ()) -> dict[str, Any]:
+    """The report as JSON, in the tables' units (``units`` says which), with provenance."""
+    from cgb.eval.provenance import mixed_benchmarks, report_provenance
+
+    out = []
+    for it in items:
+        s, c = it.summary, it.summary.cost
+        groups = {name: {k: _acc_json(a) for k, a in getattr(s, name).items()}
+                  for name in ("by_relation", "by_coarse", "by_target_status", "by_anchor_status")}
+        cost = {key: {"per_sample": c.mean(field), "paper": c.paper(field)}
+                for key, field in (("C_a", "actions"), ("C_trans_s", "trans_s"), ("C_rot_s", "rot_s"),
+                                   ("C_m_s", "total_s"))}
+        out.append({
+            "run": str(it.run), "method": it.method, "name": it.name, "title": it.title, "label": it.label,
+            "display": it.display, "perception": it.perception, "config_hash": it.config_hash,
+            "n": s.n, "failed": s.failed, "missing": s.missing, "no_prediction": s.no_prediction,
+            "overall": _acc_json(s.overall), "unique": _acc_json(s.unique), "multiple": _acc_json(s.multiple),
+            **groups, "cost": cost, "vlm_calls": s.vlm_calls, "cost_usd": s.cost_usd,
+        })
+    return {"units": UNITS, "methods": out, "provenance": report_provenance(runs, items),
+            "warning": mixed_benchmarks(runs)}
 
 
 def write_report(items: Sequence[RunSummary], out: str | Path, tables: Sequence[Table] | None = None,
                  *, plots: bool = True, maps: int = 3, map_samples: Sequence[str] | None = None,
                  runs: Sequence[RunData] = ()) -> list[Path]:
     """Write Markdown, CSV, JSON and PNG plots to ``out``; returns the files written."""
+    from cgb.eval.provenance import mixed_benchmarks, report_provenance
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tables = list(tables) if tables is not None else build_tables(items)
     files: list[Path] = []
     md = out / "report.md"
-    md.write_text("\n".join(to_markdown(compact(t)) for t in tables))
+    perception = len({it.perception for it in items}) > 1
+    parts = [to_markdown(d) for t in tables for d in display(t, perception=perception)]
+    head = ["## Provenance", "", *(f"- {line}" for line in report_provenance(runs, items)), ""]
+    warning = mixed_benchmarks(runs)
+    if warning:
+        head = [f"**Warning:** {warning}", "", *head]
+    md.write_text("\n".join([*head, *parts]))
     files.append(md)
     for t in tables:
         p = out / f"{t.name}.csv"
         p.write_text(to_csv(t))
         files.append(p)
     j = out / "summary.json"
-    j.write_text(json.dumps(report_json(items), indent=2, sort_keys=True))
+    j.write_text(json.dumps(report_json(items, runs), indent=2, sort_keys=True))
     files.append(j)
     if plots:
         from cgb.eval import plots as P

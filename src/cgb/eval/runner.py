@@ -166,7 +166,9 @@ def write_config(cfg: RunConfig) -> None:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
-    new = cfg.resolved()
+    from cgb.eval.provenance import run_provenance
+
+    new = {**cfg.resolved(), **run_provenance(cfg)}  # provenance: not part of the config hash
     if path.is_file():
         try:
             old = json.loads(path.read_text())

@@ -34,10 +34,25 @@ class RunSummary:
     rows: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     label: str = ""
-    """Display name: the method, plus what tells it apart from other groups with its name."""
+    """Short display name: the method's name, plus what tells it apart from other groups with its name."""
+    name: str = ""
+    """The method's own ``name`` (a user's method too), e.g. ``mcg``."""
+    title: str = ""
+    """The method's full name, e.g. ``Mem-ChangingGrounder`` (the name itself when it has none)."""
+    tags: list[str] = field(default_factory=list)
+    """What tells this group apart from others of the same method (options, perception, hash)."""
 
     def __post_init__(self) -> None:
-        self.label = self.label or self.method
+        self.name = self.name or self.method
+        self.title = self.title or self.name
+        self.label = self.label or self.name
+
+    @property
+    def display(self) -> str:
+        """``Mem-ChangingGrounder (mcg) [use_memory=False]``."""
+        from cgb.eval.names import full_label
+
+        return full_label(self.title, self.name, self.tags)
 
 
 @dataclass
@@ -49,6 +64,8 @@ class Table:
     columns: list[str]
     rows: list[list[Any]]
     formats: dict[str, str] = field(default_factory=dict)
+    legend: list[tuple[str, str]] = field(default_factory=list)
+    """(column, what it means and its unit), shown under the table."""
 
     def cell(self, col: int, value: Any) -> str:
         if value is None:
