@@ -152,11 +152,11 @@ def test_cli_build_and_stats(root, tmp_path):
     assert m["counts"]["samples"] == 7 and m["memory"]["height"] == 48
     r = CliRunner().invoke(app, ["stats", str(out)])
     assert r.exit_code == 0 and (out / "word_frequency.png").is_file()
-    r = CliRunner().invoke(app, ["build", str(root), str(out), "--memory", "paper"])
+    r = CliRunner().invoke(app, ["build", str(root), "--out", str(out), "--memory", "paper"])
     assert r.exit_code != 0 and "--memory" in r.output
-    r = CliRunner().invoke(app, ["build", str(root), str(tmp_path / "real"), "--memory", "real"])
+    r = CliRunner().invoke(app, ["build", str(root), "--out", str(tmp_path / "real"), "--memory", "real"])
     assert r.exit_code != 0 and "sequence" in r.output
-    r = CliRunner().invoke(app, ["build", str(tmp_path / "missing"), str(out)])
+    r = CliRunner().invoke(app, ["build", str(tmp_path / "missing"), "--out", str(out)])
     assert r.exit_code != 0
 
 

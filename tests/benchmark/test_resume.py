@@ -239,7 +239,7 @@ def test_cli_refuses_in_one_line_and_overwrites(room_root, small_build, tmp_path
     from cgb.cli import app
 
     out = _copy(small_build, tmp_path / "bench")
-    args = ["build", str(room_root), str(out), "--samples", "2", "--seed", "1", "--quiet"]
+    args = ["build", str(room_root), "--out", str(out), "--samples", "2", "--seed", "1", "--quiet"]
     r = CliRunner().invoke(app, [*args, "--memory-size", "80x60"])
     assert r.exit_code == 2, r.output
     assert r.stderr.count("\n") == 1 and "--memory-size 64x48, not 80x60" in r.stderr and "--overwrite" in r.stderr
@@ -257,7 +257,7 @@ def test_root_without_rescans_is_an_error(tmp_path):
     (tmp_path / "root" / "3RScan.json").write_text(json.dumps(index))
     with pytest.raises(ValueError, match="no scene has a readable rescan"):
         build_benchmark(tmp_path / "root", tmp_path / "out", **ARGS)
-    r = CliRunner().invoke(app, ["build", str(tmp_path / "root"), str(tmp_path / "out"), "-q"])
+    r = CliRunner().invoke(app, ["build", str(tmp_path / "root"), "--out", str(tmp_path / "out"), "-q"])
     assert r.exit_code == 2 and r.stderr.count("\n") == 1 and "readable rescan" in r.stderr, r.output
 
 

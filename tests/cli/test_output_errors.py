@@ -16,7 +16,7 @@ from tests.conftest import make_history
 from tests.eval.benchfix import make_bench
 from tests.faults import full_dir, readonly_dir
 
-RUN = ["-m", "lookaround", "-j", "0", "--size", "96x72", "--no-progress", "-O", "views=2"]
+RUN = ["-m", "lookaround", "-j", "0", "--size", "96x72", "--quiet", "-O", "views=2"]
 
 
 def one_line_error(r, *fragments: str) -> str:
@@ -49,7 +49,7 @@ def bench(tmp_path_factory):
 def built(scene_root, tmp_path_factory):
     """A real (tiny) benchmark, for ``cgb stats``."""
     out = tmp_path_factory.mktemp("built") / "bench"
-    r = invoke("build", scene_root, out, "--samples", "2", "--memory-size", "64x48", "-q")
+    r = invoke("build", scene_root, "--out", out, "--samples", "2", "--memory-size", "64x48", "-q")
     assert r.exit_code == 0, r.output
     return out
 
@@ -65,7 +65,7 @@ def run_dir(bench, tmp_path_factory):
 def test_out_is_an_existing_file(tmp_path, scene_root, bench, run_dir):
     f = tmp_path / "taken.txt"
     f.write_text("mine")
-    one_line_error(invoke("build", scene_root, f, "-q"), str(f), "exists and is not a folder")
+    one_line_error(invoke("build", scene_root, "--out", f, "-q"), str(f), "exists and is not a folder")
     one_line_error(invoke("run", bench, "-o", f, *RUN), str(f), "not a folder")
     one_line_error(invoke("report", run_dir, "--out", f, "--no-plots"), str(f), "not a folder")
     one_line_error(invoke("synth", "--out", f, "--scenes", "1"), str(f), "not a folder")
@@ -75,7 +75,7 @@ def test_out_is_an_existing_file(tmp_path, scene_root, bench, run_dir):
 @pytest.mark.parametrize("emulate", [False, True], ids=["real", "emulated"])
 def test_read_only_output_folders(tmp_path, scene_root, bench, built, emulate):
     with readonly_dir(tmp_path / "ro", emulate=emulate) as (ro, how):
-        one_line_error(invoke("build", scene_root, ro / "b", "-q"), str(ro / "b"), "cannot write there")
+        one_line_error(invoke("build", scene_root, "--out", ro / "b", "-q"), str(ro / "b"), "cannot write there")
         one_line_error(invoke("run", bench, "-o", ro / "r", *RUN), str(ro / "r"), "cannot write there")
         one_line_error(invoke("synth", "--out", ro / "s", "--scenes", "1"), str(ro / "s"))
         assert not any(ro.iterdir()), how
@@ -99,7 +99,7 @@ def test_report_on_a_read_only_run_folder(tmp_path, run_dir, emulate):
 @pytest.mark.parametrize("emulate", [False, True], ids=["real", "emulated"])
 def test_full_output_folders(tmp_path, scene_root, bench, emulate):
     with full_dir(tmp_path / "full", emulate=emulate) as (full, how):
-        one_line_error(invoke("build", scene_root, full / "b", "--memory-size", "64x48", "-q"), str(full / "b"))
+        one_line_error(invoke("build", scene_root, "--out", full / "b", "--memory-size", "64x48", "-q"), str(full / "b"))
         shutil.rmtree(full / "b", ignore_errors=True)
         r = invoke("synth", "--out", full / "s", "--scenes", "2")
         one_line_error(r, str(full / "s"))
@@ -124,7 +124,7 @@ def test_build_stops_when_the_disk_fills_instead_of_dropping_scans(tmp_path, sce
         return real(folder, frame, fid)
 
     monkeypatch.setattr(memory, "save_frame", fill_up)
-    r = invoke("build", scene_root, tmp_path / "b", "--memory-size", "64x48", "-q")
+    r = invoke("build", scene_root, "--out", tmp_path / "b", "--memory-size", "64x48", "-q")
     one_line_error(r, "No space left on device", "frame-0000")
     assert not (tmp_path / "b" / "manifest.json").exists()
 

@@ -59,12 +59,15 @@ def register(app: typer.Typer) -> None:
                 intr = intr.scaled(*parse_size(memory_size))
             except ValueError as e:
                 fail(str(e))
-        check_out_dir(out, "OUT")
         try:
             quota = parse_per_relation(per_relation) if per_relation else None
-            for rel, n in ({"each": quota} if isinstance(quota, int) else quota or {}).items():
-                if n < 1:
-                    fail(f"--per-relation: {rel}={n}: counts must be >= 1 (leave a relation out to skip it)")
+        except ValueError as e:
+            fail(f"--per-relation: {e}")
+        for rel, n in ({"each": quota} if isinstance(quota, int) else quota or {}).items():
+            if n < 1:
+                fail(f"--per-relation: {rel}={n}: counts must be >= 1 (leave a relation out to skip it)")
+        check_out_dir(out, "--out")
+        try:
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
                                 progress=not quiet, overwrite=overwrite, categories=categories)
