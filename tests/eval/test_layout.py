@@ -65,6 +65,6 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_shared_types_sit_below_the_views():
     graph = _edges()
-    assert graph["types"] <= {"metrics"}
+    assert graph["types"] <= {"metrics", "names"} and not graph["names"]
     assert "tasks" not in graph["plots"] | graph["gallery"] | graph["html"]
     assert "report" not in graph["diagnostics"]
