@@ -31,3 +31,22 @@ def test_own_method_example_runs(tmp_path):
     pred = method.run(env)
     assert pred.box is not None
     assert env.cost.actions == 1  # found in the first view
+
+
+def test_own_method_evaluates_through_the_python_api(tmp_path, monkeypatch):
+    """The README's evaluate.py, as written, on a small built benchmark (only its path replaced)."""
+    from tests.eval.benchfix import make_bench
+
+    code = README.split("# mymethod.py\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "mymethod.py").write_text(code)
+    script = README.split("# evaluate.py\n", 1)[1].split("```", 1)[0]
+    assert 'cgb.load_benchmark("out/demo/bench")' in script
+    bench = make_bench(tmp_path / "bench")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    printed: list[str] = []
+    scope = {"print": lambda *a: printed.append(" ".join(map(str, a)))}
+    exec(compile(script.replace("out/demo/bench", str(bench)), "evaluate.py", "exec"), scope)
+    results = scope["results"]
+    assert len(results) == 6 and len(scope["rows"]) == 6
+    assert {r["name"] for r in results} == {"lookahead"} and all(r["status"] == "ok" for r in results)
+    assert printed and "'n': 6" in printed[0] and "acc25" in printed[0]

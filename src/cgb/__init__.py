@@ -8,3 +8,14 @@ box the object a query describes in today's room while paying for every look.
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+_API = ("load_benchmark", "evaluate", "Benchmark", "Results")
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):  # the API loads on first use: `import cgb` stays light
+    if name in _API:
+        from cgb import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'cgb' has no attribute {name!r}")

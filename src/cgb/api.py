@@ -1,0 +1,205 @@
+"""The Python API: benchmarks, episodes and evaluation from a notebook or a script.
+
+    import cgb
+    bench = cgb.load_benchmark("out/demo/bench")
+    bench.samples[0].utterance                      # the benchmark's samples (cgb.benchmark.record.Sample)
+    env = bench.make_env(bench.samples[0].sample_id, perception="oracle")
+    frame = env.observe(env.start_pose)             # one paid look: a Frame without the instance layer
+    dets = env.perception.detector.detect(frame, ["chair"])
+    env.submit(None)
+    bench.score(env)                                # {'iou': ..., 'acc25': ..., 'actions': ..., ...}
+    results = cgb.evaluate(MyMethod, bench, limit=20)
+    results.summary()                               # Acc@0.25 / Acc@0.5 / costs, as in `cgb report`
+    results.to_pandas()                             # one row per sample (needs pandas)
+
+``evaluate`` runs through the same runner as ``cgb run`` (same scoring,
+same SQLite results, resumable when given ``out=``); its results table is
+the rows of ``cgb export``. Episodes made by ``make_env`` are sealed exactly
+as in ``cgb run``: frames without ``truth``, a perception behind stand-ins.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import weakref
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cgb.benchmark.record import Sample
+from cgb.env import GroundingEnv
+
+_SAMPLES: weakref.WeakKeyDictionary[GroundingEnv, Sample] = weakref.WeakKeyDictionary()
+
+
+def _perception_config(perception: Any) -> Any:
+    """``None`` / ``"oracle"`` / ``"oracle/paper"`` / ``"openai:MODEL"`` / dict / PerceptionConfig."""
+    from cgb.perception.factory import PerceptionConfig
+
+    if perception is None or isinstance(perception, PerceptionConfig):
+        return (perception or PerceptionConfig()).validate()
+    if isinstance(perception, dict):
+        return PerceptionConfig.from_dict(perception).validate()
+    if isinstance(perception, str):
+        vlm, _, noise = perception.partition("/")
+        return PerceptionConfig(vlm=vlm, noise=noise or "none").validate()
+    raise TypeError(f"perception: expected a name, a dict or a PerceptionConfig, got {type(perception).__name__}")
+
+
+@dataclass
+class Benchmark:
+    """A built benchmark root (``cgb build``): its manifest and test samples."""
+
+    path: Path
+    manifest: dict[str, Any]
+    samples: list[Sample]
+
+    def sample(self, sample_id: str) -> Sample:
+        for s in self.samples:
+            if s.sample_id == sample_id:
+                return s
+        raise KeyError(f"{self.path}: no sample {sample_id!r}")
+
+    def make_env(self, sample_id: str, perception: Any = None, *, budget: int | None = None,
+                 size: tuple[int, int] | None = None, seed: int = 0) -> GroundingEnv:
+        """An episode of one sample, as ``cgb run`` sets it up; ``env.perception`` is its perception."""
+        from cgb.env.sealed import seal_perception
+        from cgb.eval.tasks import _labels, sample_seed
+        from cgb.geometry import Intrinsics
+        from cgb.perception.factory import build_perception
+
+        s = self.sample(sample_id)
+        cache = _cache()
+        bench = str(self.path)
+        history = cache.scene(cache.scene_root(bench), s.scene_id)
+        current = history.scan(s.current_scan)
+        sequence = cache.store(bench, s.current_scan, required=False)
+        memory = cache.store(bench, s.previous_scan)
+        intr = Intrinsics.scannet().scaled(*size) if size else (sequence or memory).intrinsics
+        raw = build_perception(_perception_config(perception),
+                               labels=_labels(history, s.current_scan, s.previous_scan),
+                               seed=sample_seed(seed, s.sample_id))
+        env = GroundingEnv(s, memory=memory, renderer=lambda: cache.renderer(current, intr), sequence=sequence,
+                           budget=budget, intrinsics=intr, perception=seal_perception(raw))
+        _SAMPLES[env] = s
+        return env
+
+    def score(self, env: GroundingEnv) -> dict[str, Any]:
+        """IoU of the submitted box with the ground truth, hits and costs of an episode from ``make_env``."""
+        from cgb.geometry import iou_3d
+
+        s = _SAMPLES.get(env)
+        if s is None:
+            raise ValueError("score: this environment was not made by Benchmark.make_env")
+        box = env.submitted
+        iou = 0.0 if box is None else iou_3d(box, s.gt_box)
+        return {"sample_id": s.sample_id, "iou": iou, "acc25": iou >= 0.25, "acc50": iou >= 0.5,
+                **env.cost.to_dict()}
+
+
+_WORKER_CACHE: list[Any] = []
+
+
+def _cache() -> Any:
+    from cgb.eval.worker_cache import WorkerCache
+
+    if not _WORKER_CACHE:
+        _WORKER_CACHE.append(WorkerCache())
+    return _WORKER_CACHE[0]
+
+
+def load_benchmark(path: str | Path) -> Benchmark:
+    """Read a benchmark root: ``manifest.json`` and ``samples.jsonl`` (errors name the file and line)."""
+    import json
+
+    from cgb.eval.runner import read_samples
+
+    p = Path(path)
+    mpath = p / "manifest.json"
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{mpath}: benchmark manifest not found (is {p} a benchmark root?)") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{mpath}: invalid JSON ({e.msg})") from None
+    return Benchmark(p.resolve(), manifest, read_samples(p))
+
+
+class Results(Sequence[dict[str, Any]]):
+    """One flat row per sample (the columns of ``cgb export``); ``pandas.DataFrame(results)`` works."""
+
+    def __init__(self, rows: list[dict[str, Any]], run: Path) -> None:
+        self.rows = rows
+        self.run = run
+        """The run folder holding ``results.sqlite`` and ``config.json`` (``cgb report`` reads it)."""
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, i: Any) -> Any:
+        return self.rows[i]
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        return iter(self.rows)
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self.rows[0]) if self.rows else []
+
+    def to_pandas(self) -> Any:
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Results.to_pandas needs pandas: pip install pandas") from None
+        return pd.DataFrame(self.rows)
+
+    def summary(self) -> dict[str, Any]:
+        """Acc@0.25 / Acc@0.5 (%) overall, unique, multiple, and costs per sample and in the paper's unit."""
+        from cgb.eval.report import load_run, report_json, summaries
+
+        data = load_run(self.run)
+        (doc,) = report_json(summaries([data]), [data])["methods"][:1] or [{}]
+        return doc
+
+    def __repr__(self) -> str:
+        ok = sum(r["status"] == "ok" for r in self.rows)
+        hits = sum(bool(r["acc25"]) for r in self.rows)
+        return f"Results({len(self.rows)} samples, {ok} ok, Acc@0.25 {100 * hits / max(1, len(self.rows)):.1f}%)"
+
+
+def _method_spec(method: Any) -> str:
+    if isinstance(method, str):
+        return method
+    cls = method if isinstance(method, type) else type(method)
+    if "<locals>" in cls.__qualname__:
+        raise ValueError(f"evaluate: {cls.__qualname__} is defined inside a function; define it at module level")
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = None, samples: list[str] | None = None,
+             limit: int | None = None, out: str | Path | None = None, workers: int = 0,
+             method_options: dict[str, Any] | None = None, seed: int = 0, budget: int | None = None,
+             size: tuple[int, int] | None = None, progress: bool = False) -> Results:
+    """Run ``method`` (a class taking ``(perception, **options)``, or a ``cgb run --method`` name) on
+    ``bench`` and return its results table. Checks the setup first (``cgb.eval.preflight``); ``out``
+    keeps the run folder (resumable; default: a temporary folder); ``workers=0`` runs in this process,
+    which a class defined in a notebook needs."""
+    from cgb.eval.export import flat_rows
+    from cgb.eval.preflight import check_run
+    from cgb.eval.report import load_run
+    from cgb.eval.runner import RunConfig, run, select
+
+    b = bench if isinstance(bench, Benchmark) else load_benchmark(bench)
+    spec = _method_spec(method)
+    if spec.startswith("__main__:") and workers:
+        raise ValueError("evaluate: a class defined in __main__ (a notebook) needs workers=0")
+    folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="cgb-run-"))
+    cfg = RunConfig(bench=b.path, out=folder, method=spec, method_options=dict(method_options or {}),
+                    perception=_perception_config(perception), seed=seed, workers=workers, limit=limit,
+                    samples=samples, budget=budget, render_size=size)
+    check_run(cfg, select(b.samples, samples, limit))
+    run(cfg, progress=progress)
+    data = load_run(folder)
+    data.rows = [r for r in data.rows if r["method"] == spec and r["config_hash"] == cfg.hash]
+    return Results(flat_rows(data), folder)

@@ -1,0 +1,97 @@
+"""Per-sample export of a run: one flat row per sample, as CSV, JSON Lines or Parquet.
+
+``flat_rows(run)`` turns the store's rows into flat records a spreadsheet or
+``pandas.DataFrame`` reads directly: the sample's facts, the method's short
+and full name, the perception and config hash, the parsed boxes (centre and
+size in metres, one column each), IoU and hits, the costs (actions and
+seconds, per sample), VLM usage, one ``module_<name>`` column per module
+outcome of the diagnostics (true / false / empty), and for a failed sample
+its status, error kind, where it was raised and its message. Parquet needs
+``pyarrow`` (``pip install -e .[parquet]``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cgb.eval.types import RunData
+
+FORMATS = ("csv", "jsonl", "parquet")
+PARQUET_HINT = "pip install -e .[parquet]  (or: pip install pyarrow)"
+_BOX = ("cx", "cy", "cz", "sx", "sy", "sz")
+_KEEP = ("sample_id", "method", "perception", "config_hash", "status", "scene_id", "current_scan",
+         "previous_scan", "relation", "coarse_type", "target_label", "target_status", "anchor_status",
+         "actions", "trans_s", "rot_s", "total_s", "trans3d_s", "vlm_calls", "prompt_tokens",
+         "completion_tokens", "cost_usd")
+
+
+class ExportError(ValueError):
+    """An export that cannot be written (unknown format, missing optional package)."""
+
+
+def _box(prefix: str, value: Any) -> dict[str, float | None]:
+    vals = list(value) if isinstance(value, (list, tuple)) and len(value) == 6 else [None] * 6
+    return {f"{prefix}_{k}": (None if v is None else float(v)) for k, v in zip(_BOX, vals, strict=True)}
+
+
+def flat_rows(run: RunData, modules: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """One flat dict per stored row of ``run`` (columns in a stable order, the same for every row)."""
+    from cgb.eval.metrics import row_iou
+    from cgb.eval.names import method_name, method_title
+    from cgb.eval.preflight import failure_kind, failure_where
+
+    names = sorted({m for r in run.rows for m in (r.get("modules") or {}) if m != "error"}) \
+        if modules is None else list(modules)
+    out = []
+    for r in run.rows:
+        cfg = run.config if r.get("config_hash") == run.config.get("config_hash") else {}
+        name = method_name(r["method"], cfg)
+        iou = row_iou(r)
+        d: dict[str, Any] = {k: r.get(k) for k in _KEEP[:4]}
+        d.update(name=name, title=method_title(name, r["method"], cfg), run=str(run.path))
+        d.update({k: r.get(k) for k in _KEEP[4:13]})
+        d["unique"] = None if r.get("unique_target") is None else bool(r.get("unique_target"))
+        d.update(iou=iou, acc25=iou >= 0.25, acc50=iou >= 0.5)
+        d.update(_box("pred", r.get("pred_box")))
+        d.update(_box("gt", r.get("gt_box")))
+        d.update({k: r.get(k) for k in _KEEP[13:]})
+        mods = r.get("modules") if isinstance(r.get("modules"), dict) else {}
+        d.update({f"module_{m}": mods.get(m) for m in names})
+        failed = r.get("status") != "ok"
+        d.update(error_kind=failure_kind(r) if failed else None, error_where=failure_where(r) if failed else None,
+                 error=r.get("error") if failed else None)
+        out.append(d)
+    return out
+
+
+def _cell(v: Any) -> Any:
+    return json.dumps(v) if isinstance(v, (list, dict)) else ("" if v is None else v)
+
+
+def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
+    """Write ``rows`` to ``path`` in ``fmt`` (atomically: a temp file renamed into place)."""
+    if fmt not in FORMATS:
+        raise ExportError(f"--format must be one of {' | '.join(FORMATS)}, got {fmt!r}")
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    columns = list(rows[0]) if rows else ["sample_id"]
+    if fmt == "parquet":
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ExportError(f"--format parquet needs pyarrow: {PARQUET_HINT}") from None
+        pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), tmp)
+    elif fmt == "jsonl":
+        tmp.write_text("".join(json.dumps(r, sort_keys=False, default=str) + "\n" for r in rows), encoding="utf-8")
+    else:
+        with tmp.open("w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            w.writeheader()
+            w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+    tmp.replace(path)
+    return path

@@ -1,0 +1,69 @@
+"""``cgb export``: one row per sample with parsed boxes, costs, module outcomes and errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from cgb.cli import app
+from cgb.eval.runner import RunConfig, run
+from tests.eval.benchfix import FACTORY, SIZE, make_bench
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("export")
+    bench = make_bench(tmp / "bench")
+    out = tmp / "run"
+    run(RunConfig(bench=bench, out=out, method="tests.eval.benchfix:FailOn", method_options={"word": "lamp"},
+                  perception_factory=FACTORY, workers=0, render_size=SIZE), progress=False)
+    return out
+
+
+def test_csv_has_one_row_per_sample_with_boxes_costs_and_errors(run_dir, tmp_path):
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--out", str(tmp_path / "r.csv")])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader((tmp_path / "r.csv").open()))
+    assert len(rows) == 6 and len({row["sample_id"] for row in rows}) == 6
+    for col in ("gt_cx", "gt_sz", "pred_cx", "iou", "acc25", "actions", "trans_s", "rot_s", "total_s",
+                "error_kind", "error_where", "error", "name", "title"):
+        assert col in rows[0], col
+    failed = [row for row in rows if row["status"] == "failed"]
+    assert len(failed) == 4 and all(row["error_kind"] == "RuntimeError" for row in failed)
+    assert all("benchfix.py" in row["error_where"] for row in failed)
+    assert all(row["actions"] == "1" for row in rows)  # the look before the failure is still paid
+    assert float(rows[0]["gt_sx"]) > 0
+
+
+def test_jsonl_and_failed_only(run_dir, tmp_path):
+    r = CliRunner().invoke(app, ["export", str(run_dir), "-f", "jsonl", "--failed", "-o", str(tmp_path / "f.jsonl")])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(line) for line in (tmp_path / "f.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(row["iou"] == 0.0 and row["acc25"] is False for row in rows)
+
+
+def test_parquet(run_dir, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", "parquet"])
+    assert r.exit_code == 0, r.output
+    table = pq.read_table(run_dir / "results.parquet")
+    assert table.num_rows == 6 and "gt_cx" in table.column_names
+    assert table.column("status").to_pylist().count("failed") == 4
+
+
+def test_parquet_without_pyarrow_says_how_to_install(run_dir, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow -> ImportError
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", "parquet", "-o", str(tmp_path / "x.parquet")])
+    assert r.exit_code == 2 and "pip install -e .[parquet]" in r.stderr
+    assert not (tmp_path / "x.parquet").exists()
+
+
+def test_bad_format_and_several_runs_without_out(run_dir):
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", "xlsx"])
+    assert r.exit_code == 2 and "csv | jsonl | parquet" in r.stderr
+    r = CliRunner().invoke(app, ["export", str(run_dir), str(run_dir)])
+    assert r.exit_code == 2 and "--out is required" in r.stderr
