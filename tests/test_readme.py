@@ -50,3 +50,28 @@ def test_own_method_evaluates_through_the_python_api(tmp_path, monkeypatch):
     assert len(results) == 6 and len(scope["rows"]) == 6
     assert {r["name"] for r in results} == {"lookahead"} and all(r["status"] == "ok" for r in results)
     assert printed and "'n': 6" in printed[0] and "acc25" in printed[0]
+
+
+def _recipe(makefile: str, target: str) -> str:
+    m = re.search(rf"^{re.escape(target)}:[^\n]*\n((?:\t[^\n]*\n)+)", makefile, re.M)
+    assert m, target
+    return m.group(1)
+
+
+def test_demo_setup_is_light_and_test_setup_has_the_extras():
+    """`make demo` installs the core only; `make test` adds the test extras and the pinned CPU torch."""
+    makefile = (ROOT / "Makefile").read_text()
+    assert re.search(r"^demo: venv$", makefile, re.M) and re.search(r"^test: venv-test", makefile, re.M)
+    core = _recipe(makefile, "$(CORE_STAMP)")
+    assert "pip install -q -e .\n" in core and "[" not in core and "torch" not in core
+    full = _recipe(makefile, "$(TEST_STAMP)")
+    assert "$(TORCH)" in full and '-e ".[$(TEST_EXTRAS)]"' in full
+    extras = re.search(r"^TEST_EXTRAS := (.*)$", makefile, re.M).group(1).split(",")
+    assert re.search(r"^TORCH := torch==2\.13\.0$", makefile, re.M)
+    import tomllib
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert set(extras) <= set(declared) and "test" in extras
+    core_deps = " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"])
+    for heavy in ("torch", "transformers", "ray", "openai"):
+        assert heavy not in core_deps

@@ -133,12 +133,28 @@ _GROUP_HELP = {
 }
 
 
+def _flipped(t: Table) -> list[Table]:
+    """A wide per-method table (module rates, module times) with its columns as rows, methods as columns."""
+    rec = t.records()
+    skip = {"method", "perception", "display"}
+    out = []
+    for start in range(0, len(rec), MAX_METHOD_COLUMNS):
+        part = rec[start:start + MAX_METHOD_COLUMNS]
+        cols = [{"modules": "module", "module_times": "module"}.get(t.name, "row"), *(r["method"] for r in part)]
+        rows = [[c, *(t.cell(t.columns.index(c), r[c]) for r in part)] for c in t.columns if c not in skip]
+        title = t.title + (f" ({start // MAX_METHOD_COLUMNS + 1})" if len(rec) > MAX_METHOD_COLUMNS else "")
+        out.append(Table(t.name, title, cols, rows, legend=list(t.legend)))
+    return out
+
+
 def display(t: Table, *, perception: bool = False) -> list[Table]:
     """The display tables of a data table (see the module docstring); others pass through."""
     if t.name == "table1":
         return [_accuracy(t, perception), _cost(t, perception)]
     if any(c.endswith("_n") for c in t.columns) and "display" in t.columns:
         return _transposed(t)
+    if t.columns[:1] == ["method"] and len(t.columns) > 6:
+        return _flipped(t)
     return [t]
 
 
@@ -170,9 +186,10 @@ def print_table(t: Table, console: Any = None) -> None:
 
     # Piped output (CI logs, `| tee`) gets 100 columns; a terminal its own width.
     console = console or Console(width=None if sys.stdout.isatty() else 100)
-    rt = RichTable(title=escape(t.title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    rt = RichTable(title=escape(t.title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False,
+                   min_width=min(len(t.title) + 2, console.width or 100))
     for c in t.columns:
-        left = c in ("method", "perception", "relation", "coarse type", "change", "group")
+        left = c in ("method", "perception", "relation", "coarse type", "change", "group", "row", "module")
         rt.add_column(escape(c), justify="left" if left else "right", no_wrap=not left and "\n" in c,
                       overflow="fold")
     for r in t.rows:
