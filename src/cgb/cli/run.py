@@ -151,7 +151,11 @@ def register(app: typer.Typer) -> None:
         if perception_factory:
             cfg.perception_factory = perception_factory
         try:
-            selected = select(read_samples(Path(bench)), cfg.samples, cfg.limit)
+            all_samples = read_samples(Path(bench))
+            try:
+                selected = select(all_samples, cfg.samples, cfg.limit)
+            except KeyError as e:
+                fail(f"--sample-ids: {str(e).strip(chr(39))}")
             check_run(cfg, selected)
         except (PreflightError, FileNotFoundError, KeyError, ValueError) as e:
             fail(str(e).strip("'\""))
