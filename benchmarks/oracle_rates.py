@@ -25,6 +25,7 @@ import numpy as np
 from cgb.benchmark.descriptions import class_sets, scan_descriptions
 from cgb.benchmark.samples import make_samples
 from cgb.env.environment import GroundingEnv
+from cgb.env.truth import with_truth
 from cgb.eval.diagnostics import diagnose, module_table
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, iou_3d, pose_from_yaw_pitch
@@ -112,7 +113,9 @@ def main() -> None:
                 env = GroundingEnv(s, memory=memory(s.previous_scan), renderer=renderer(s.current_scan))
                 pred = make_method(method, perception, {}).run(env)
                 iou = iou_3d(pred.box, s.gt_box) if pred.box is not None else 0.0
-                frames = {f"{f.scan_id}/{f.frame_id}": f for f in [*memory(s.previous_scan), *env.observations]}
+                # Observations reach the method sealed; the evaluator reads their instance layer back.
+                seen = [with_truth(f) for f in env.observations]
+                frames = {f"{f.scan_id}/{f.frame_id}": f for f in [*memory(s.previous_scan), *seen]}
                 rows.append(diagnose(s, {"events": pred.trace.events}, frames.get, iou))
                 bc = [e for e in pred.trace.events if e["module"] == "box_choice"]
                 rows[-1]["multi_box"] = bool(bc) and bc[-1].get("n_boxes", 0) > 1
