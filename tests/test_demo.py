@@ -32,9 +32,9 @@ def demo(tmp_path_factory):
 @pytest.mark.slow
 def test_demo_prints_table1_for_the_four_methods(demo):
     out, output = demo
-    assert "Accuracy (%) and exploration cost" in output
+    assert "Accuracy (%)" in output and "Exploration cost" in output and "mean (paper)" in output
     for m in ("mcg", "wg", "crg", "mog"):
-        assert re.search(rf"^\S*\s*{m}\s", output, re.M), m
+        assert re.search(rf"\({m}\)", output), m  # full name with the short name
         rows = ResultStore(out / "runs" / m / "results.sqlite").rows()
         assert rows and all(r["status"] == "ok" for r in rows), [r.get("error") for r in rows]
         assert all(r["perception"] == "oracle/paper" for r in rows)
@@ -57,8 +57,9 @@ def test_second_run_reuses_everything(demo):
 def test_html_report_is_self_contained_and_its_images_decode(demo):
     out, _ = demo
     page = (out / "report" / "index.html").read_text()
-    for tag in ("<h2>Tables</h2>", "<h2>Plots</h2>", "<h2>Episodes</h2>", "Query:", "observations"):
-        assert tag in page
+    for tag in ("<h2>Provenance</h2>", "<h2>Tables</h2>", "<h2>Plots</h2>", "<h2>Episodes", 'class="side"',
+                "Observations in order", "best in its column"):
+        assert tag in page, tag
     srcs = re.findall(r'<img src="([^"]+)"', page)
     assert len(srcs) >= 10 and all(s.startswith("data:image/png;base64,") for s in srcs)
     for s in srcs:
