@@ -155,7 +155,7 @@ def test_refused_key_stops_the_run_with_one_line(bench, tmp_path, status):
     with FakeOpenAIServer(lambda body: error_body(status, "nope")) as server:
         res = CliRunner().invoke(app, [
             "run", str(bench), "-m", "tests.eval.benchfix:AskTwice", "-o", str(tmp_path / "cli"), "-j", "0",
-            "--size", "96x72", "--no-progress",
+            "--size", "96x72", "--quiet",
             "--vlm", "openai", "--base-url", server.base_url, "--vlm-cache", "off"])
     assert res.exit_code == 2, res.output
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
@@ -205,7 +205,7 @@ def test_workers_exit_when_the_run_dies(tmp_path, sig):
     bench = make_bench(tmp_path / "bench", repeat=3)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "cgb", "run", str(bench), "-m", "tests.eval.benchfix:Sleeper",
-           "-o", str(out), "-j", "2", "-c", "2", "--size", "96x72", "--no-progress",
+           "-o", str(out), "-j", "2", "-c", "2", "--size", "96x72", "--quiet",
            "--perception-factory", "tests.eval.benchfix:oracle_perception", "-O", "seconds=30"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
