@@ -9,8 +9,8 @@ TEST_STAMP := $(VENV)/.cgb-test
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 # Headless Chromium lets the test suite open the HTML report like a reader would.
 TEST_APT_PACKAGES := chromium
-# The chat-model client, GroundingDINO/SAM (tiny random models, never downloaded), Ray, Parquet export.
-TEST_EXTRAS := test,openai,hf,ray,parquet
+# The chat-model client, GroundingDINO/SAM (tiny random models, never downloaded), Ray, Parquet, pandas.
+TEST_EXTRAS := test,openai,hf,ray,parquet,pandas
 # The CPU build of torch lies on these machines' disk; pinning it keeps pip from pulling a CUDA build.
 TORCH := torch==2.13.0
 

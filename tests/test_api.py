@@ -58,7 +58,9 @@ def test_evaluate_a_user_class_into_a_table(bench, tmp_path):
     again = cgb.evaluate(TwoLooks, bench, limit=4, out=tmp_path / "run", method_options={"turn": 0.3})
     assert [r["sample_id"] for r in again] == [r["sample_id"] for r in res]
     pd = pytest.importorskip("pandas")
-    assert isinstance(res.to_pandas(), pd.DataFrame)
+    df = res.to_pandas()
+    assert isinstance(df, pd.DataFrame) and len(df) == 4 and df["actions"].eq(2).all()
+    assert pd.DataFrame(res).shape == df.shape  # the table itself is pandas-friendly
 
 
 def test_evaluate_checks_the_setup_first(bench):
