@@ -50,6 +50,7 @@ def one_line(r, *fragments: str) -> str:
     (["memory", "R", "scan", "--out", "M", "--width", "100000"], "--width"),
     (["memory", "R", "scan", "--out", "M", "--memory", "painted"], "--memory"),
     (["demo", "--workers", "0"], "--workers"),
+    (["stats", "B", "--top-words", "0"], "--top-words"),
 ])
 def test_bad_numbers_and_choices_are_one_line(args, flag, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # nothing may be written anyway

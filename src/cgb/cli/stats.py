@@ -9,7 +9,7 @@ import typer
 from cgb.cli._common import check_out_dir, fail, print_json
 
 
-def _print_tables(st: dict) -> None:
+def _print_tables(st: dict, quiet: bool = False) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -33,7 +33,7 @@ def _print_tables(st: dict) -> None:
     for k, v in list(d["category"].items())[:20]:
         t.add_row(k, str(v))
     con.print(t)
-    if "word_figure" in st:
+    if "word_figure" in st and not quiet:
         con.print(f"word frequencies: {st['word_figure']}")
 
 
@@ -43,12 +43,15 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Argument(..., help="Benchmark root written by `cgb build`."),
         json_out: bool = typer.Option(False, "--json", help="Print the statistics as JSON."),
         figure: bool = typer.Option(True, "--figure/--no-figure", help="Write OUT/word_frequency.png."),
-        top_words: int = typer.Option(30, "--top-words", help="Words in the figure."),
+        top_words: int = typer.Option(30, "--top-words", help="Words in the figure (>= 1)."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="Tables only: no line about the figure file."),
     ) -> None:
         """Counts by relation, category, unique/multiple, changed/static target and anchor."""
         from cgb.benchmark.record import RecordError
         from cgb.benchmark.stats import benchmark_stats
 
+        if top_words < 1:
+            fail(f"--top-words must be >= 1, got {top_words}")
         if figure:
             check_out_dir(out, "OUT", "; pass --no-figure to print the counts only", create=False)
         try:
@@ -58,4 +61,4 @@ def register(app: typer.Typer) -> None:
         if json_out:
             print_json(st)
         else:
-            _print_tables(st)
+            _print_tables(st, quiet)
