@@ -95,10 +95,11 @@ def test_missing_and_corrupt_files_are_named(tmp_path):
     (tmp_path / "frame-000001.color.jpg").write_bytes(b"not a jpeg")
     (tmp_path / "frame-000000.depth.png").unlink()
     store = MemoryStore(tmp_path)
+    frame0, frame1 = store[0], store[1]  # lazy: nothing read yet
     with pytest.raises(MemoryStoreError, match="frame-000000.depth.png"):
-        store[0]
+        _ = frame0.depth
     with pytest.raises(MemoryStoreError, match="frame-000001.color.jpg"):
-        store[1]
+        _ = frame1.rgb
     (tmp_path / "index.json").write_text("{")
     with pytest.raises(MemoryStoreError, match="index.json: corrupt"):
         read_index(tmp_path)

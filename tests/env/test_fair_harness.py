@@ -191,7 +191,8 @@ def test_probes_find_ground_truth_where_it_is(bench):
         objs = reachable(root, *attribute_probes(root))
         assert findings(objs, secrets, shape), f"nothing found from {type(root).__name__}"
     assert any("label map" in f for f in findings(reachable(raw), secrets, shape))
-    assert any("integer image" in f for f in findings(reachable(frame), secrets, shape))
+    # (a memory frame reads its instance image when asked: the probes ask)
+    assert any("integer image" in f for f in findings(reachable(frame, *attribute_probes(frame)), secrets, shape))
     assert any("instance.png" in f or str(bench.resolve()) in f
                for f in findings(reachable(*attribute_probes(store)), secrets, shape))
 

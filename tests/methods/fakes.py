@@ -74,7 +74,8 @@ class CentreDetector:
     name = "centre"
 
     def detect(self, frame: Frame, phrases: list[str]) -> Detections2D:
-        return Detections2D([[24, 16, 40, 32]], [0.9], [phrases[0]])
+        h, w = frame.shape  # [24, 16, 40, 32] in a 64x48 frame, scaled to this one (previews are smaller)
+        return Detections2D([[w * 0.375, h / 3, w * 0.625, h * 2 / 3]], [0.9], [phrases[0]])
 
 
 class BoxSegmenter:

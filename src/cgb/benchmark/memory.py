@@ -7,12 +7,20 @@ Layout of one memory folder (``memory/<scan>/``)::
     frame-XXXXXX.instance.png  16-bit objectId per pixel, 0 = unlabelled
     frame-XXXXXX.pose.txt      4x4 camera-to-world in T_s (row-major, metres, OpenCV axes)
     intrinsics.txt             JSON {"width", "height", "fx", "fy", "cx", "cy"} (pixel centres at integers)
+    thumbs.color.npy           (N, h, w, 3) uint8: every frame at 1/4 resolution (the middle pixel of each 4x4 block)
+    thumbs.depth.npy           (N, h, w) uint16 millimetres, the same pixels of the depth images
+    thumbs.instance.npy        (N, h, w) uint16 objectIds, the same pixels of the instance images
+    thumbs.json                {"stride", "width", "height", "frame_ids"}: what the thumbnails show
     index.json                 {"format", "scan_id", "mode", "count", "frame_ids", "intrinsics"}; written last
 
 Every file is written atomically (temp file + rename), so a file that exists is
 complete; a frame is complete when its four files exist and its pose and size match.
 ``index.json`` is the completion marker of the folder: rerunning
-``write_memory`` on an unfinished folder writes only the missing frames.
+``write_memory`` on an unfinished folder writes only the missing frames. The
+thumbnails are made from the frames' files once they are all written (so they
+are exactly what ``MemoryStore`` would compute from those files; a folder
+written by an older version gets them on its next ``write_memory``). Reading
+is ``cgb.benchmark.memory_store.MemoryStore``: lazy, layer by layer.
 
 Modes: ``rendered`` renders the scan's mesh at the given poses. ``real`` (3RScan
 scans with ``sequence/``) stores the sequence's own colour and depth at the
@@ -29,8 +37,7 @@ import io
 import json
 import struct
 import zlib
-from collections import OrderedDict
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,9 +45,21 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from cgb.benchmark.memory_store import (
+    PREVIEW_STRIDE,
+    THUMB_FILES,
+    THUMB_INDEX,
+    MemoryFrame,
+    MemoryStore,
+    MemoryStoreError,
+    frame_path,
+    preview_intrinsics,
+    subsample,
+    thumbnails_ok,
+)
 from cgb.benchmark.trajectory import scan_trajectory, sequence_trajectory, trajectory_for
 from cgb.frame import Frame
-from cgb.geometry import Intrinsics, Pose, PoseError
+from cgb.geometry import Intrinsics, Pose
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import Scan
 
@@ -52,14 +71,10 @@ PNG_LEVEL = 1  # fast; depth and ids compress well anyway
 _SUFFIXES = ("color.jpg", "depth.png", "instance.png", "pose.txt")
 
 __all__ = [
-    "MemoryIndex", "MemoryStore", "MemoryStoreError", "folder_conflicts", "read_index", "save_frame",
-    "scan_trajectory",
+    "MemoryFrame", "MemoryIndex", "MemoryStore", "MemoryStoreError", "folder_conflicts", "frame_path",
+    "read_index", "save_frame", "scan_trajectory", "write_thumbnails",
     "sequence_trajectory", "trajectory_for", "write_memory",
 ]
-
-
-class MemoryStoreError(ValueError):
-    """A memory folder or one of its files is missing or corrupt (the message names it)."""
 
 
 @dataclass(frozen=True)
@@ -84,11 +99,6 @@ class MemoryIndex:
     def to_json(self) -> dict:
         return {"format": MEMORY_FORMAT, "scan_id": self.scan_id, "mode": self.mode,
                 "count": self.count, "frame_ids": list(self.frame_ids), "intrinsics": self.intrinsics.to_dict()}
-
-
-def frame_path(folder: Path, frame_id: int, suffix: str) -> Path:
-    """``folder/frame-XXXXXX.<suffix>``."""
-    return Path(folder) / f"frame-{int(frame_id):06d}.{suffix}"
 
 
 def pose_text(pose: Pose) -> str:
@@ -304,8 +314,45 @@ def write_memory(
                 for fut in pending:
                     fut.cancel()
                 renderer.release()
+    if todo or not thumbnails_ok(out_dir, index.frame_ids, intrinsics):
+        (out_dir / "index.json").unlink(missing_ok=True)
+        write_thumbnails(out_dir, index.frame_ids, intrinsics, workers=workers)
     atomic_write(out_dir / "index.json", json.dumps(index.to_json(), indent=1) + "\n")
     return index
+
+
+def write_thumbnails(folder: Path, frame_ids: Sequence[int], intrinsics: Intrinsics, *, workers: int = 2) -> None:
+    """Write the thumbnail files of ``folder`` from its frames' files (``thumbs.json`` last)."""
+    folder = Path(folder)
+    (folder / THUMB_INDEX).unlink(missing_ok=True)
+    s = PREVIEW_STRIDE
+    t = preview_intrinsics(intrinsics, s)
+
+    def read(fid: int) -> list[np.ndarray]:
+        out = []
+        for suffix in ("color.jpg", "depth.png", "instance.png"):
+            p = frame_path(folder, fid, suffix)
+            try:
+                with Image.open(p) as im:
+                    a = np.asarray(im.convert("RGB") if suffix == "color.jpg" else im)
+            except OSError as e:
+                raise MemoryStoreError(f"{p}: unreadable image ({e})") from e
+            if a.shape[:2] != intrinsics.shape:
+                raise MemoryStoreError(f"{p}: image size {a.shape[:2]} != intrinsics {intrinsics.shape}")
+            out.append(subsample(a, s).astype(np.uint8 if suffix == "color.jpg" else np.uint16))
+        return out
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        parts = list(pool.map(read, frame_ids))
+    shapes = {"rgb": (0, t.height, t.width, 3), "depth": (0, t.height, t.width), "truth": (0, t.height, t.width)}
+    for k, name in enumerate(("rgb", "depth", "truth")):
+        dtype = np.uint8 if name == "rgb" else np.uint16
+        stack = np.stack([p[k] for p in parts]) if parts else np.zeros(shapes[name], dtype)
+        buf = io.BytesIO()
+        np.save(buf, stack, allow_pickle=False)
+        atomic_write(folder / THUMB_FILES[name], buf.getvalue())
+    meta = {"stride": s, "width": t.width, "height": t.height, "frame_ids": [int(f) for f in frame_ids]}
+    atomic_write(folder / THUMB_INDEX, json.dumps(meta) + "\n")
 
 
 def read_index(folder: Path) -> MemoryIndex:
@@ -324,96 +371,3 @@ def read_index(folder: Path) -> MemoryIndex:
     if int(d.get("count", len(ids))) != len(ids):
         raise MemoryStoreError(f"{path}: count {d.get('count')} != {len(ids)} frame ids")
     return MemoryIndex(folder, scan_id, mode, ids, k)
-
-
-class MemoryStore:
-    """Lazy reader of a memory folder: ``store[i]`` is the i-th frame as a ``Frame``.
-
-    Decoded frames are kept in a small LRU cache (``cache_size`` frames), since
-    methods look at the same memory frames several times; their arrays are
-    read-only so that no caller can change what the next one sees (copy to edit).
-    """
-
-    def __init__(self, folder: Path, *, cache_size: int = 16) -> None:
-        self.folder = Path(folder)
-        self.index = read_index(self.folder)
-        self.cache_size = cache_size
-        self._cache: OrderedDict[int, Frame] = OrderedDict()
-        self._poses: list[Pose] | None = None
-        kp = self.folder / "intrinsics.txt"
-        try:
-            self.intrinsics = Intrinsics.from_dict(json.loads(kp.read_text(encoding="utf-8")))
-        except FileNotFoundError:
-            raise MemoryStoreError(f"{kp}: missing file") from None
-        except (ValueError, KeyError, TypeError) as e:
-            raise MemoryStoreError(f"{kp}: corrupt ({e})") from e
-
-    @property
-    def scan_id(self) -> str:
-        return self.index.scan_id
-
-    @property
-    def mode(self) -> str:
-        return self.index.mode
-
-    @property
-    def frame_ids(self) -> list[int]:
-        return list(self.index.frame_ids)
-
-    def __len__(self) -> int:
-        return self.index.count
-
-    def __iter__(self) -> Iterator[Frame]:
-        for i in range(len(self)):
-            yield self[i]
-
-    @property
-    def poses(self) -> list[Pose]:
-        """Camera-to-world pose of every frame, in order (read once)."""
-        if self._poses is None:
-            self._poses = [self._read_pose(f) for f in self.index.frame_ids]
-        return list(self._poses)
-
-    def _read_pose(self, fid: int) -> Pose:
-        p = frame_path(self.folder, fid, "pose.txt")
-        try:
-            return Pose.from_matrix(np.loadtxt(p).reshape(4, 4))
-        except FileNotFoundError:
-            raise MemoryStoreError(f"{p}: missing file") from None
-        except (ValueError, PoseError) as e:
-            raise MemoryStoreError(f"{p}: corrupt pose ({e})") from e
-
-    def _image(self, fid: int, suffix: str, mode: str | None = None) -> np.ndarray:
-        p = frame_path(self.folder, fid, suffix)
-        try:
-            with Image.open(p) as im:
-                arr = np.asarray(im.convert(mode) if mode else im)
-        except FileNotFoundError:
-            raise MemoryStoreError(f"{p}: missing file") from None
-        except OSError as e:  # PIL: truncated / unidentified image
-            raise MemoryStoreError(f"{p}: corrupt image ({e})") from e
-        if arr.shape[:2] != self.intrinsics.shape:
-            raise MemoryStoreError(f"{p}: image size {arr.shape[:2]} != intrinsics {self.intrinsics.shape}")
-        return arr
-
-    def __getitem__(self, i: int) -> Frame:
-        n = len(self)
-        if not -n <= i < n:
-            raise IndexError(f"memory {self.folder}: frame index {i} out of range 0..{n - 1}")
-        i %= n
-        if i in self._cache:
-            self._cache.move_to_end(i)
-            return self._cache[i]
-        fid = self.index.frame_ids[i]
-        pose = self._poses[i] if self._poses is not None else self._read_pose(fid)
-        rgb = self._image(fid, "color.jpg", "RGB")
-        depth = self._image(fid, "depth.png").astype(np.float32) / 1000.0
-        truth = self._image(fid, "instance.png").astype(np.int32)
-        rgb = np.array(rgb)
-        for a in (rgb, depth, truth):
-            a.setflags(write=False)
-        frame = Frame(rgb, depth, pose, self.intrinsics, truth, fid, self.scan_id)
-        self._cache[i] = frame
-        if len(self._cache) > self.cache_size:
-            self._cache.popitem(last=False)
-        return frame

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cgb.benchmark.memory_store import MemoryFrame, truth_loader
 from cgb.env.cost import Cost, CostMeter
 from cgb.env.memory_view import MemoryView
 from cgb.env.truth import seal
@@ -270,6 +271,8 @@ def _make_render(
         i = find(pose) if same_camera else None
         if i is not None:
             f = seq[i]
+            if isinstance(f, MemoryFrame):  # stays lazy: nothing is decoded until looked at
+                return seal(f.at(index, pose), truth_loader(f)), True
             served = True
         else:
             f = get_renderer().render(pose)

@@ -35,13 +35,11 @@ _STORES: weakref.WeakKeyDictionary[MemoryView, _Held] = weakref.WeakKeyDictionar
 
 
 def _truth_source(store: Any, i: int, frame: Frame) -> Any:
-    """The frame's instance image, or a loader when the store reads it lazily."""
-    if frame.truth is not None:
-        return frame.truth
+    """A loader when the store reads the instance image lazily, else the frame's own."""
     loader = getattr(store, "truth", None)
     if callable(loader):
         return lambda: loader(i)
-    return None
+    return frame.truth
 
 
 class MemoryView:

@@ -38,10 +38,20 @@ def seal(frame: Frame, truth: TruthSource | None = None) -> Frame:
     copy; a frame without either is copied with nothing filed.
     """
     source = truth if truth is not None else frame.truth
-    out = Frame(frame.rgb, frame.depth, frame.pose, frame.intrinsics, None, frame.frame_id, frame.scan_id)
+    out = frame.without_truth()  # a lazily read memory frame stays lazy
     if source is not None:
         _TRUTH[out] = source
     return out
+
+
+def file_truth(frame: Frame, source: TruthSource) -> None:
+    """File the instance image (or its loader) of a method-facing frame made evaluator-side."""
+    _TRUTH[frame] = source
+
+
+def has_truth(frame: Frame) -> bool:
+    """Whether ``frame`` carries an instance image or has one filed (without reading it)."""
+    return frame.truth is not None or frame in _TRUTH
 
 
 def truth_of(frame: Frame) -> np.ndarray | None:

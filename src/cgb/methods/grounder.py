@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cgb.env.preview import preview
 from cgb.frame import Frame
 from cgb.geometry import Box3D
 from cgb.methods import projection as proj
@@ -113,7 +114,9 @@ def preselect_views(
     """
     phrases = [phrase] if isinstance(phrase, str) else list(phrase)
     with trace.timed(module):
-        per_frame = [filter_detections(perception.detector.detect(f, phrases), f, cfg) for f in frames]
+        # Which frames show the class, not where: quarter-resolution previews keep that answer.
+        small = [preview(f) for f in frames]
+        per_frame = [filter_detections(perception.detector.detect(f, phrases), f, cfg) for f in small]
         labels = sorted({lab for d in per_frame for lab in d.labels})
         accepted = {lab for lab in labels if lab in phrases}
         others = [lab for lab in labels if lab not in phrases]

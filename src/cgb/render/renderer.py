@@ -9,13 +9,14 @@ buffer is already in image order.
 
 Outputs per pixel (no multisampling, so depth and ids are never blended):
 colour, linear depth z = 1 / gl_FragCoord.w (exactly the camera z, since
-w_clip = z), and the object id of the visible face, fetched by
-``gl_PrimitiveID`` from a float texture of per-face ids (per draw the
-primitive id plus the draw's first face is the face index). Faces are grouped
-into 1 m chunks at upload and chunks outside the view frustum are not drawn,
-which roughly halves the geometry work of a room seen from inside. Depth and
-ids go to two R32F targets (ids are exact as floats up to 2**24), read back
-without reshuffling.
+w_clip = z), and the object id of the visible face. Faces are drawn unindexed
+(three vertices of their own each), so the face's object id rides on its
+vertices as a ``flat`` attribute: a per-fragment lookup of the id in a face
+texture (``gl_PrimitiveID``) made llvmpipe about five times slower. Faces are
+grouped into 1 m chunks at upload and chunks outside the view frustum are not
+drawn, which roughly halves the geometry work of a room seen from inside.
+Depth and ids go to two R32F targets (ids are exact as floats up to 2**24),
+read back without reshuffling.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from cgb.scenes.model import Scan
 
 #: Near clipping plane in metres: small enough that a camera 5 cm from a wall sees it.
 NEAR_PLANE = 0.01
-#: Width of the per-face id texture (rows = ceil(F / width)).
-_ID_TEX_WIDTH = 4096
 #: Edge of the grid cells that group faces into chunks for frustum culling, metres.
 _CHUNK = 1.0
 
@@ -44,6 +43,8 @@ uniform vec4 intr;   // fx, fy, cx + 0.5, cy + 0.5
 uniform vec2 size;   // width, height in pixels
 uniform vec2 zmap;   // clip z = zmap.x * z + zmap.y
 in vec3 in_pos;
+in float in_id;
+flat out float v_id;
 #ifdef TEXTURED
 in vec2 in_uv;
 out vec2 v_uv;
@@ -58,6 +59,7 @@ void main() {
     float xc = 2.0 * (intr.x * pc.x + intr.z * z) / size.x - z;
     float yc = 2.0 * (intr.y * pc.y + intr.w * z) / size.y - z;
     gl_Position = vec4(xc, yc, zmap.x * z + zmap.y, z);
+    v_id = in_id;
 #ifdef TEXTURED
     v_uv = in_uv;
 #else
@@ -68,10 +70,8 @@ void main() {
 
 _FRAGMENT_SHADER = """
 #version 330
-uniform sampler2D face_ids;
-uniform int ids_width;
-uniform int face_base;  // first face of the current draw (gl_PrimitiveID restarts per draw)
 uniform float min_depth;
+flat in float v_id;
 #ifdef TEXTURED
 uniform sampler2D tex;
 in vec2 v_uv;
@@ -88,8 +88,7 @@ void main() {
     out_color = vec4(v_color, 1.0);
 #endif
     float z = 1.0 / gl_FragCoord.w;
-    int pid = face_base + gl_PrimitiveID;
-    float oid = texelFetch(face_ids, ivec2(pid % ids_width, pid / ids_width), 0).r;
+    float oid = v_id;
     // Nearer than the sensor's minimum range: the colour camera still sees it, depth does not.
     bool blind = z < min_depth;
     out_depth = blind ? 0.0 : z;
@@ -180,6 +179,13 @@ class Renderer:
         n_faces = len(mesh.faces)
         order, self._chunks = _chunk_faces(mesh.vertices, mesh.faces)
         faces = mesh.faces[order]
+        ids = np.asarray(mesh.face_object_ids, dtype=np.float64)[order]
+        if ids.max(initial=0) >= 2**24:
+            raise ValueError(f"Renderer: object ids of {where} exceed 2**24")
+        # Every (sorted) face has three vertices of its own: face i is vertices 3i..3i+2.
+        pos = np.ascontiguousarray(mesh.vertices[faces.reshape(-1)], dtype=np.float32)
+        vbo = self._keep(ctx.buffer(pos.tobytes()))
+        idb = self._keep(ctx.buffer(np.repeat(ids.astype(np.float32), 3).tobytes()))
         if textured:
             tex = np.asarray(mesh.texture)
             if tex.ndim != 3 or tex.shape[2] not in (3, 4) or tex.shape[0] == 0 or tex.shape[1] == 0:
@@ -188,11 +194,9 @@ class Renderer:
             if uv.shape != (n_faces, 3, 2):
                 raise ValueError(f"Renderer: face_uv of {where} has shape {uv.shape}, need ({n_faces}, 3, 2)")
             uv = uv[order]
-            # Corners carry their own uv, so draw unindexed: (sorted) face i is primitive i.
-            pos = mesh.vertices[faces.reshape(-1)]
-            vbo = self._keep(ctx.buffer(np.ascontiguousarray(pos).tobytes()))
             uvb = self._keep(ctx.buffer(np.ascontiguousarray(uv.reshape(-1, 2)).tobytes()))
-            self.vao = self._keep(ctx.vertex_array(prog, [(vbo, "3f", "in_pos"), (uvb, "2f", "in_uv")]))
+            self.vao = self._keep(ctx.vertex_array(
+                prog, [(vbo, "3f", "in_pos"), (uvb, "2f", "in_uv"), (idb, "1f", "in_id")]))
             data = np.ascontiguousarray(tex[..., :3], dtype=np.uint8).tobytes()
             t = self._keep(ctx.texture((tex.shape[1], tex.shape[0]), 3, data, alignment=1))
             t.build_mipmaps()
@@ -202,23 +206,11 @@ class Renderer:
             self._tex = t
             prog["tex"].value = 1
         else:
-            vbo = self._keep(ctx.buffer(mesh.vertices.tobytes()))
-            cbo = self._keep(ctx.buffer(mesh.vertex_colors.tobytes()))
-            ibo = self._keep(ctx.buffer(np.ascontiguousarray(faces).tobytes()))
+            colors = np.ascontiguousarray(np.asarray(mesh.vertex_colors, dtype=np.uint8)[faces.reshape(-1)])
+            cbo = self._keep(ctx.buffer(colors.tobytes()))
             self.vao = self._keep(ctx.vertex_array(
-                prog, [(vbo, "3f", "in_pos"), (cbo, "3f1", "in_color")], index_buffer=ibo, index_element_size=4
-            ))
+                prog, [(vbo, "3f", "in_pos"), (cbo, "3f1", "in_color"), (idb, "1f", "in_id")]))
             self._tex = None
-        rows = -(-n_faces // _ID_TEX_WIDTH)
-        ids = np.zeros(rows * _ID_TEX_WIDTH, dtype=np.float32)
-        ids[:n_faces] = mesh.face_object_ids[order]
-        if ids.max(initial=0) >= 2**24:
-            raise ValueError(f"Renderer: object ids of {where} exceed 2**24")
-        ft = self._keep(ctx.texture((_ID_TEX_WIDTH, rows), 1, ids.tobytes(), dtype="f4"))
-        ft.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._face_tex = ft
-        prog["face_ids"].value = 0
-        prog["ids_width"].value = _ID_TEX_WIDTH
         self.n_faces = n_faces
 
     def _make_targets(self) -> None:
@@ -261,12 +253,9 @@ class Renderer:
         self.fbo.use()
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE)
-        self._face_tex.use(location=0)
         if self._tex is not None:
             self._tex.use(location=1)
-        face_base = self.prog["face_base"]
         for first, count in self._visible_ranges(pose):
-            face_base.value = first
             self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
         h, w = k.height, k.width
         # Read straight into fresh arrays (no copies): the frame owns them.

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cgb.env.preview import PREVIEW_STRIDE, preview, preview_intrinsics, subsample
 from cgb.frame import Frame
 from cgb.geometry import Pose
 
@@ -76,10 +77,11 @@ class FreeSpace:
     ) -> FreeSpace:
         """Estimate from memory frames' depth (every ``stride``-th pixel for speed)."""
         pts = []
+        step = max(1, stride // PREVIEW_STRIDE)  # previews already keep every PREVIEW_STRIDE-th pixel
         for f in frames:
-            d = f.depth[::stride, ::stride]
-            intr = f.intrinsics.scaled(d.shape[1], d.shape[0])
-            pts.append(intr.backproject(np.ascontiguousarray(d), f.pose))
+            p = preview(f)
+            d = subsample(p.depth, step)
+            pts.append(preview_intrinsics(p.intrinsics, step).backproject(d, f.pose))
         if not pts or sum(len(p) for p in pts) < 10:
             raise ValueError("FreeSpace: memory has too few depth points to estimate the room")
         p = np.concatenate(pts)

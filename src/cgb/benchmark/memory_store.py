@@ -1,0 +1,373 @@
+"""``MemoryStore``: a lazy reader of one memory folder (layout in ``cgb.benchmark.memory``).
+
+Nothing but ``index.json`` and ``intrinsics.txt`` is read up front. Poses are
+read once, on first use; colour, depth and the instance image are separate
+layers, each decoded only when a frame's ``rgb``, ``depth`` or ``truth`` is
+looked at. ``store[i]`` is a ``MemoryFrame``: a ``Frame`` whose images are
+read on first access (so a method can hold all 300 frames of a memory for the
+price of their poses), and ``preview(i)`` the frame at 1/``PREVIEW_STRIDE``
+resolution for quick looks over many frames (detector pre-selection, free
+space, ...), served from the folder's thumbnail files (``thumbs.*.npy``,
+written by ``write_memory``) or, for folders without them, computed once from
+the full frame.
+
+Decoded images sit in one process-wide LRU bounded in bytes
+(``CGB_MEMORY_CACHE_MB``, default 384), shared by every store and thread;
+arrays handed out are read-only so that no caller can change what the next one
+sees (copy to edit). A ``MemoryFrame`` keeps what it reads from in a table of
+this module, not in its attributes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import weakref
+from collections import Counter, OrderedDict
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from cgb.frame import Frame
+from cgb.geometry import Intrinsics, Pose, PoseError
+
+log = logging.getLogger(__name__)
+
+PREVIEW_STRIDE = 4
+"""Previews keep every 4th pixel in each direction (1296x968 -> 324x242): the smallest
+size at which detector pre-selection keeps its answer on the synthetic benchmark."""
+THUMB_FILES = {"rgb": "thumbs.color.npy", "depth": "thumbs.depth.npy", "truth": "thumbs.instance.npy"}
+THUMB_INDEX = "thumbs.json"
+_LAYERS = {"rgb": "color.jpg", "depth": "depth.png", "truth": "instance.png"}
+
+
+class MemoryStoreError(ValueError):
+    """A memory folder or one of its files is missing or corrupt (the message names it)."""
+
+
+def frame_path(folder: Path, frame_id: int, suffix: str) -> Path:
+    """``folder/frame-XXXXXX.<suffix>``."""
+    return Path(folder) / f"frame-{int(frame_id):06d}.{suffix}"
+
+
+def preview_intrinsics(k: Intrinsics, stride: int) -> Intrinsics:
+    """The camera of ``subsample(image, stride)``: pixel u' is pixel ``stride * u' + stride // 2``."""
+    s, o = int(stride), int(stride) // 2
+    return Intrinsics(k.width // s, k.height // s, k.fx / s, k.fy / s, (k.cx - o) / s, (k.cy - o) / s)
+
+
+def subsample(a: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th pixel of an (H, W, ...) image, the middle one of each block (no blending)."""
+    s = int(stride)
+    if s == 1:
+        return a
+    h, w = a.shape[0] // s, a.shape[1] // s
+    return np.ascontiguousarray(a[s // 2::s, s // 2::s][:h, :w])
+
+
+def _cache_budget() -> int:
+    try:
+        mb = float(os.environ.get("CGB_MEMORY_CACHE_MB", "384"))
+    except ValueError:
+        mb = 384.0
+    return int(max(mb, 1.0) * 2**20)
+
+
+class _ByteLRU:
+    """Decoded images keyed by (folder, layer, index), bounded in bytes; one decode per key at a time."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self.used = 0
+        self._items: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+        self._busy: dict[tuple, threading.Event] = {}
+
+    def get(self, key: tuple, make: Callable[[], np.ndarray]) -> np.ndarray:
+        while True:
+            with self._lock:
+                hit = self._items.get(key)
+                if hit is not None:
+                    self._items.move_to_end(key)
+                    return hit
+                ev = self._busy.get(key)
+                if ev is None:
+                    ev = self._busy[key] = threading.Event()
+                    break
+            ev.wait()
+        try:
+            value = make()
+            value.setflags(write=False)
+        finally:
+            with self._lock:
+                del self._busy[key]
+            ev.set()
+        with self._lock:
+            if key not in self._items:
+                self._items[key] = value
+                self.used += value.nbytes
+            while self.used > self.budget and len(self._items) > 1:
+                _, old = self._items.popitem(last=False)
+                self.used -= old.nbytes
+        return value
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self.used = 0
+
+
+PIXELS = _ByteLRU(_cache_budget())
+"""The process's cache of decoded memory images."""
+
+
+@dataclass(frozen=True)
+class _Source:
+    store: MemoryStore
+    index: int
+    level: int
+    """1: full frame; ``PREVIEW_STRIDE``: its preview."""
+    with_truth: bool
+
+
+_SOURCES: weakref.WeakKeyDictionary[Frame, _Source] = weakref.WeakKeyDictionary()
+
+
+class MemoryFrame(Frame):
+    """A memory frame whose colour, depth and instance image are read on first access."""
+
+    def __init__(self, source: _Source, pose: Pose, frame_id: int) -> None:  # no arrays yet: no Frame.__init__
+        k = source.store.intrinsics
+        self.pose = pose
+        self.intrinsics = k if source.level == 1 else preview_intrinsics(k, source.level)
+        self.frame_id = frame_id
+        self.scan_id = source.store.scan_id
+        _SOURCES[self] = source
+
+    @property  # type: ignore[override]
+    def rgb(self) -> np.ndarray:
+        s = _SOURCES[self]
+        return s.store.layer("rgb", s.index, s.level)
+
+    @property  # type: ignore[override]
+    def depth(self) -> np.ndarray:
+        s = _SOURCES[self]
+        return s.store.layer("depth", s.index, s.level)
+
+    @property  # type: ignore[override]
+    def truth(self) -> np.ndarray | None:
+        s = _SOURCES[self]
+        return s.store.layer("truth", s.index, s.level) if s.with_truth else None
+
+    def _copy(self, **changes: object) -> MemoryFrame:
+        s = _SOURCES[self]
+        keep_truth = s.with_truth and bool(changes.get("with_truth", True))  # a copy never gains it
+        src = _Source(s.store, s.index, int(changes.get("level", s.level)), keep_truth)
+        return MemoryFrame(src, changes.get("pose", self.pose), int(changes.get("frame_id", self.frame_id)))  # type: ignore[arg-type]
+
+    def without_truth(self) -> MemoryFrame:
+        """The same lazy frame without the instance image (what a method may hold)."""
+        return self._copy(with_truth=False)
+
+    def at(self, frame_id: int, pose: Pose) -> MemoryFrame:
+        """The same images under another frame id and pose (an observation served from a stored sequence)."""
+        return self._copy(frame_id=frame_id, pose=pose)
+
+    def preview(self, stride: int = PREVIEW_STRIDE) -> Frame:
+        """The frame at 1/``stride`` resolution (``subsample``); lazy and from thumbnails at ``PREVIEW_STRIDE``."""
+        s = _SOURCES[self]
+        if s.level != 1:
+            raise ValueError("MemoryFrame.preview: already a preview")
+        if stride == PREVIEW_STRIDE:
+            return self._copy(level=stride)
+        truth = self.truth
+        return Frame(subsample(self.rgb, stride), subsample(self.depth, stride), self.pose,
+                     preview_intrinsics(self.intrinsics, stride), None if truth is None else subsample(truth, stride),
+                     self.frame_id, self.scan_id)
+
+    def __repr__(self) -> str:
+        s = _SOURCES.get(self)
+        level = "" if s is None or s.level == 1 else f", preview 1/{s.level}"
+        return f"MemoryFrame(scan={self.scan_id!r}, frame_id={self.frame_id}{level})"
+
+
+def truth_loader(frame: Frame) -> Callable[[], np.ndarray]:
+    """Evaluator side: a function reading the instance image behind a memory frame (also one handed
+    out without it); it holds the store, not the frame."""
+    s = _SOURCES[frame]
+    return lambda: s.store.layer("truth", s.index, s.level)
+
+
+class MemoryStore:
+    """Lazy reader of a memory folder: ``store[i]`` is the i-th frame (a ``MemoryFrame``).
+
+    ``reads`` counts the image files and thumbnail arrays decoded, per layer
+    (``rgb``, ``depth``, ``truth``, ``thumbs:<layer>``).
+    """
+
+    def __init__(self, folder: Path, *, cache: _ByteLRU | None = None) -> None:
+        from cgb.benchmark.memory import read_index
+
+        self.folder = Path(folder)
+        self.index = read_index(self.folder)
+        self.cache = cache if cache is not None else PIXELS
+        self.reads: Counter[str] = Counter()
+        self._poses: list[Pose] | None = None
+        self._frames: weakref.WeakValueDictionary[int, MemoryFrame] = weakref.WeakValueDictionary()
+        self._lock = threading.Lock()
+        self._thumbs: bool | None = None
+        kp = self.folder / "intrinsics.txt"
+        try:
+            self.intrinsics = Intrinsics.from_dict(json.loads(kp.read_text(encoding="utf-8")))
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{kp}: missing file") from None
+        except (ValueError, KeyError, TypeError) as e:
+            raise MemoryStoreError(f"{kp}: corrupt ({e})") from e
+        # Cached images are shared by stores of one folder version: a rewritten folder has a new index.json.
+        st = (self.folder / "index.json").stat()
+        self._key = f"{self.folder.resolve()}@{st.st_ino}:{st.st_mtime_ns}"
+
+    @property
+    def scan_id(self) -> str:
+        return self.index.scan_id
+
+    @property
+    def mode(self) -> str:
+        return self.index.mode
+
+    @property
+    def frame_ids(self) -> list[int]:
+        return list(self.index.frame_ids)
+
+    def __len__(self) -> int:
+        return self.index.count
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    @property
+    def poses(self) -> list[Pose]:
+        """Camera-to-world pose of every frame, in order (read once)."""
+        with self._lock:
+            if self._poses is None:
+                self._poses = [self._read_pose(f) for f in self.index.frame_ids]
+            return list(self._poses)
+
+    def _read_pose(self, fid: int) -> Pose:
+        p = frame_path(self.folder, fid, "pose.txt")
+        try:
+            return Pose.from_matrix(np.loadtxt(p).reshape(4, 4))
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{p}: missing file") from None
+        except (ValueError, PoseError) as e:
+            raise MemoryStoreError(f"{p}: corrupt pose ({e})") from e
+
+    def _index(self, i: int) -> int:
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"memory {self.folder}: frame index {i} out of range 0..{n - 1}")
+        return i % n
+
+    def __getitem__(self, i: int) -> MemoryFrame:
+        i = self._index(i)
+        with self._lock:
+            frame = self._frames.get(i)
+        if frame is None:
+            frame = MemoryFrame(_Source(self, i, 1, True), self.poses[i], self.index.frame_ids[i])
+            with self._lock:
+                frame = self._frames.setdefault(i, frame)
+        return frame
+
+    def preview(self, i: int) -> MemoryFrame:
+        """Frame ``i`` at 1/``PREVIEW_STRIDE`` resolution (lazy)."""
+        return self[i].preview()
+
+    def truth(self, i: int) -> np.ndarray:
+        """The instance image of frame ``i`` (the evaluator's channel reads it through this)."""
+        return self.layer("truth", self._index(i), 1)
+
+    # -- pixels -------------------------------------------------------------------
+    def layer(self, name: str, i: int, level: int = 1) -> np.ndarray:
+        """One image of frame ``i``: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres or ``truth``
+        (H, W) int32, at full resolution (``level`` 1) or as its preview (``PREVIEW_STRIDE``)."""
+        if level == 1:
+            return self.cache.get((self._key, name, i), lambda: self._decode(name, i))
+        if self.has_thumbnails():
+            stack = self.cache.get((self._key, "thumbs:" + name), lambda: self._load_thumbs(name))
+            out = _expand(name, stack[i])  # cheap at this size: not cached, the compact stack is
+            out.setflags(write=False)
+            return out
+        return self.cache.get((self._key, f"preview:{name}", i), lambda: subsample(self.layer(name, i), level))
+
+    def _decode(self, name: str, i: int) -> np.ndarray:
+        from cgb.perception import limits
+
+        limits.check("reading memory")
+        p = frame_path(self.folder, self.index.frame_ids[i], _LAYERS[name])
+        try:
+            with Image.open(p) as im:
+                arr = np.array(im.convert("RGB") if name == "rgb" else im)
+        except FileNotFoundError:
+            raise MemoryStoreError(f"{p}: missing file") from None
+        except OSError as e:  # PIL: truncated / unidentified image
+            raise MemoryStoreError(f"{p}: corrupt image ({e})") from e
+        if arr.shape[:2] != self.intrinsics.shape:
+            raise MemoryStoreError(f"{p}: image size {arr.shape[:2]} != intrinsics {self.intrinsics.shape}")
+        self.reads[name] += 1
+        if name == "depth":
+            return arr.astype(np.float32) / np.float32(1000.0)
+        if name == "truth":
+            return arr.astype(np.int32)
+        return arr
+
+    # -- thumbnails -----------------------------------------------------------------
+    def has_thumbnails(self) -> bool:
+        """Whether the folder's thumbnail files match its frames (checked once)."""
+        if self._thumbs is None:
+            self._thumbs = thumbnails_ok(self.folder, self.index.frame_ids, self.intrinsics)
+            if not self._thumbs:
+                log.warning("%s: no thumbnails (an older build); previews are made from full frames, which "
+                            "is slower. Re-run `cgb build` on the benchmark to add them.", self.folder)
+        return self._thumbs
+
+    def _load_thumbs(self, name: str) -> np.ndarray:
+        p = self.folder / THUMB_FILES[name]
+        try:
+            a = np.load(p, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MemoryStoreError(f"{p}: unreadable thumbnails ({e})") from e
+        k = preview_intrinsics(self.intrinsics, PREVIEW_STRIDE)
+        if a.shape[:3] != (len(self), k.height, k.width):
+            raise MemoryStoreError(f"{p}: shape {a.shape} != ({len(self)}, {k.height}, {k.width}, ...)")
+        self.reads["thumbs:" + name] += 1
+        return a  # kept compact (uint8 / uint16 millimetres / uint16 ids); frames get them expanded
+
+    def __repr__(self) -> str:
+        return f"MemoryStore({str(self.folder)!r}, frames={len(self)})"
+
+
+def _expand(name: str, a: np.ndarray) -> np.ndarray:
+    """A thumbnail as a ``Frame`` layer: depth in metres (float32), ids as int32, colour copied."""
+    if name == "depth":
+        return a.astype(np.float32) / np.float32(1000.0)
+    if name == "truth":
+        return a.astype(np.int32)
+    return np.array(a)
+
+
+def thumbnails_ok(folder: Path, frame_ids: tuple[int, ...] | list[int], k: Intrinsics) -> bool:
+    """Whether ``folder``'s thumbnail files exist and describe exactly these frames at this camera."""
+    try:
+        d = json.loads((Path(folder) / THUMB_INDEX).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    t = preview_intrinsics(k, PREVIEW_STRIDE)
+    return (d.get("stride") == PREVIEW_STRIDE and d.get("frame_ids") == [int(f) for f in frame_ids]
+            and d.get("width") == t.width and d.get("height") == t.height
+            and all((Path(folder) / f).is_file() for f in THUMB_FILES.values()))
