@@ -1,0 +1,300 @@
+"""Episodes at the paper's resolution: non-VLM seconds per sample, worker memory, VLM concurrency.
+
+Run: PYTHONPATH=src .venv/bin/python benchmarks/episode.py [--bench DIR] [--samples 40]
+     [--methods mcg,wg] [--frames 300] [--latency 2.0] [--rate-samples 24] [--keep DIR]
+
+Without ``--bench`` a synthetic benchmark is made (``cgb synth`` rooms, ``cgb build``
+at 1296x968); ``--frames N`` then re-renders every previous scan's memory along a denser
+scanning path, so that memories hold about N frames (a real 3RScan sequence is long).
+
+1. Per method, ``--samples`` samples run one after another in a fresh worker process
+   (oracle perception, one episode at a time): the median and p90 of the seconds each
+   sample spends outside VLM calls (wall and CPU), and the process's peak RSS.
+2. Against a local chat-completions server answering after ``--latency`` seconds, MCG with
+   ``--workers 2`` and ``--concurrency`` 1, 4 and 16: samples per minute. Each VLM call
+   is a real request through the ``openai`` client to that server, followed by the oracle's
+   answer (the server only supplies the latency), so the episodes' own work, rendering
+   and the runner are all real. Ratios are printed side by side.
+
+The machine's load (``os.getloadavg``) is printed with every figure: on a shared machine
+compare ratios, not absolute seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZE = (1296, 968)
+
+
+def load() -> str:
+    a, b, c = os.getloadavg()
+    return f"load {a:.1f} {b:.1f} {c:.1f} on {os.cpu_count() or 1} cores"
+
+
+# -- the benchmark -----------------------------------------------------------------------------
+
+
+def make_bench(tmp: Path, scenes: int, samples: int, frames: int | None) -> Path:
+    from cgb.benchmark.build import build_benchmark
+    from cgb.scenes.synthetic.generator import generate_root
+
+    root, bench = tmp / "root", tmp / "bench"
+    generate_root(root, scenes, 0)
+    build_benchmark(root, bench, n_samples=samples, workers=2, progress=False)
+    if frames:
+        densify(bench, frames)
+    return bench
+
+
+def densify(bench: Path, frames: int) -> None:
+    """Re-render each previous scan's memory along a denser path of about ``frames`` poses."""
+    from cgb.benchmark.memory import read_index, write_memory
+    from cgb.benchmark.scene_loading import full_scan
+    from cgb.benchmark.trajectory import scan_trajectory
+    from cgb.eval.runner import read_samples
+    from cgb.eval.worker_cache import WorkerCache
+
+    cache = WorkerCache()
+    root = cache.scene_root(str(bench))
+    prev = sorted({(s.scene_id, s.previous_scan) for s in read_samples(bench)})
+    for scene_id, scan_id in prev:
+        folder = bench / "memory" / scan_id
+        index = read_index(folder)
+        scan = full_scan(root, cache.scene(root, scene_id).scan(scan_id))
+        f, poses = 1.0, []
+        for _ in range(6):  # denser spacing and turns until the path has enough frames
+            poses = scan_trajectory(scan, spacing=0.25 * f, turn_deg=15.0 * f)
+            if len(poses) >= frames:
+                break
+            f *= max(0.3, len(poses) / frames)
+        t0 = time.perf_counter()
+        write_memory(scan, folder, poses[:max(frames, 1)], index.intrinsics, progress=False)
+        print(f"  memory {scan_id}: {index.count} -> {min(len(poses), frames)} frames "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+
+# -- 1. non-VLM time and memory, in a child process ----------------------------------------------
+
+
+class _TimedVLM:
+    """The oracle VLM, timing its calls (wall and this process's CPU)."""
+
+    wall = 0.0
+    cpu = 0.0
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.name = inner, inner.name
+
+    def ask(self, question: Any) -> Any:
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            return self.inner.ask(question)
+        finally:
+            _TimedVLM.wall += time.perf_counter() - w
+            _TimedVLM.cpu += time.process_time() - c
+
+
+def timed_oracle(cfg: Any, *, labels: Any, seed: int) -> Any:
+    """Perception factory: the default oracle bundle with a timed VLM."""
+    from cgb.perception.factory import build_perception
+
+    p = build_perception(cfg, labels=labels, seed=seed)
+    p.vlm = _TimedVLM(p.vlm)
+    return p
+
+
+def child(bench: Path, method: str, n: int) -> None:
+    """Run ``n`` samples inline; print one JSON line per sample and the peak RSS."""
+    # The factory runs in the copy of this module imported as benchmarks.episode, not in __main__.
+    from benchmarks.episode import _TimedVLM as timed
+
+    from cgb.eval.runner import RunConfig, make_tasks, read_samples
+    from cgb.eval.tasks import run_one
+
+    cfg = RunConfig(bench=bench, out=bench / "unused", method=method,
+                    perception_factory="benchmarks.episode:timed_oracle")
+
+    for task in make_tasks(cfg, read_samples(bench)[:n]):
+        timed.wall = timed.cpu = 0.0
+        w, c = time.perf_counter(), time.process_time()
+        row = run_one(task)
+        wall, cpu = time.perf_counter() - w, time.process_time() - c
+        print(json.dumps({"sample": row["sample_id"], "status": row["status"], "error": row.get("error"),
+                          "wall": wall, "cpu": cpu, "vlm_wall": timed.wall, "vlm_cpu": timed.cpu,
+                          "actions": row.get("actions")}), flush=True)
+    print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}), flush=True)
+
+
+def non_vlm(bench: Path, method: str, n: int) -> dict[str, Any]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, __file__, "--child", method, "--bench", str(bench), "--samples", str(n)],
+                         capture_output=True, text=True, env=env, cwd=ROOT)
+    if out.returncode != 0:
+        raise RuntimeError(f"{method}: child failed\n{out.stderr[-3000:]}")
+    rows = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    rss = rows.pop()["peak_rss_mb"]
+    wall = sorted(r["wall"] - r["vlm_wall"] for r in rows)
+    cpu = sorted(r["cpu"] - r["vlm_cpu"] for r in rows)
+    p90 = max(0, int(round(0.9 * len(wall))) - 1)
+    return {"n": len(rows), "failed": sum(r["status"] != "ok" for r in rows), "median_wall": statistics.median(wall),
+            "p90_wall": wall[p90], "median_cpu": statistics.median(cpu), "p90_cpu": cpu[p90],
+            "actions": statistics.mean(r["actions"] or 0 for r in rows), "rss_mb": rss}
+
+
+# -- 2. samples per minute against a slow server -------------------------------------------------
+
+
+class _Server:
+    """A chat-completions endpoint on 127.0.0.1 that answers ``{"verifiable": false}`` after ``latency`` s."""
+
+    def __init__(self, latency: float) -> None:
+        self.latency = latency
+        self.requests = 0
+        self.inflight = self.peak = 0
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> _Server:
+        server = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *a: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:  # noqa: N802 - http.server's name
+                self.rfile.read(int(self.headers.get("Content-Length") or 0))
+                with server._lock:
+                    server.requests += 1
+                    server.inflight += 1
+                    server.peak = max(server.peak, server.inflight)
+                time.sleep(server.latency)
+                body = json.dumps({"id": "x", "object": "chat.completion", "created": 0, "model": "latency",
+                                   "choices": [{"index": 0, "finish_reason": "stop", "message": {
+                                       "role": "assistant", "content": '{"verifiable": false}'}}],
+                                   "usage": {"prompt_tokens": 10, "completion_tokens": 5, "total_tokens": 15}})
+                with server._lock:
+                    server.inflight -= 1
+                data = body.encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+        self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self._httpd.daemon_threads = True
+        threading.Thread(target=self._httpd.serve_forever, daemon=True).start()
+        self.url = f"http://127.0.0.1:{self._httpd.server_address[1]}/v1"
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._httpd.shutdown()
+        self._httpd.server_close()
+
+
+class _LatencyOracle:
+    """Each ask is one real request to the slow server (its latency), then the oracle's answer."""
+
+    def __init__(self, oracle: Any, url: str) -> None:
+        from cgb.perception.openai_vlm import OpenAIVLM
+
+        self.oracle, self.name = oracle, oracle.name + "+latency"
+        self.remote = OpenAIVLM("latency", base_url=url, cache=None, backoff_base=0.1, timeout=120)
+
+    def ask(self, question: Any) -> Any:
+        from cgb.perception.questions import QueryClassification
+
+        self.remote.ask(QueryClassification(query="latency"))
+        return self.oracle.ask(question)
+
+
+def latency_oracle(cfg: Any, *, labels: Any, seed: int) -> Any:
+    """Perception factory: oracle perception whose VLM waits on the server at ``cfg['url']``."""
+    import logging
+
+    from cgb.perception.factory import build_perception
+
+    logging.getLogger("cgb.perception.openai_vlm").setLevel(logging.ERROR)  # "no price for 'latency'"
+    p = build_perception(None, labels=labels, seed=seed)
+    p.vlm = _LatencyOracle(p.vlm, cfg["url"])
+    return p
+
+
+def rate(bench: Path, out: Path, url: str, n: int, concurrency: int, workers: int) -> tuple[float, int, int]:
+    from cgb.eval.runner import RunConfig, read_samples, run
+
+    ids = [s.sample_id for s in read_samples(bench)[:n]]
+    cfg = RunConfig(bench=bench, out=out, method="mcg", perception={"url": url}, workers=workers,
+                    perception_factory="benchmarks.episode:latency_oracle", samples=ids, concurrency=concurrency)
+    t0 = time.perf_counter()
+    o = run(cfg, progress=False)
+    return 60.0 * o.done / (time.perf_counter() - t0), o.done, o.failed
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bench", type=Path, help="An existing benchmark at 1296x968 (default: make one).")
+    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--samples", type=int, default=40, help="Samples per method for the non-VLM figures.")
+    ap.add_argument("--methods", default="mcg,wg")
+    ap.add_argument("--frames", type=int, default=300, help="Frames per memory (0: as built).")
+    ap.add_argument("--latency", type=float, default=2.0, help="Seconds the test server takes per call.")
+    ap.add_argument("--rate-samples", type=int, default=24, help="Samples per concurrency level.")
+    ap.add_argument("--concurrency", default="1,4,16")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--keep", type=Path, help="Make the benchmark here and keep it.")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    sys.path.insert(0, str(ROOT))  # the perception factories below are imported as benchmarks.episode
+    if a.child:
+        child(a.bench, a.child, a.samples)
+        return
+    with tempfile.TemporaryDirectory() as td:
+        tmp = a.keep or Path(td)
+        bench = a.bench
+        if bench is None:
+            t0 = time.perf_counter()
+            print(f"making a benchmark: {a.scenes} scenes, {a.samples} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
+            bench = make_bench(tmp, a.scenes, a.samples, a.frames or None)
+            print(f"  done in {time.perf_counter() - t0:.0f} s")
+        from cgb.benchmark.memory import read_index
+
+        counts = [read_index(d).count for d in sorted((bench / "memory").iterdir())]
+        print(f"benchmark {bench}: memories of {min(counts)}-{max(counts)} frames")
+        print(f"\n1. one worker, one episode at a time, oracle perception, {SIZE[0]}x{SIZE[1]}")
+        print(f"{'method':<8} {'n':>3} {'non-VLM s median':>17} {'p90':>6} {'CPU s median':>13} {'p90':>6} "
+              f"{'C_a':>5} {'peak RSS MB':>12}   load")
+        for m in a.methods.split(","):
+            r = non_vlm(bench, m, a.samples)
+            print(f"{m:<8} {r['n']:>3} {r['median_wall']:>17.2f} {r['p90_wall']:>6.2f} {r['median_cpu']:>13.2f} "
+                  f"{r['p90_cpu']:>6.2f} {r['actions']:>5.1f} {r['rss_mb']:>12.0f}   {load()}"
+                  + (f"  ({r['failed']} failed)" if r["failed"] else ""), flush=True)
+        levels = [int(c) for c in a.concurrency.split(",")]
+        print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), "
+              f"{a.rate_samples} samples")
+        base = None
+        with _Server(a.latency) as server:
+            for c in levels:
+                r0 = server.requests
+                spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, a.rate_samples, c, a.workers)
+                base = base or spm
+                print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
+                      f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)
+                server.peak = 0
+
+
+if __name__ == "__main__":
+    main()
