@@ -18,15 +18,18 @@ from cgb.perception.factory import PerceptionConfig, PerceptionConfigError, buil
 LABELS = {"scan-a": {1: "chair", 2: "table"}}
 
 
-def test_default_is_the_noise_free_oracle():
+def test_default_is_the_oracle_with_vlm_noise():
     p = build_perception(labels=LABELS)
     assert isinstance(p, Perception)
     from cgb.perception.oracle import OracleDetector, OracleSegmenter, OracleVLM
 
     assert isinstance(p.vlm, OracleVLM) and isinstance(p.detector, OracleDetector)
     assert isinstance(p.segmenter, OracleSegmenter)
-    assert p.name == "oracle/none"  # one name when all three backends agree
+    assert p.name == "oracle/vlm"  # one name when all three backends agree
     assert p.vlm.labels is LABELS and p.detector.labels is LABELS
+    # Without any oracle component the noise default is none (it would apply to nothing).
+    assert PerceptionConfig(vlm="openai", detector="gdino", segmenter="sam").noise == "none"
+    assert build_perception(PerceptionConfig(detail="low"), labels=LABELS).vlm.name == "oracle/vlm/low"
 
 
 def test_noise_and_seed_reach_the_oracle_components():
@@ -160,7 +163,7 @@ def test_cli_options_build_a_config():
     assert out.startswith("B 2 ") and "'vlm': 'openai:gpt-4o'" in out and "'cache': 'off'" in out
     assert "'detector': 'gdino:/m'" in out and "'base_url': 'http://h/v1'" in out
     res = CliRunner().invoke(_app(), ["demo", "B"])
-    assert "'vlm': 'oracle'" in res.output and "'noise': 'none'" in res.output
+    assert "'vlm': 'oracle'" in res.output and "'noise': 'vlm'" in res.output
     help_text = CliRunner().invoke(_app(), ["demo", "--help"]).output
     for flag in ("--vlm", "--base-url", "--image-detail", "--detector", "--segmenter", "--noise", "--vlm-cache"):
         assert flag in help_text

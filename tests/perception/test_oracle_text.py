@@ -1,76 +1,70 @@
-"""Oracle text reading (query parsing, category names) and its isolation from scene data."""
+"""Oracle text answers, large categories, and the oracle's isolation from scene and benchmark code."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-import pytest
-
 import cgb.perception as perception
-from cgb.perception.oracle import is_large_category, normalize_category, parse_query, same_category
+from cgb.benchmark.record import RELATIONS, VERIFIABLE
+from cgb.perception import query
+from cgb.perception.oracle import is_large_category
+from cgb.perception.oracle.text import DIRECTION_OF, VERIFIABLE_RELATIONS
 
 
-@pytest.mark.parametrize(
-    ("query", "target", "anchors", "relation"),
-    [
-        ("the chair closest to the table", "chair", ["table"], "closest"),
-        ("Find the office chair that is farthest from the desk.", "office chair", ["desk"], "farthest"),
-        ("the pillow which is lying on the bed", "pillow", ["bed"], "supported_by"),
-        ("the cup on top of the kitchen counter", "cup", ["kitchen counter"], "supported_by"),
-        ("locate the shelf under and supporting the tv", "shelf", ["tv"], "supporting"),
-        ("the lamp over the nightstand", "lamp", ["nightstand"], "above"),
-        ("the box beneath the table", "box", ["table"], "below"),
-        ("the stool between the sofa and the armchair", "stool", ["sofa", "armchair"], "between"),
-        ("the cushion nearest to the couch", "cushion", ["couch"], "closest"),
-    ],
-)
-def test_parse_query(query, target, anchors, relation):
-    p = parse_query(query)
-    assert p is not None
-    assert (p.target, p.anchors, p.relation) == (target, anchors, relation)
-
-
-@pytest.mark.parametrize("query", ["the red chair", "", "closest to the table", "the chair closest to",
-                                   "the lamp between the bed"])
-def test_unparseable_queries(query):
-    assert parse_query(query) is None
-
-
-def test_category_names():
-    assert same_category("Chairs", "chair")
-    assert same_category("couch", "sofa")
-    assert not same_category("chair", "table")
-    assert not same_category("xyzzy", "plugh")  # unknown names compare by their own text
-    assert normalize_category("Wooden Gizmos!") == "wooden gizmo"
+def test_large_categories():
     assert is_large_category("beds") and is_large_category("closet")
     assert not is_large_category("cup")
 
 
-ALLOWED_CGB = ("cgb.frame", "cgb.geometry", "cgb.perception", "cgb.benchmark.record",
-               "cgb.benchmark.relations", "cgb.scenes.categories",
+def test_relation_vocabulary_matches_the_benchmark_records():
+    # The parser and the records name the same seven relations; verifiable = support / vertical.
+    assert set(query.RELATIONS) == set(RELATIONS) == set(DIRECTION_OF)
+    assert VERIFIABLE_RELATIONS == {r for r, v in VERIFIABLE.items() if v}
+
+
+#: What the oracle and the query parser may import from cgb: no scenes (but the label
+#: table), no benchmark (relations, descriptions, samples), no renderer, no methods.
+ALLOWED_CGB = ("cgb.frame", "cgb.geometry", "cgb.perception", "cgb.scenes.categories",
                "cgb.env.truth")  # the evaluator's channel for the instance layer of handed frames
 
 
-def test_oracle_reads_no_scene_data():
-    """The oracle's modules import no scene, mesh, renderer or sample code and touch no target id."""
-    files = sorted((Path(perception.__file__).parent / "oracle").glob("*.py"))
-    assert len(files) >= 5
+def _imports(tree: ast.AST) -> list[str]:
+    names: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            mod = node.module or ""
+            names += [mod] if mod not in ("cgb.scenes", "cgb") else [f"{mod}.{a.name}" for a in node.names]
+    return names
+
+
+def test_oracle_imports_no_benchmark_or_scene_code():
+    """The oracle's modules import no benchmark relation / description code, scene, mesh, renderer
+    or sample code, and touch no target id."""
+    root = Path(perception.__file__).parent
+    files = [*sorted((root / "oracle").glob("*.py")), root / "query.py"]
+    assert len(files) >= 8
     for path in files:
         source = path.read_text()
         tree = ast.parse(source)
+        for name in _imports(tree):
+            if name.startswith("cgb"):
+                assert name.startswith(ALLOWED_CGB), f"{path.name} imports {name}"
         for node in ast.walk(tree):
-            names: list[str] = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                mod = node.module or ""
-                names = [mod] if mod != "cgb.scenes" else [f"cgb.scenes.{a.name}" for a in node.names]
-            for name in names:
-                if name.startswith("cgb"):
-                    assert name.startswith(ALLOWED_CGB), f"{path.name} imports {name}"
             if isinstance(node, ast.Attribute):
                 assert node.attr not in {"mesh", "objects", "target_id", "anchor_ids", "gt_box", "vertices"}, (
                     f"{path.name} reads .{node.attr}"
                 )
         assert "Sample" not in source and "Scan(" not in source, path.name
+
+
+def test_oracle_reads_the_instance_layer_only_through_require_truth():
+    root = Path(perception.__file__).parent / "oracle"
+    for path in sorted(root.glob("*.py")):
+        tree = ast.parse(path.read_text())
+        reads = [n for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr == "truth"]
+        assert not reads, f"{path.name} reads .truth directly; use require_truth(frame)"
+        channel = "truth_of" in path.read_text()
+        assert channel == (path.name == "truth.py"), f"{path.name}: only truth.py reads the channel"

@@ -53,7 +53,7 @@ def test_segmenter_follows_box_and_point(rooms):
     frame = rooms.frame("all")
     ev = frame_evidence(frame)
     seg = OracleSegmenter()
-    table_box = np.array(ev.bboxes[10], float)
+    table_box = np.array(ev.seen[10].bbox, float)
     mask = seg.segment(frame, table_box)
     assert np.array_equal(mask, frame.truth == 10)
     # A point on the cup, whose pixels fit the box poorly: the box wins.
@@ -61,7 +61,7 @@ def test_segmenter_follows_box_and_point(rooms):
     mask = seg.segment(frame, table_box, np.array([us[0], vs[0]]))
     assert np.array_equal(mask, frame.truth == 10)
     # The cup's own box and point give the cup.
-    cup_box = np.array(ev.bboxes[20], float)
+    cup_box = np.array(ev.seen[20].bbox, float)
     assert np.array_equal(seg.segment(frame, cup_box, np.array([us[0], vs[0]])), frame.truth == 20)
     # Masks stay inside the box plus the margin.
     small = table_box.copy()
@@ -73,7 +73,7 @@ def test_segmenter_follows_box_and_point(rooms):
 
 def test_segmenter_bleed_is_seeded(rooms):
     frame = rooms.frame("all")
-    box = np.array(frame_evidence(frame).bboxes[10], float)
+    box = np.array(frame_evidence(frame).seen[10].bbox, float)
     a = OracleSegmenter(noise="paper", seed=3).segment(frame, box)
     b = OracleSegmenter(noise="paper", seed=3).segment(frame, box)
     assert np.array_equal(a, b)
@@ -100,4 +100,4 @@ def test_box_maps_to_the_object_not_what_surrounds_it(rooms):
     assert instance_in_box(truth, box) == 28
     assert instance_in_box(truth, np.array([0, 0, 95, 71], float)) == 26
     frame = rooms.frame("all")  # the cup on the table
-    assert instance_in_box(frame.truth, np.array(frame_evidence(frame).bboxes[20], float)) == 20
+    assert instance_in_box(frame.truth, np.array(frame_evidence(frame).seen[20].bbox, float)) == 20

@@ -36,7 +36,7 @@ def chosen_instance(vlm, frame, query, target="chair"):
     assert ans.valid and ans.box_index is not None
     box = dets.xyxy[ans.box_index]
     ev = frame_evidence(frame)
-    return next(i for i, b in ev.bboxes.items() if np.allclose(b, box))
+    return next(i for i, o in ev.seen.items() if np.allclose(o.bbox, box))
 
 
 def test_chooses_the_frame_where_the_target_is_visible(rooms, vlm):
@@ -66,19 +66,24 @@ def test_not_found_when_no_frame_shows_the_target(rooms, vlm):
     assert fb.match == "none" and fb.image_id is None
 
 
-def test_closest_and_farthest_resolved_on_3d_evidence(rooms, vlm):
+def test_closest_and_farthest_judged_in_the_image(rooms, vlm):
     frame = rooms.frame("all")
     assert chosen_instance(vlm, frame, "the chair closest to the table") == 11
     assert chosen_instance(vlm, frame, "the chair farthest from the table") == 12
 
 
-def test_evidence_is_pooled_over_frames(rooms, vlm):
-    # Each frame shows one chair; only pooling both tells which is nearer the table.
+def test_relations_are_judged_within_an_image_not_across_images(rooms, vlm):
+    # far_chair shows the far chair without the table, near_pair the table and the near chair:
+    # no image shows both chairs with the table, so the far chair cannot be judged against it.
     frames = rooms.frames(["far_chair", "near_pair"])
     near = select(vlm, frames, "the chair nearest to the table")
     far = select(vlm, frames, "the chair furthest from the table")
     assert near.found and near.image_id == 101
-    assert far.found and far.image_id == 100
+    assert far.found and far.image_id == 101  # the only chair seen with the table
+    # With a view of both chairs and the table, the far one is named, in that view.
+    frames = rooms.frames(["far_chair", "near_pair", "all"])
+    far = select(vlm, frames, "the chair furthest from the table")
+    assert far.found and far.image_id == 102 and "right" in far.description
 
 
 def test_anchor_unseen_gives_a_guess_not_a_find(rooms, vlm):
@@ -148,7 +153,7 @@ def test_good_views_follow_the_target_point(rooms, vlm):
 
 def test_good_views_reidentify_the_reference_object(rooms, vlm):
     ref = rooms.frame("all")
-    box = np.array(frame_evidence(ref).bboxes[12], float)
+    box = np.array(frame_evidence(ref).seen[12].bbox, float)
     frames = rooms.frames(["near_pair", "far_chair"])
     ans = vlm.ask(q.GoodViews(images=frames, image_ids=[1, 2], target_class="chair",
                               reference=ref, reference_box=box))
@@ -158,11 +163,11 @@ def test_good_views_reidentify_the_reference_object(rooms, vlm):
 def test_size_limit_and_category_judge(rooms, vlm):
     frame = rooms.frame("sofa")
     ev = frame_evidence(frame)
-    sofa = vlm.ask(q.SizeLimit(target_class="sofa", image=frame, box=np.array(ev.bboxes[30], float)))
+    sofa = vlm.ask(q.SizeLimit(target_class="sofa", image=frame, box=np.array(ev.seen[30].bbox, float)))
     assert sofa.large
     cup_frame = rooms.frame("all")
     cup = vlm.ask(q.SizeLimit(target_class="cup", image=cup_frame,
-                              box=np.array(frame_evidence(cup_frame).bboxes[20], float)))
+                              box=np.array(frame_evidence(cup_frame).seen[20].bbox, float)))
     assert not cup.large and not cup.cut_off
     judge = vlm.ask(q.CategoryJudge(target_class="sofa", candidates=["couch", "Sofas", "chair", "table"]))
     assert judge.matching == ["couch", "Sofas"]
@@ -182,8 +187,11 @@ def test_text_questions(vlm):
     assert vlm.ask(q.QueryClassification(query="the cup on top of the desk")).verifiable
     assert not vlm.ask(q.QueryClassification(query="the chair closest to the desk")).verifiable
     assert vlm.ask(q.RelationParsing(query="the box under and supporting the lamp")).direction == "down"
-    bad = vlm.ask(q.QueryAnalysis(query="the red chair"))
+    plain = vlm.ask(q.QueryAnalysis(query="the red chair"))
+    assert plain.valid and (plain.target_class, plain.anchor_classes, plain.conditions) == ("chair", [], ["red"])
+    bad = vlm.ask(q.QueryAnalysis(query="closest to the table"))
     assert not bad.valid and bad.error
+    assert not vlm.ask(q.RelationParsing(query="the red chair")).valid
 
 
 def test_needs_truth_and_labels(rooms, vlm):
@@ -212,6 +220,8 @@ def test_box_choice_follows_the_description_of_the_chosen_image(rooms, vlm):
                                   image=frame, detections=dets, description=description))
         return owners[ans.box_index]
 
-    assert pick("") == 11  # no help: the most visible chair (the other is cut by the border)
+    seen = frame_evidence(frame).seen
+    best = max(owners, key=lambda i: seen[i].visible_fraction * seen[i].pixels ** 0.5)
+    assert pick("") == best  # no help: the best-shown chair (visible fraction x size)
     assert pick("The chair is in the middle right of image 3, centred at 92% of the width and 50% of the height.") == 12
     assert pick("The chair is in the middle left of image 3, centred at 8% of the width and 50% of the height.") == 11

@@ -27,7 +27,7 @@ if typing.TYPE_CHECKING:
 #: The shared options' parameter names, in help order (``detail``: the old spelling of ``image_detail``).
 PERCEPTION_OPTIONS = ("vlm", "base_url", "image_detail", "detector", "segmenter", "noise", "vlm_cache", "detail")
 DETAILS = ("low", "high")
-NOISE_HELP = "none | paper"
+NOISE_HELP = "none | paper | vlm"
 """The oracle's noise presets as listed in --help (a test keeps it equal to the presets)."""
 
 
@@ -44,7 +44,8 @@ def _options() -> dict[str, tuple[Any, Any]]:
             "oracle", "--detector", help="2D detector: oracle | gdino[:PATH] (GroundingDINO, needs the hf extra).")),
         "segmenter": (str, typer.Option(
             "oracle", "--segmenter", help="Segmenter: oracle | sam[:PATH] (SAM, needs the hf extra).")),
-        "noise": (str, typer.Option("none", "--noise", help=f"Oracle noise preset: {NOISE_HELP}.")),
+        "noise": (str | None, typer.Option(
+            None, "--noise", help=f"Oracle noise preset: {NOISE_HELP} (default vlm with any oracle component).")),
         "vlm_cache": (str | None, typer.Option(
             None, "--vlm-cache", help="VLM response cache file, or 'off' (default: the user cache).")),
         "detail": (str | None, typer.Option(None, "--detail", hidden=True, help="Old spelling of --image-detail.")),
@@ -57,7 +58,7 @@ def config_from_options(
     image_detail: str | None = None,
     detector: str = "oracle",
     segmenter: str = "oracle",
-    noise: str = "none",
+    noise: str | None = None,
     vlm_cache: str | None = None,
     detail: str | None = None,
     seed: int = 0,

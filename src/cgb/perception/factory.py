@@ -66,17 +66,23 @@ class PerceptionConfig:
     base_url: str | None = None
     """OpenAI-compatible server URL (vLLM, Ollama, a proxy); None = api.openai.com."""
     detail: str = "high"
-    """Image detail sent to the chat model: ``low`` or ``high``."""
+    """Image detail sent to the VLM: ``low`` or ``high`` (the oracle VLM sees images at that size too)."""
     detector: str = "oracle"
     """``oracle`` or ``gdino[:PATH]`` (GroundingDINO through transformers)."""
     segmenter: str = "oracle"
     """``oracle`` or ``sam[:PATH]`` (SAM through transformers)."""
-    noise: str = "none"
-    """Noise preset of the oracle components: ``none`` or ``paper``."""
+    noise: str | None = None
+    """Noise preset of the oracle components: ``none``, ``paper`` or ``vlm``; None = ``vlm`` when
+    any component is an oracle, else ``none``."""
     cache: str | None = None
     """VLM response cache: None = the default cache file, ``off``, or a path."""
     seed: int = 0
     """Seed of the oracle noise (``build_perception(seed=...)`` overrides it)."""
+
+    def __post_init__(self) -> None:
+        if self.noise is None:
+            uses_oracle = "oracle" in (_split(self.vlm)[0], _split(self.detector)[0], _split(self.segmenter)[0])
+            object.__setattr__(self, "noise", "vlm" if uses_oracle else "none")
 
     def validate(self) -> PerceptionConfig:
         """Raise ``PerceptionConfigError`` naming the bad field; returns self for chaining."""
@@ -135,7 +141,7 @@ def _noise_presets() -> list[str]:
     try:
         from cgb.perception.oracle.noise import PRESETS
     except ImportError:  # the oracle is optional for configs that do not use it
-        return ["none", "paper"]
+        return ["none", "paper", "vlm"]
     return list(PRESETS)
 
 
@@ -162,7 +168,7 @@ def build_perception(
     labels: dict[str, dict[int, str]] | None = None,
     seed: int | None = None,
 ) -> Perception:
-    """The ``Perception`` bundle ``cfg`` describes (default: all oracle, no noise).
+    """The ``Perception`` bundle ``cfg`` describes (default: all oracle, noise preset ``vlm``).
 
     ``labels`` (scan id -> object id -> category) is required when any
     component is an oracle. ``seed`` overrides ``cfg.seed`` (runners pass a
@@ -183,7 +189,7 @@ def build_perception(
 
     vlm_cls, vlm_arg = load_backend("vlm", cfg.vlm, VLMS)
     if _split(cfg.vlm)[0] == "oracle":
-        vlm = vlm_cls(labels, noise=cfg.noise, seed=seed)
+        vlm = vlm_cls(labels, noise=cfg.noise, seed=seed, detail=cfg.detail)
     else:
         kwargs: dict[str, Any] = {"base_url": cfg.base_url, "detail": cfg.detail}
         if cfg.cache is not None:

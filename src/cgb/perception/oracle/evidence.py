@@ -1,79 +1,185 @@
-"""3D evidence the oracle gathers from the frames of one question.
+"""What one frame shows the oracle, and at what size a VLM is shown it.
 
-For every frame it is shown, the oracle finds the instances visible in
-``Frame.truth`` (at least ``MIN_PIXEL_FRACTION`` of the image), their mask
-boxes, whether the image border cuts them, and their points: the truth mask
-back-projected with the frame's depth and pose (large instances on a pixel
-grid, at most ~``POINT_BUDGET`` points per frame; small ones at full
-resolution). Points of one instance (same scan id and objectId) are pooled
-over all frames of the question: re-identifying an object across the frames of
-one scan is part of perfect recognition. Nothing else is read: no mesh, no
-object list, no target id.
+For every frame, the instances visible in its instance image (read through
+``require_truth``) with what a viewer of the image could tell about each:
 
-Visibility of an instance in a frame = its pixel count, halved when its mask
-touches the image border (the view cuts it).
+- ``pixels``, mask box and centroid in the image, mean depth (metres);
+- *truncation*: the share of its outline on the image border;
+- *occlusion*: the share of its outline next to a nearer surface (a
+  neighbouring pixel whose depth is more than ``OCCLUSION_DEPTH_M`` smaller):
+  something stands in front of it there;
+- ``visible_fraction`` = 1 - truncation - occlusion (clipped to [0, 1]), an
+  estimate of how much of the object the image shows;
+- brightness (mean luminance of its pixels, 0..1) and edge contrast (mean
+  luminance step across its own outline), from the RGB image;
+- *contact*: for each pair of instances, how many outline pixels of one touch
+  the other at a similar depth (within ``CONTACT_DEPTH_M``): they touch in the
+  image and in depth;
+- its *visible surface*: the mask back-projected with the frame's depth and
+  pose (large masks on a pixel grid of about ``POINT_BUDGET`` points).
+
+Nothing is pooled across frames here: a frame's evidence is that frame's.
+
+``shown_scale`` says how large a frame is when a VLM sees it: the stitched
+grid the chat backend would build for that many views (``cgb.perception.
+stitching.plan_layout``, longer side at most 2048 px), then the image detail
+(``high``: the API fits the image into 2048 x 2048 and its shorter side into
+768 px; ``low``: into 512 x 512). An instance is *recognisable* in a shown
+image when its mask covers at least ``MIN_SEEN_PX`` pixels at that scale.
 """
 
 from __future__ import annotations
 
+import math
 import weakref
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
-from cgb.benchmark.relations import resolve as _resolve
-from cgb.env.truth import truth_of
 from cgb.frame import Frame
-from cgb.perception.oracle.text import normalize_category
+from cgb.perception.oracle.truth import require_truth
+from cgb.perception.stitching import plan_layout
 
-RELATION_SOURCE = "cgb.benchmark.relations"
-"""Where the Sr3D rules the oracle applies come from."""
+MIN_PIXELS = 16
+"""Instances with fewer mask pixels are not evidence at all."""
 MIN_PIXEL_FRACTION = 0.0005
-"""An instance counts as visible from this share of the image's pixels (0.05%)."""
-BORDER_PENALTY = 0.5
-"""Visibility factor of a mask that touches the image border."""
+"""The detector finds instances covering at least this share of the image's pixels (0.05%)."""
+MIN_SEEN_PX = 48.0
+"""A VLM recognises an object from this many mask pixels in the image as shown."""
+OCCLUSION_DEPTH_M = 0.05
+"""A neighbour this much nearer than the object's pixel hides the object there."""
+CONTACT_DEPTH_M = 0.08
+"""Two touching masks are in contact when their depths there differ by at most this."""
 POINT_BUDGET = 40_000
 """Approximate number of back-projected points kept per frame."""
+STITCH_MAX_IMAGES = 6
+"""Images per VLM call the chat backend stitches views into (``PromptConfig.max_images``)."""
+STITCH_LONG_SIDE = 2048
+"""Longer side of a stitched image (``PromptConfig.long_side``)."""
+_DETAIL_FIT = {"high": (2048, 768), "low": (512, 0)}
+
+
+@dataclass(frozen=True)
+class Seen:
+    """One instance as one frame shows it."""
+
+    obj_id: int
+    pixels: int
+    """Mask pixel count, at the frame's own resolution."""
+    bbox: tuple[int, int, int, int]
+    """Mask box (u0, v0, u1, v1), inclusive pixel centres."""
+    centre: tuple[float, float]
+    """Mask centroid (u, v), pixels."""
+    depth: float
+    """Mean depth of the mask, metres (0 without depth)."""
+    truncation: float
+    """Share of the mask's outline on the image border."""
+    occlusion: float
+    """Share of the mask's outline next to a nearer surface."""
+    brightness: float
+    """Mean luminance of the mask's pixels, 0..1."""
+    contrast: float
+    """Mean luminance step across the mask's own outline, 0..1."""
+    points: np.ndarray
+    """(N, 3) float32 world points of the visible surface, metres (may be empty)."""
+
+    @property
+    def cut(self) -> bool:
+        """The image border cuts the object."""
+        return self.truncation > 0
+
+    @property
+    def visible_fraction(self) -> float:
+        """Estimated share of the object that the image shows, 0..1."""
+        return float(np.clip(1.0 - self.truncation - self.occlusion, 0.0, 1.0))
+
+    def size_px(self, scale: float = 1.0) -> float:
+        """Square root of the mask area in the image shown at ``scale``, pixels."""
+        return math.sqrt(self.pixels) * scale
+
+    def recognisable(self, scale: float = 1.0) -> bool:
+        """A VLM shown the image at ``scale`` recognises it."""
+        return self.pixels * scale * scale >= MIN_SEEN_PX
 
 
 @dataclass(frozen=True)
 class FrameEvidence:
-    """What one frame shows, per instance id (only instances above the pixel minimum)."""
+    """What one frame shows, per instance id (instances of at least ``MIN_PIXELS`` pixels)."""
 
     scan_id: str
-    pixels: dict[int, int]
-    """id -> mask pixel count."""
-    bboxes: dict[int, tuple[int, int, int, int]]
-    """id -> mask box (u0, v0, u1, v1), inclusive pixel centres."""
-    cut: dict[int, bool]
-    """id -> mask touches the image border."""
-    points: dict[int, np.ndarray]
-    """id -> (N, 3) float32 world points, metres (may be empty where depth is 0)."""
+    shape: tuple[int, int]
+    """(height, width) of the frame."""
+    seen: dict[int, Seen]
+    contact: dict[tuple[int, int], int]
+    """(a, b) -> outline pixels of ``a`` touching ``b`` at a similar depth."""
 
-    def score(self, obj_id: int) -> float:
-        """Visibility of ``obj_id`` in this frame (0 when not visible)."""
-        n = self.pixels.get(obj_id, 0)
-        return n * (BORDER_PENALTY if self.cut.get(obj_id, False) else 1.0)
+    def detectable(self, obj_id: int) -> bool:
+        """The detector finds it: at least ``MIN_PIXEL_FRACTION`` of the image."""
+        seen = self.seen.get(obj_id)
+        return seen is not None and seen.pixels >= MIN_PIXEL_FRACTION * self.shape[0] * self.shape[1]
+
+    def touches(self, a: int, b: int) -> bool:
+        return self.contact.get((a, b), 0) + self.contact.get((b, a), 0) > 0
+
+
+def shown_scale(shape: tuple[int, int], n_views: int = 1, detail: str = "high") -> float:
+    """Factor from a frame's pixels to the pixels of the image the VLM receives.
+
+    ``n_views`` frames of ``shape`` (height, width) stitched as the chat
+    backend does, then fitted by the API's ``detail`` rule. Never above 1.
+    """
+    h, w = shape
+    _, rows, cols = plan_layout(max(1, n_views), max_images=STITCH_MAX_IMAGES, aspect=w / h)[0]
+    sw, sh = cols * w, rows * h
+    s = min(1.0, STITCH_LONG_SIDE / max(sw, sh))
+    fit, short = _DETAIL_FIT.get(detail, _DETAIL_FIT["high"])
+    s *= min(1.0, fit / max(sw * s, sh * s))
+    if short:
+        s *= min(1.0, short / min(sw * s, sh * s))
+    return s
 
 
 _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDictionary()
 
 
-def require_truth(frame: Frame) -> np.ndarray:
-    """The frame's instance image, or a clear error.
+def _luminance(rgb: np.ndarray) -> np.ndarray:
+    return (rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114).astype(np.float32) / 255.0
 
-    Frames a method hands over carry none themselves: the environment filed
-    their instance image with the evaluator's channel (``cgb.env.truth``).
-    """
-    truth = truth_of(frame)
-    if truth is None:
-        raise ValueError(
-            f"oracle perception: frame {frame.frame_id} of scan {frame.scan_id!r} has no instance image "
-            "(only frames from env.observe / env.memory, or frames with Frame.truth, can be judged)"
-        )
-    return truth
+
+def _outline(truth: np.ndarray, depth: np.ndarray, lum: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """Per id: outline edges (total, border, occluded), luminance steps, and contact pairs."""
+    total = np.zeros(n, np.int64)
+    border = np.zeros(n, np.int64)
+    occl = np.zeros(n, np.int64)
+    step = np.zeros(n, np.float64)
+    own = np.zeros(n, np.int64)
+    pairs: list[np.ndarray] = []
+    for edge in (truth[0], truth[-1], truth[:, 0], truth[:, -1]):
+        border += np.bincount(edge, minlength=n)
+    total += border
+    for axis in (0, 1):
+        sl_a = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+        sl_b = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        ta, tb = truth[sl_a], truth[sl_b]
+        diff = ta != tb
+        if not diff.any():
+            continue
+        ia, ib = ta[diff], tb[diff]
+        da, db = depth[sl_a][diff], depth[sl_b][diff]
+        la, lb = lum[sl_a][diff], lum[sl_b][diff]
+        for me, other, dm, do, lm, lo in ((ia, ib, da, db, la, lb), (ib, ia, db, da, lb, la)):
+            total += np.bincount(me, minlength=n)
+            hidden = (do > 0) & (dm > 0) & (do < dm - OCCLUSION_DEPTH_M)
+            occl += np.bincount(me[hidden], minlength=n)
+            mine = ~hidden
+            own += np.bincount(me[mine], minlength=n)
+            step += np.bincount(me[mine], weights=np.abs(lm - lo)[mine], minlength=n)
+            touch = (dm > 0) & (do > 0) & (np.abs(dm - do) <= CONTACT_DEPTH_M)
+            pairs.append(me[touch].astype(np.int64) * n + other[touch])
+    contrast = np.divide(step, own, out=np.zeros(n), where=own > 0)
+    codes = np.concatenate(pairs) if pairs else np.zeros(0, np.int64)
+    return total, border, occl, contrast, codes
 
 
 def frame_evidence(frame: Frame) -> FrameEvidence:
@@ -82,175 +188,56 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     if cached is not None:
         return cached
     truth = np.asarray(require_truth(frame))
-    if truth.min(initial=0) < 0:
-        raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in Frame.truth")
+    if truth.size and truth.min() < 0:
+        raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in its instance image")
+    truth = truth.astype(np.int64, copy=False)
     h, w = truth.shape
-    counts = np.bincount(truth.ravel())
-    min_px = max(1, int(np.ceil(MIN_PIXEL_FRACTION * h * w)))
-    ids = [int(i) for i in np.nonzero(counts >= min_px)[0] if i != 0]
+    depth = np.asarray(frame.depth, np.float32)
+    n = int(truth.max(initial=0)) + 1
+    counts = np.bincount(truth.ravel(), minlength=n)
+    ids = [int(i) for i in np.nonzero(counts >= MIN_PIXELS)[0] if i != 0]
+    lum = _luminance(np.asarray(frame.rgb))
+    total, border, occl, contrast, codes = _outline(truth, depth, lum, n)
+    flat = truth.ravel()
+    vs, us = np.divmod(np.arange(h * w), w)
+    su = np.bincount(flat, weights=us, minlength=n)
+    sv = np.bincount(flat, weights=vs, minlength=n)
+    valid = depth.ravel() > 0
+    sd = np.bincount(flat[valid], weights=depth.ravel()[valid], minlength=n)
+    nd = np.bincount(flat[valid], minlength=n)
+    sl = np.bincount(flat, weights=lum.ravel(), minlength=n)
     slices = ndimage.find_objects(truth)
-    bboxes: dict[int, tuple[int, int, int, int]] = {}
-    cut: dict[int, bool] = {}
-    for i in ids:
-        sv, su = slices[i - 1]
-        box = (su.start, sv.start, su.stop - 1, sv.stop - 1)
-        bboxes[i] = box
-        cut[i] = box[0] == 0 or box[1] == 0 or box[2] == w - 1 or box[3] == h - 1
-    # Big instances on a pixel grid, small ones at full resolution.
+    # Visible surface: big masks on a pixel grid, small ones at full resolution.
     stride = max(1, int(np.ceil(np.sqrt(h * w / POINT_BUDGET))))
-    small = np.zeros(len(counts), bool)
-    for i in ids:
-        small[i] = counts[i] < 400 * stride * stride
-    keep = np.zeros(len(counts), bool)
+    keep = np.zeros(n, bool)
     keep[ids] = True
+    small = counts < 400 * stride * stride
     grid = np.zeros((h, w), bool)
     grid[::stride, ::stride] = True
-    sel = keep[truth] & (small[truth] | grid) & (frame.depth > 0)
-    pts = frame.intrinsics.backproject(frame.depth, frame.pose, sel)
+    sel = keep[truth] & (small[truth] | grid) & (depth > 0)
+    pts = frame.intrinsics.backproject(depth, frame.pose, sel)
     pt_ids = truth[sel]
     order = np.argsort(pt_ids, kind="stable")
     sorted_ids = pt_ids[order]
-    points: dict[int, np.ndarray] = {}
+    seen: dict[int, Seen] = {}
     for i in ids:
+        sv_, su_ = slices[i - 1]
         lo, hi = np.searchsorted(sorted_ids, [i, i + 1])
-        points[i] = pts[order[lo:hi]]
-    ev = FrameEvidence(
-        scan_id=frame.scan_id,
-        pixels={i: int(counts[i]) for i in ids},
-        bboxes=bboxes,
-        cut=cut,
-        points=points,
-    )
+        t = max(1, int(total[i]))
+        seen[i] = Seen(
+            obj_id=i, pixels=int(counts[i]), bbox=(su_.start, sv_.start, su_.stop - 1, sv_.stop - 1),
+            centre=(float(su[i] / counts[i]), float(sv[i] / counts[i])),
+            depth=float(sd[i] / nd[i]) if nd[i] else 0.0,
+            truncation=float(border[i] / t), occlusion=float(occl[i] / t),
+            brightness=float(sl[i] / counts[i]), contrast=float(contrast[i]), points=pts[order[lo:hi]],
+        )
+    contact: dict[tuple[int, int], int] = {}
+    if len(codes):
+        uniq, cnt = np.unique(codes, return_counts=True)
+        for code, c in zip(uniq.tolist(), cnt.tolist(), strict=True):
+            a, b = divmod(code, n)
+            if a in seen and b in seen:
+                contact[(a, b)] = c
+    ev = FrameEvidence(scan_id=frame.scan_id, shape=(h, w), seen=seen, contact=contact)
     _CACHE[frame] = ev
     return ev
-
-
-@dataclass
-class Instance:
-    """One recognised object, pooled over the frames of a question."""
-
-    scan_id: str
-    obj_id: int
-    category: str
-    """Category from the label map, as given."""
-    views: dict[int, float] = field(default_factory=dict)
-    """Frame index (in the question's frames) -> visibility there."""
-    _parts: list[np.ndarray] = field(default_factory=list, repr=False)
-
-    @property
-    def key(self) -> tuple[str, int]:
-        return (self.scan_id, self.obj_id)
-
-    @property
-    def best_frame(self) -> int:
-        """Index of the frame that shows it best (ties: the earliest)."""
-        return max(self.views, key=lambda k: (self.views[k], -k))
-
-    @property
-    def score(self) -> float:
-        """Its best single-frame visibility."""
-        return self.views[self.best_frame]
-
-    @cached_property
-    def points(self) -> np.ndarray:
-        """(N, 3) float32 pooled world points, metres."""
-        if not self._parts:
-            return np.zeros((0, 3), np.float32)
-        return np.concatenate(self._parts)
-
-    @property
-    def centroid(self) -> np.ndarray | None:
-        """(3,) mean of the pooled points, or None without depth."""
-        return None if len(self.points) == 0 else self.points.mean(axis=0)
-
-
-@dataclass
-class Resolution:
-    """Outcome of resolving a query's relation on the evidence."""
-
-    winner: Instance | None
-    """The target-class instance satisfying the relation, if exactly one does."""
-    candidates: list[Instance]
-    """Every target-class instance seen, most visible first."""
-    anchors_seen: bool
-    """True when every anchor class was seen (in a scan with candidates)."""
-
-
-class Evidence:
-    """Instances recognised in a list of frames, with pooled 3D points."""
-
-    def __init__(self, frames: list[Frame], labels: dict[str, dict[int, str]]) -> None:
-        self.frames = list(frames)
-        self.per_frame = [frame_evidence(f) for f in self.frames]
-        self.instances: dict[tuple[str, int], Instance] = {}
-        for idx, ev in enumerate(self.per_frame):
-            if ev.scan_id not in labels:
-                raise ValueError(
-                    f"oracle perception: no labels for scan {ev.scan_id!r} (frame {self.frames[idx].frame_id}); "
-                    f"the label map has {sorted(labels)[:5]}"
-                )
-            scan_labels = labels[ev.scan_id]
-            for obj_id in ev.pixels:
-                category = scan_labels.get(obj_id)
-                if category is None:
-                    continue  # not an annotated object: nothing to recognise
-                inst = self.instances.get((ev.scan_id, obj_id))
-                if inst is None:
-                    inst = self.instances[(ev.scan_id, obj_id)] = Instance(
-                        ev.scan_id, obj_id, category
-                    )
-                inst.views[idx] = ev.score(obj_id)
-                inst._parts.append(ev.points[obj_id])
-
-    def of_class(self, name: str) -> list[Instance]:
-        """Instances of category ``name``, most visible first (ties: scan id, object id)."""
-        n = normalize_category(name)
-        found = [i for i in self.instances.values() if n and normalize_category(i.category) == n]
-        return sorted(found, key=lambda i: (-i.score, i.scan_id, i.obj_id))
-
-    def most_visible(self, name: str) -> Instance | None:
-        found = self.of_class(name)
-        return found[0] if found else None
-
-    def frame_score(self, index: int, name: str) -> float:
-        """Best visibility of a ``name`` instance in frame ``index`` (0 if none)."""
-        return max((i.views.get(index, 0.0) for i in self.of_class(name)), default=0.0)
-
-    def resolve(self, relation: str, target_class: str, anchor_classes: list[str]) -> Resolution:
-        """The target-class instance that satisfies ``relation`` w.r.t. the anchor classes.
-
-        Per scan, the anchor of each class is its most visible instance; the
-        relation is resolved among that scan's target-class instances. When
-        several scans give a winner, the most visible winner is kept.
-        """
-        candidates = self.of_class(target_class)
-        need = 2 if relation == "between" else 1
-        winners: list[Instance] = []
-        anchors_seen = False
-        if relation and len(anchor_classes) >= need:
-            for scan_id in sorted({c.scan_id for c in candidates}):
-                anchors = []
-                for name in anchor_classes[:need]:
-                    inst = next((i for i in self.of_class(name) if i.scan_id == scan_id), None)
-                    if inst is not None:
-                        anchors.append(inst)
-                if len(anchors) < need:
-                    continue
-                anchors_seen = True
-                anchor_keys = {a.key for a in anchors}
-                pool = {
-                    c.obj_id: c
-                    for c in candidates
-                    if c.scan_id == scan_id and c.key not in anchor_keys
-                }
-                clouds = {k: c.points for k, c in pool.items() if len(c.points)}
-                if relation in ("closest", "farthest") and len(clouds) == 1:
-                    won: int | None = next(
-                        iter(clouds)
-                    )  # the only one seen is the nearest and farthest
-                else:
-                    won = _resolve(relation, clouds, [a.points for a in anchors])
-                if won is not None:
-                    winners.append(pool[won])
-        winner = max(winners, key=lambda i: i.score) if winners else None
-        return Resolution(winner=winner, candidates=candidates, anchors_seen=anchors_seen)

@@ -1,10 +1,13 @@
-"""Oracle detector and segmenter: boxes and masks read from ``Frame.truth``.
+"""Oracle detector and segmenter: boxes and masks read from the instance layer (``require_truth``).
 
 ``OracleDetector.detect(frame, phrases)``: every instance visible in the frame
 (at least 0.05% of the image) whose category, from the label map, equals a
 phrase after normalisation gets a box = the bounding box of its mask (inclusive
 pixel centres), score 0.9, label = the phrase. Noise (``NoiseModel``): a true
-box is dropped with ``miss_rate``; Poisson(``false_positive_rate``) false boxes
+box is dropped with ``NoiseModel.error_probability(miss_rate, difficulty)``,
+the difficulty being the instance's visible fraction, size in the frame,
+brightness and edge contrast (the detector sees the frame itself, not a
+stitched thumbnail); Poisson(``false_positive_rate``) false boxes
 per phrase, each on another visible object (not wall/floor/ceiling), labelled
 with the phrase (score 0.3-0.6); Gaussian ``box_jitter_px`` on every coordinate.
 
@@ -23,9 +26,16 @@ from scipy import ndimage
 
 from cgb.frame import Frame
 from cgb.perception.detections import Detections2D, box_iou_2d
-from cgb.perception.oracle.evidence import frame_evidence, require_truth
-from cgb.perception.oracle.noise import NoiseModel, frame_key, question_rng, resolve_noise
-from cgb.perception.oracle.text import normalize_category
+from cgb.perception.oracle.evidence import Seen, frame_evidence
+from cgb.perception.oracle.noise import (
+    Difficulty,
+    NoiseModel,
+    frame_key,
+    question_rng,
+    resolve_noise,
+)
+from cgb.perception.oracle.truth import require_truth
+from cgb.perception.query import normalize_category
 
 TRUE_SCORE = 0.9
 """Confidence of a true detection."""
@@ -44,6 +54,14 @@ def _window(box: np.ndarray, shape: tuple[int, int], margin: int) -> tuple[int, 
     x1 = int(np.clip(np.ceil(max(b[0], b[2])) + margin, 0, w - 1))
     y1 = int(np.clip(np.ceil(max(b[1], b[3])) + margin, 0, h - 1))
     return x0, y0, x1, y1
+
+
+def seen_difficulty(seen: Seen, scale: float = 1.0, **more: object) -> Difficulty:
+    """The difficulty of recognising ``seen`` in an image shown at ``scale``."""
+    return Difficulty(
+        visible_fraction=seen.visible_fraction, size_px=seen.size_px(scale),
+        brightness=seen.brightness, contrast=seen.contrast, **more,  # type: ignore[arg-type]
+    )
 
 
 def instance_in_box(truth: np.ndarray, box: np.ndarray, point: np.ndarray | None = None) -> int:
@@ -103,7 +121,7 @@ class OracleDetector:
         scores: list[float] = []
         labels: list[str] = []
         seen: set[str] = set()
-        ids = sorted(i for i in ev.pixels if i in scan_labels)
+        ids = sorted(i for i in ev.seen if i in scan_labels and ev.detectable(i))
         for phrase in phrases:
             norm = normalize_category(phrase)
             if not norm or norm in seen:
@@ -111,9 +129,10 @@ class OracleDetector:
             seen.add(norm)
             matching = [i for i in ids if normalize_category(scan_labels[i]) == norm]
             for i in matching:
-                if nz.miss_rate and rng.random() < nz.miss_rate:
+                p_miss = nz.error_probability(nz.miss_rate, seen_difficulty(ev.seen[i]))
+                if p_miss and rng.random() < p_miss:
                     continue
-                boxes.append(list(map(float, ev.bboxes[i])))
+                boxes.append(list(map(float, ev.seen[i].bbox)))
                 scores.append(TRUE_SCORE)
                 labels.append(phrase)
             # A confusion is another object, not the room's structure (its boxes span the view).
@@ -125,7 +144,7 @@ class OracleDetector:
             )
             for _ in range(n_false):
                 i = others[int(rng.integers(len(others)))]
-                boxes.append(list(map(float, ev.bboxes[i])))
+                boxes.append(list(map(float, ev.seen[i].bbox)))
                 scores.append(float(rng.uniform(0.3, 0.6)))
                 labels.append(phrase)
         xyxy = np.array(boxes, np.float32).reshape(-1, 4)
