@@ -1,141 +1,132 @@
-"""Module success rates of methods under the oracle perception, per noise preset.
+"""Module success rates of methods under each oracle noise preset, beside the paper's.
 
-Usage: ``.venv/bin/python benchmarks/oracle_rates.py [--scenes 6] [--samples 100]
-[--methods mcg,mog] [--noise none,paper] [--size 324x242]``
+Usage::
 
-Synthetic changing rooms (``cgb.scenes.synthetic``) give descriptions and test
-samples (``cgb.benchmark``); the memory of S_p is a ring of views around the
-room centre (two radii, 16 yaws, pitch -20 and -40 degrees), rendered at
-``--size``; observations render S_c. Each method runs on every sample with the
-oracle VLM, detector and segmenter of each preset, and the evaluator's module
-diagnostics (``cgb.eval.diagnostics``) score its trace. The ``paper`` preset is
-meant to bring the pipeline's rates near the paper's (image choice 80%,
-detection 89%, box choice 96%, the latter two given the stage before).
+    python benchmarks/oracle_rates.py BENCH [--methods mcg] [--noise none,paper,vlm]
+        [--runs DIR] [--workers 2] [--limit N] [--detail high] [--fit] [--json]
+
+Each method runs on BENCH (a built benchmark, e.g. ``cgb synth`` + ``cgb
+build``) with the oracle VLM, detector and segmenter of each preset, through
+the project's runner into ``DIR/<method>-<preset>[-low]`` (resumable: a second
+call reuses finished rows; delete the folder after changing the oracle). The
+module table comes from the rows' module diagnostics with
+``cgb.eval.diagnostics.module_table``, the same code ``cgb report --modules``
+uses: the paper's chain (VP, then VCI, OD, SRI, MP each over the episodes
+where every earlier stage was right), with 95% Wilson intervals.
+
+``--fit`` suggests base rates for the ``vlm`` preset from the ``none`` and
+``vlm`` runs of MCG: for VCI, OD and SRI it assumes the noisy error is the
+noise-free error e0 plus (1 - e0) x the mean noise probability p, and shifts
+the base rate's logit by logit(p wanted) - logit(p measured) to bring the rate
+to the paper's 80 / 89 / 96. Nothing is fitted per method.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
-from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
-from cgb.benchmark.descriptions import class_sets, scan_descriptions
-from cgb.benchmark.samples import make_samples
-from cgb.env.environment import GroundingEnv
-from cgb.env.truth import with_truth
-from cgb.eval.diagnostics import diagnose, module_table
-from cgb.frame import Frame
-from cgb.geometry import Intrinsics, iou_3d, pose_from_yaw_pitch
-from cgb.methods.factory import make_method
-from cgb.perception.base import Perception
-from cgb.perception.oracle import OracleDetector, OracleSegmenter, OracleVLM
-from cgb.render import Renderer
-from cgb.scenes.synthetic.generator import generate_scene
+from cgb.eval.diagnostics import ABBREVIATIONS, PAPER_RATES, TABLE_ORDER, format_rate, module_table
+from cgb.eval.report import load_run
+from cgb.eval.runner import RunConfig, run
+from cgb.perception.factory import PerceptionConfig
+from cgb.perception.oracle.noise import PRESETS
+
+#: The fitted modules and the base rate of the ``vlm`` preset each is fitted with.
+FITTED = {"image_choice": "image_choice_error", "detection": "miss_rate", "box_choice": "box_choice_error"}
 
 
-class RingMemory(list):
-    """Memory frames with the ``poses`` / ``intrinsics`` a ``GroundingEnv`` reads."""
-
-    def __init__(self, frames: list[Frame], intrinsics: Intrinsics) -> None:
-        super().__init__(frames)
-        self.poses = [f.pose for f in frames]
-        self.intrinsics = intrinsics
+def run_folder(runs: Path, method: str, noise: str, detail: str) -> Path:
+    return runs / f"{method}-{noise}" if detail == "high" else runs / f"{method}-{noise}-{detail}"
 
 
-def ring_memory(renderer: Renderer, scan, intrinsics: Intrinsics) -> RingMemory:
-    rb = scan.room_bounds() if callable(scan.room_bounds) else scan.room_bounds
-    c = (np.asarray(rb.min)[:2] + np.asarray(rb.max)[:2]) / 2
-    poses = []
-    for r in (0.6, 1.3):
-        for k in range(16):
-            a = 2 * math.pi * k / 16
-            p = np.array([c[0] + r * math.cos(a), c[1] + r * math.sin(a), 1.5])
-            yaw = a if r > 1 else a + math.pi  # outer ring looks out, inner ring across the room
-            for pitch in (-20, -40):
-                poses.append(pose_from_yaw_pitch(p, yaw, math.radians(pitch)))
-    return RingMemory([renderer.render(p, frame_id=i) for i, p in enumerate(poses)], intrinsics)
+def evaluate(bench: Path, runs: Path, method: str, noise: str, detail: str, workers: int,
+             limit: int | None) -> dict:
+    out = run_folder(runs, method, noise, detail)
+    cfg = RunConfig(bench=bench, out=out, method=method, workers=workers, limit=limit,
+                    perception=PerceptionConfig(noise=noise, detail=detail))
+    t0 = time.perf_counter()
+    outcome = run(cfg, progress=False)
+    rows = [r for r in load_run(out).rows if r.get("config_hash") == cfg.hash]
+    ious = np.array([float(r.get("iou") or 0.0) for r in rows])
+    return {
+        "method": method, "noise": noise, "detail": detail, "samples": len(rows), "failed": outcome.failed,
+        "acc25": 100 * float(np.mean(ious >= 0.25)) if len(rows) else math.nan,
+        "acc50": 100 * float(np.mean(ious >= 0.5)) if len(rows) else math.nan,
+        "actions": float(np.mean([r.get("actions") or 0 for r in rows])) if rows else math.nan,
+        "motion_s": float(np.mean([r.get("total_s") or 0.0 for r in rows])) if rows else math.nan,
+        "modules": module_table([r.get("modules") for r in rows if isinstance(r.get("modules"), dict)]),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
 
 
-def _given(rows: list[dict], module: str, before: str) -> float:
-    """Success rate (%) of ``module`` over the episodes where ``before`` succeeded."""
-    vals = [bool(r[module]) for r in rows if r.get(before) and r.get(module) is not None]
-    return 100.0 * float(np.mean(vals)) if vals else float("nan")
+def print_table(results: list[dict]) -> None:
+    cols = [ABBREVIATIONS[m] for m in TABLE_ORDER]
+    print(f"{'method/preset':<16} {'Acc25':>5} {'Acc50':>5} {'C_a':>6} " + "  ".join(f"{c:>17}" for c in cols))
+    for r in results:
+        cells = [format_rate(r["modules"][m], intervals=True) or "-" for m in TABLE_ORDER]
+        name = f"{r['method']}/{r['noise']}" + ("/low" if r["detail"] == "low" else "")
+        print(f"{name:<16} {r['acc25']:5.1f} {r['acc50']:5.1f} {r['actions']:6.1f} "
+              + "  ".join(f"{c:>17}" for c in cells))
+    print(f"{'paper (MCG)':<16} {36.8:5.1f} {'':>5} {'':>6} "
+          + "  ".join(f"{PAPER_RATES[m]:>17}" for m in TABLE_ORDER))
+    print("rate [95% interval] (episodes counted); QAS, QCS over all episodes, VP..MP each over the "
+          "episodes where every earlier stage was right; C_a = observations per sample")
+
+
+def logit(p: float) -> float:
+    p = min(max(p, 1e-4), 1 - 1e-4)
+    return math.log(p / (1 - p))
+
+
+def suggest_rates(none: dict, vlm: dict) -> dict[str, float]:
+    """New ``vlm`` base rates bringing MCG's VCI / OD / SRI to the paper's (see module doc)."""
+    out = {}
+    for module, field in FITTED.items():
+        e0 = 1 - none["modules"][module]["rate"] / 100
+        e1 = 1 - vlm["modules"][module]["rate"] / 100
+        want = 1 - PAPER_RATES[module] / 100
+        p_now = (e1 - e0) / max(1e-6, 1 - e0)
+        p_want = (want - e0) / max(1e-6, 1 - e0)
+        base = getattr(PRESETS["vlm"], field)
+        out[field] = 1 / (1 + math.exp(-(logit(base) + logit(p_want) - logit(p_now))))
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=6)
-    ap.add_argument("--samples", type=int, default=100)
-    ap.add_argument("--methods", default="mcg,mog")
-    ap.add_argument("--noise", default="none,paper")
-    ap.add_argument("--size", default="324x242")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("bench", type=Path)
+    ap.add_argument("--methods", default="mcg")
+    ap.add_argument("--noise", default="none,paper,vlm")
+    ap.add_argument("--runs", type=Path, default=Path("runs/oracle-rates"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--detail", default="high", choices=("high", "low"))
+    ap.add_argument("--fit", action="store_true", help="suggest vlm base rates from MCG's none and vlm runs")
+    ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    intr = Intrinsics.scannet().scaled(w, h)
-
-    scenes = [generate_scene(s) for s in range(args.scenes)]
-    classes = class_sets(scenes, min(2, len(scenes)))
-    descs = [d for sc in scenes for scan in sc.scans for d in scan_descriptions(sc, scan, classes)]
-    samples = make_samples(scenes, descs, total=args.samples, seed=0)
-    print(f"{len(descs)} descriptions, {len(samples)} samples:", dict(Counter(s.relation for s in samples)))
-    by_scan = {scan.id: scan for sc in scenes for scan in sc.scans}
-    renderers: dict[str, Renderer] = {}
-    memories: dict[str, RingMemory] = {}
-
-    def renderer(sid: str) -> Renderer:
-        if sid not in renderers:
-            renderers[sid] = Renderer(by_scan[sid], intr)
-        return renderers[sid]
-
-    def memory(sid: str) -> RingMemory:
-        if sid not in memories:
-            memories[sid] = ring_memory(renderer(sid), by_scan[sid], intr)
-        return memories[sid]
-
+    results = []
     for method in args.methods.split(","):
         for noise in args.noise.split(","):
-            t0 = time.perf_counter()
-            rows, ious, actions = [], [], []
-            for s in samples:
-                labels = {
-                    sid: {o: ob.category for o, ob in by_scan[sid].objects.items()}
-                    for sid in (s.current_scan, s.previous_scan)
-                }
-                perception = Perception(
-                    OracleVLM(labels, noise=noise, seed=args.seed),
-                    OracleDetector(labels, noise=noise, seed=args.seed),
-                    OracleSegmenter(noise=noise, seed=args.seed),
-                )
-                env = GroundingEnv(s, memory=memory(s.previous_scan), renderer=renderer(s.current_scan))
-                pred = make_method(method, perception, {}).run(env)
-                iou = iou_3d(pred.box, s.gt_box) if pred.box is not None else 0.0
-                # Observations reach the method sealed; the evaluator reads their instance layer back.
-                seen = [with_truth(f) for f in env.observations]
-                frames = {f"{f.scan_id}/{f.frame_id}": f for f in [*memory(s.previous_scan), *seen]}
-                rows.append(diagnose(s, {"events": pred.trace.events}, frames.get, iou))
-                bc = [e for e in pred.trace.events if e["module"] == "box_choice"]
-                rows[-1]["multi_box"] = bool(bc) and bc[-1].get("n_boxes", 0) > 1
-                ious.append(iou)
-                actions.append(len(env.observations))
-            ious_a = np.asarray(ious)
-            table = module_table(rows)
-            print(
-                f"{method:>5} noise={noise:<6} Acc@0.25 {np.mean(ious_a >= 0.25):.3f} Acc@0.5 "
-                f"{np.mean(ious_a >= 0.5):.3f} C_a {np.mean(actions):.1f}  ({time.perf_counter() - t0:.0f} s)"
-            )
-            print("      modules %:", ", ".join(f"{m} {v['rate']:.0f}" for m, v in table.items() if v["runs"]))
-            print(
-                "      given the stage before %: detection | image choice right "
-                f"{_given(rows, 'detection', 'image_choice'):.0f}, box choice | detection right "
-                f"{_given(rows, 'box_choice', 'detection'):.0f} (several boxes in "
-                f"{_given(rows, 'multi_box', 'detection'):.0f}% of those)"
-            )
-    for r in renderers.values():
-        r.release()
+            res = evaluate(args.bench, args.runs, method, noise, args.detail, args.workers, args.limit)
+            results.append(res)
+            print(f"{method}/{noise}: {res['samples']} samples ({res['failed']} failed), {res['seconds']} s",
+                  flush=True)
+    if args.json:
+        print(json.dumps(results, indent=1, default=float))
+    else:
+        print_table(results)
+    if args.fit:
+        by = {(r["method"], r["noise"]): r for r in results}
+        if ("mcg", "none") not in by or ("mcg", "vlm") not in by:
+            raise SystemExit("--fit needs --methods mcg and --noise none,vlm")
+        print("suggested vlm base rates:", {k: round(v, 4) for k, v in suggest_rates(
+            by[("mcg", "none")], by[("mcg", "vlm")]).items()})
 
 
 if __name__ == "__main__":

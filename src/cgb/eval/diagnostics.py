@@ -1,26 +1,38 @@
-"""Module diagnostics: the evaluator scores a method's trace against ground truth.
+"""Module diagnostics: the paper's module success table, scored against ground truth from a trace.
 
 The method never sees ground truth; its trace names the frames it chose
 (``"<scan>/<frame>"`` keys, see ``cgb.methods.base.frame_key``). The evaluator
 looks those frames up again (memory frames from the store, observations from
-the episode) and checks, with the frames' instance images, whether each module
-did its job - the paper's module success table:
+the episode) and checks with their instance images whether each module did
+its job. One episode's outcomes (``diagnose``), with the paper's definitions
+(appendix, "Success rate"):
 
-* ``query_analysis``: target class and anchor classes equal the sample's;
-* ``classification``: verifiable flag equals the relation's;
-* ``preselection``: the frames kept by view pre-selection include one showing
-  the target (VLM-Grounder's pre-selection; MCG's memory pre-selection is
-  scored on the anchor, which is what it looks for);
-* ``image_choice``: the chosen target image shows the target;
-* ``detection``: a detection box in the target image lies on the target;
-* ``box_choice``: the chosen box lies on the target;
-* ``projection``: the final box has IoU >= 0.25.
+* ``query_analysis`` (QAS): target class and anchor classes equal the
+  sample's (after the benchmark's category merge);
+* ``classification`` (QCS): the verifiable flag equals the relation's;
+* ``view_preselection`` (VP): the views the final target-image choice was
+  made among include one showing the target. For MCG these are the views of
+  the scan (SRAS, OSS, fallback) the chosen image belongs to, or, when the
+  target image is a revisit of a remembered view, the memory frames the
+  retrieval chose from; for VLM-Grounder-style methods, the frames kept by
+  view pre-selection; an explicit ``candidates`` list in the choosing event
+  overrides both;
+* ``image_choice`` (VCI): the chosen target image shows the target;
+* ``detection`` (OD): a detection box in the target image lies on the target;
+* ``box_choice`` (SRI): the chosen box lies on the target;
+* ``projection`` (MP): the final box has 3D IoU >= 0.25.
 
-A module that did not run in an episode is ``None`` (not counted).
+A module that did not run is ``None``. Rates (``module_table``) follow the
+paper's chain, in which each stage is counted on the episodes that reached it
+with every earlier stage right: MRGS = VP then VCI, MS = OD then SRI then MP
+(so MRGS = VP x VCI and MS = OD x SRI x MP, and Total = MRGS x MS); QAS and
+QCS count every episode where they ran. ``benchmarks/oracle_rates.py`` and
+``cgb report --modules`` both use ``module_table``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -28,17 +40,43 @@ import numpy as np
 
 from cgb.benchmark.record import Sample
 from cgb.frame import Frame
+from cgb.scenes import categories
 
+#: Per-episode module outcomes, in pipeline order.
 MODULES = (
-    "query_analysis", "classification", "preselection", "image_choice", "detection", "box_choice", "projection",
+    "query_analysis", "classification", "view_preselection", "image_choice", "detection", "box_choice",
+    "projection",
 )
+#: The paper's abbreviations.
+ABBREVIATIONS = {
+    "query_analysis": "QAS", "classification": "QCS", "view_preselection": "VP", "image_choice": "VCI",
+    "detection": "OD", "box_choice": "SRI", "projection": "MP", "mrgs": "MRGS", "ms": "MS", "total": "Total",
+}
+#: The chain: each module counted on the episodes where every earlier one succeeded.
+CHAIN = ("view_preselection", "image_choice", "detection", "box_choice", "projection")
+#: The paper's module table (MCG, GPT-4.1, 50 samples), percent.
+PAPER_RATES = {
+    "total": 36, "query_analysis": 100, "classification": 100, "mrgs": 56, "ms": 64,
+    "view_preselection": 70, "image_choice": 80, "detection": 89, "box_choice": 96, "projection": 75,
+}
+#: Column order of the module table (the paper's).
+TABLE_ORDER = ("total", "query_analysis", "classification", "mrgs", "ms", "view_preselection", "image_choice",
+               "detection", "box_choice", "projection")
 
 #: A frame "shows" an object when at least this share of its pixels are the object.
 MIN_VISIBLE = 0.001
+#: Observation batches that are a choice's candidate views (MCG's scans).
+_SCANS = ("sras", "oss_target", "oss_anchor", "fallback", "no_memory")
 
 
-def _norm(s: str) -> str:
-    return " ".join(str(s).lower().replace("_", " ").split())
+def _category(name: str) -> str:
+    label = " ".join(str(name).lower().replace("_", " ").split())
+    return categories.lookup(label) or label
+
+
+def same_class(a: str, b: str) -> bool:
+    """Two class names denote one category of the benchmark's merge (or are the same words)."""
+    return bool(str(a).strip()) and _category(a) == _category(b)
 
 
 def shows(frame: Frame | None, object_id: int) -> bool | None:
@@ -68,6 +106,37 @@ def _last(events: list[dict[str, Any]], module: str) -> dict[str, Any] | None:
     return next((e for e in reversed(events) if e.get("module") == module), None)
 
 
+def _batches(events: list[dict[str, Any]], scan: str) -> list[tuple[str, list[str]]]:
+    """Observation batches of an episode in order: (purpose, frame keys of S_c observations)."""
+    out, n = [], 0
+    for e in events:
+        if e.get("module") == "observe":
+            count = int(e.get("count", 0))
+            out.append((str(e.get("purpose", "")), [f"{scan}/{i}" for i in range(n, n + count)]))
+            n += count
+    return out
+
+
+def candidate_views(sample: Sample, events: list[dict[str, Any]], chosen: dict[str, Any]) -> list[str] | None:
+    """Frame keys the final target-image choice was made among (see the module docstring)."""
+    if chosen.get("candidates"):
+        return [str(k) for k in chosen["candidates"]]
+    if chosen.get("module") == "image_selection":
+        pre = _last(events, "preselection")
+        return None if pre is None else list(pre.get("kept", []))
+    batches = _batches(events, sample.current_scan)
+    key = chosen.get("frame")
+    batch = next((b for b in batches if key in b[1]), None) if key else None
+    if batch is None:  # nothing chosen: the last scan the VLM chose from
+        batch = next((b for b in reversed(batches) if b[0] in _SCANS), None)
+    if batch is None:
+        return None
+    if batch[0].startswith("revisit"):  # the target image is a remembered view, revisited
+        mem = _last(events, "memory_preselection")
+        return None if mem is None else list(mem.get("kept", []))
+    return batch[1]
+
+
 def diagnose(
     sample: Sample, trace: dict[str, Any], lookup: Callable[[str], Frame | None], iou: float
 ) -> dict[str, bool | None]:
@@ -76,20 +145,17 @@ def diagnose(
     out: dict[str, bool | None] = dict.fromkeys(MODULES)
     qa = _first(ev, "query_analysis")
     if qa is not None:
-        out["query_analysis"] = _norm(qa.get("target_class", "")) == _norm(sample.target_label) and sorted(
-            map(_norm, qa.get("anchor_classes", []))
-        ) == sorted(map(_norm, sample.anchor_labels))
+        anchors = [str(a) for a in qa.get("anchor_classes", [])]
+        out["query_analysis"] = same_class(qa.get("target_class", ""), sample.target_label) and sorted(
+            map(_category, anchors)) == sorted(map(_category, sample.anchor_labels))
     cl = _first(ev, "classification")
     if cl is not None:
         out["classification"] = bool(cl.get("verifiable")) == sample.verifiable
-    pre = _first(ev, "preselection")
-    mem_pre = _first(ev, "memory_preselection")
-    if pre is not None:
-        out["preselection"] = any(shows(lookup(k), sample.target_id) for k in pre.get("kept", []))
-    elif mem_pre is not None and sample.anchor_ids:
-        out["preselection"] = any(shows(lookup(k), sample.anchor_ids[0]) for k in mem_pre.get("kept", []))
     chosen = _last(ev, "target_image") or _last(ev, "image_selection")
     if chosen is not None:
+        views = candidate_views(sample, ev, chosen)
+        if views is not None:
+            out["view_preselection"] = any(shows(lookup(k), sample.target_id) for k in views)
         key = chosen.get("frame")
         out["image_choice"] = bool(key) and bool(shows(lookup(key), sample.target_id))
     bc = _last(ev, "box_choice")
@@ -104,30 +170,75 @@ def diagnose(
     return out
 
 
-def module_table(rows: list[dict[str, bool | None]]) -> dict[str, dict[str, float | int]]:
-    """Per module: runs (episodes where it ran), successes and success rate in percent."""
-    table = {}
-    for m in MODULES:
-        vals = [r.get(m) for r in rows if r.get(m) is not None]
-        n = len(vals)
-        k = sum(bool(v) for v in vals)
-        table[m] = {"runs": n, "successes": k, "rate": 100.0 * k / n if n else float("nan")}
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a rate k/n, in percent ((nan, nan) for n = 0)."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (100 * max(0.0, mid - half), 100 * min(1.0, mid + half))
+
+
+def _rate(k: int, n: int) -> dict[str, Any]:
+    lo, hi = wilson(k, n)
+    return {"runs": n, "successes": k, "rate": 100.0 * k / n if n else math.nan, "low": lo, "high": hi}
+
+
+def module_table(rows: list[dict[str, bool | None]]) -> dict[str, dict[str, Any]]:
+    """Per module: runs, successes, rate and 95% interval (percent), the paper's way.
+
+    QAS and QCS count every episode where they ran. The chain VP -> VCI -> OD
+    -> SRI -> MP counts each module on the episodes where it ran and every
+    earlier chain module succeeded. MRGS = VP and VCI right (over episodes
+    with VP scored); MS = OD, SRI and MP right (over episodes with MRGS
+    right); Total = both.
+    """
+    rows = [r for r in rows if isinstance(r, dict)]
+    table: dict[str, dict[str, Any]] = {}
+    for m in ("query_analysis", "classification"):
+        vals = [bool(r[m]) for r in rows if r.get(m) is not None]
+        table[m] = _rate(sum(vals), len(vals))
+    reached = [r for r in rows if r.get(CHAIN[0]) is not None]
+    for m in CHAIN:
+        ran = [r for r in reached if r.get(m) is not None]
+        table[m] = _rate(sum(bool(r[m]) for r in ran), len(ran))
+        reached = [r for r in ran if r[m]]
+    scored = [r for r in rows if r.get(CHAIN[0]) is not None]
+    mrgs = [bool(r.get("view_preselection")) and bool(r.get("image_choice")) for r in scored]
+    table["mrgs"] = _rate(sum(mrgs), len(mrgs))
+    after = [r for r, ok in zip(scored, mrgs, strict=True) if ok]
+    ms = [all(bool(r.get(m)) for m in CHAIN[2:]) for r in after]
+    table["ms"] = _rate(sum(ms), len(ms))
+    table["total"] = _rate(sum(ms), len(scored))
     return table
 
 
-def module_success_table(items: Any) -> Any:
-    """The paper's module success table: per method, success rate (%) of each module (runs in brackets)."""
+def format_rate(cell: dict[str, Any], intervals: bool = False) -> str | None:
+    """``"80 (41)"`` or, with ``intervals``, ``"80 [66-89] (41)"``; None when the module never ran."""
+    if not cell["runs"]:
+        return None
+    text = f"{cell['rate']:.0f}"
+    if intervals:
+        text += f" [{cell['low']:.0f}-{cell['high']:.0f}]"
+    return f"{text} ({cell['runs']})"
+
+
+def module_success_table(items: Any, intervals: bool = True) -> Any:
+    """The paper's module success table: per method, each module's rate (%), 95% interval and runs."""
     from cgb.eval.types import Table
 
-    cols = ["method", "perception", *MODULES]
+    cols = ["method", "perception", *(ABBREVIATIONS[m] for m in TABLE_ORDER)]
     rows = []
     for it in items:
         diag = [r.get("modules") for r in it.rows if isinstance(r.get("modules"), dict)]
         t = module_table(diag)
-        rows.append([it.label, it.perception, *(
-            None if t[m]["runs"] == 0 else f"{t[m]['rate']:.0f} ({t[m]['runs']})" for m in MODULES
-        )])
-    return Table("modules", "Module success rate, % (episodes where the module ran)", cols, rows)
+        rows.append([it.label, it.perception, *(format_rate(t[m], intervals) for m in TABLE_ORDER)])
+    rows.append(["paper (MCG, GPT-4.1)", "", *(str(PAPER_RATES[m]) for m in TABLE_ORDER)])
+    title = ("Module success rate, % [95% interval] (episodes counted): QAS, QCS over all episodes; "
+             "VP, VCI, OD, SRI, MP each over the episodes where every earlier stage was right")
+    return Table("modules", title, cols, rows)
 
 
 def module_time_table(items: Any, top: int = 12) -> Any:
@@ -153,5 +264,5 @@ def module_time_table(items: Any, top: int = 12) -> Any:
     keep = sorted(names, key=lambda k: -names[k])[:top]
     cols = ["method", "samples", *keep]
     rows = [[it.label, n, *(means.get(k) for k in keep)] for it, means, n in per_method]
-    return Table("module_times", "Mean seconds per sample in each module", cols, rows,
+    return Table("module_times", "Mean seconds per sample in each traced module", cols, rows,
                  formats=dict.fromkeys(keep, ".3f"))
