@@ -37,7 +37,7 @@ def test_demo_prints_table1_for_the_four_methods(demo):
         assert re.search(rf"\({m}\)", output), m  # full name with the short name
         rows = ResultStore(out / "runs" / m / "results.sqlite").rows()
         assert rows and all(r["status"] == "ok" for r in rows), [r.get("error") for r in rows]
-        assert all(r["perception"] == "oracle/paper" for r in rows)
+        assert all(r["perception"] == "oracle/vlm" for r in rows)
     crg = ResultStore(out / "runs" / "crg" / "results.sqlite").rows()
     assert all(r["actions"] == 18 and r["trans_s"] == 0 for r in crg)
     mog = ResultStore(out / "runs" / "mog" / "results.sqlite").rows()

@@ -3,7 +3,7 @@
 1. generate the fixed-seed synthetic changing rooms (reused when complete);
 2. build the benchmark: descriptions, test samples balanced over the seven
    relations, memory frames of every S_p and the scan sequence of every S_c;
-3. run WG, CRG, MOG and MCG under the oracle perception (noise preset ``paper``);
+3. run WG, CRG, MOG and MCG under the oracle perception (noise preset ``vlm``);
 4. print the paper's Table 1 layout and write the report (Markdown, CSV, PNG
    plots, and a self-contained HTML page with an episode gallery).
 
@@ -54,7 +54,7 @@ def scene_summary_line(root: Path) -> str:
             f"{len(s['categories'])} categories; rescans: {moved} moved, {removed} removed, {added} added")
 
 
-def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "paper", progress: bool = True) -> Path:
+def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "vlm", progress: bool = True) -> Path:
     """Run every stage into ``out``; returns the HTML report's path."""
     from cgb.benchmark.build import build_benchmark
     from cgb.eval import report as R
