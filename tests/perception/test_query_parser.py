@@ -294,6 +294,15 @@ def test_same_category(a, b, same):
     assert same_category(a, b) is same
 
 
+def test_every_3rscan_label_maps_to_its_category():
+    from cgb.scenes import categories  # the shipped 528 -> 225 table
+
+    table = categories.mapping()
+    assert len(table) >= 500
+    for label, category in table.items():
+        assert normalize_category(label) == category, label
+
+
 def test_normalize_unknown_names():
     assert normalize_category("Wooden Gizmos!") == "wooden gizmo"
 

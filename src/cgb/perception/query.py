@@ -292,13 +292,17 @@ def parse_query(utterance: str) -> ParsedQuery | None:
 @lru_cache(maxsize=4096)
 def _category_key(name: str) -> str:
     """The name two classes are compared by: the category merge, else the plain words."""
+    raw = _LOOKUP(name) if _LOOKUP is not None else None  # a label as 3RScan spells it
+    if raw is not None:
+        return raw
     words = _normalise(name).replace(",", " ").split()
     text = " ".join(words)
     if not text:
         return ""
     for k in range(len(words)):  # the name, then its head ("end table" -> "table")
         tail = " ".join(words[k:])
-        cat = tail if tail in _CATEGORIES else _LOOKUP(tail) if _LOOKUP is not None else None
+        cat = _LOOKUP(tail) if _LOOKUP is not None else None
+        cat = cat or (tail if tail in _CATEGORIES else None)
         if cat is not None:
             return cat
     return basic_normalize(text)
