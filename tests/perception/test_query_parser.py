@@ -240,6 +240,12 @@ VARIANTS: list[tuple[str, str, list[str], str]] = [
     ("choose the window that is far away from the shoes", "window", ["shoes"], "farthest"),
     ("the chair in between the bed and the wardrobe", "chair", ["bed", "wardrobe"], "between"),
     ("the rug in the centre of the sofa and the tv", "rug", ["sofa", "tv"], "between"),
+    # class names that are also ordinary words (3RScan's "can", "glass", "light")
+    ("the can that is on top of the dresser", "can", ["dresser"], "supported_by"),
+    ("can you find the can near the desk", "can", ["desk"], "closest"),
+    ("the watering can that is far from the plant", "watering can", ["plant"], "farthest"),
+    ("the glass on the table", "glass", ["table"], "supported_by"),
+    ("the light that is above the bed", "light", ["bed"], "above"),
 ]
 
 TABLE = SR3D_ROWS + VARIANTS

@@ -155,8 +155,12 @@ def _words(text: str) -> list[str]:
 
 
 def _strip_leading(words: list[str], stop: frozenset[str]) -> list[str]:
+    """Drop leading ``stop`` words, but not a known class that ends the phrase ("the can that is")."""
     i = 0
     while i < len(words) and words[i] in stop:
+        ends = i + 1 == len(words) or words[i + 1] in _CUT or words[i + 1] in LINKING
+        if ends and known_class(words[i]):
+            break
         i += 1
     return words[i:]
 

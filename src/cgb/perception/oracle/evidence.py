@@ -143,11 +143,15 @@ def shown_scale(shape: tuple[int, int], n_views: int = 1, detail: str = "high") 
 _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDictionary()
 
 
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32) / 255.0
+
+
 def _luminance(rgb: np.ndarray) -> np.ndarray:
-    return (rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114).astype(np.float32) / 255.0
+    """(..., 3) uint8 RGB -> (...) float32 luminance in 0..1."""
+    return rgb.astype(np.float32) @ _LUMA
 
 
-def _outline(truth: np.ndarray, depth: np.ndarray, lum: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
     """Per id: outline edges (total, border, occluded), luminance steps, and contact pairs."""
     total = np.zeros(n, np.int64)
     border = np.zeros(n, np.int64)
@@ -167,7 +171,7 @@ def _outline(truth: np.ndarray, depth: np.ndarray, lum: np.ndarray, n: int) -> t
             continue
         ia, ib = ta[diff], tb[diff]
         da, db = depth[sl_a][diff], depth[sl_b][diff]
-        la, lb = lum[sl_a][diff], lum[sl_b][diff]
+        la, lb = _luminance(rgb[sl_a][diff]), _luminance(rgb[sl_b][diff])
         for me, other, dm, do, lm, lo in ((ia, ib, da, db, la, lb), (ib, ia, db, da, lb, la)):
             total += np.bincount(me, minlength=n)
             hidden = (do > 0) & (dm > 0) & (do < dm - OCCLUSION_DEPTH_M)
@@ -190,33 +194,36 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     truth = np.asarray(require_truth(frame))
     if truth.size and truth.min() < 0:
         raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in its instance image")
-    truth = truth.astype(np.int64, copy=False)
+    if truth.dtype.kind not in "iu":
+        truth = truth.astype(np.int64)
     h, w = truth.shape
     depth = np.asarray(frame.depth, np.float32)
+    rgb = np.asarray(frame.rgb)
     n = int(truth.max(initial=0)) + 1
     counts = np.bincount(truth.ravel(), minlength=n)
     ids = [int(i) for i in np.nonzero(counts >= MIN_PIXELS)[0] if i != 0]
-    lum = _luminance(np.asarray(frame.rgb))
-    total, border, occl, contrast, codes = _outline(truth, depth, lum, n)
-    flat = truth.ravel()
-    vs, us = np.divmod(np.arange(h * w), w)
-    su = np.bincount(flat, weights=us, minlength=n)
-    sv = np.bincount(flat, weights=vs, minlength=n)
-    valid = depth.ravel() > 0
-    sd = np.bincount(flat[valid], weights=depth.ravel()[valid], minlength=n)
-    nd = np.bincount(flat[valid], minlength=n)
-    sl = np.bincount(flat, weights=lum.ravel(), minlength=n)
+    total, border, occl, contrast, codes = _outline(truth, depth, rgb, n)
     slices = ndimage.find_objects(truth)
-    # Visible surface: big masks on a pixel grid, small ones at full resolution.
+    # Pixels sampled for the per-object means and the visible surface: big masks on a pixel
+    # grid of about POINT_BUDGET points, small ones at full resolution.
     stride = max(1, int(np.ceil(np.sqrt(h * w / POINT_BUDGET))))
     keep = np.zeros(n, bool)
     keep[ids] = True
-    small = counts < 400 * stride * stride
-    grid = np.zeros((h, w), bool)
-    grid[::stride, ::stride] = True
-    sel = keep[truth] & (small[truth] | grid) & (depth > 0)
-    pts = frame.intrinsics.backproject(depth, frame.pose, sel)
-    pt_ids = truth[sel]
+    full = keep & (counts < 400 * stride * stride)
+    samp = full[truth]
+    samp[::stride, ::stride] |= keep[truth[::stride, ::stride]]
+    vs, us = np.nonzero(samp)
+    sid = truth[vs, us]
+    ns = np.bincount(sid, minlength=n)
+    su = np.bincount(sid, weights=us, minlength=n)
+    sv = np.bincount(sid, weights=vs, minlength=n)
+    sl = np.bincount(sid, weights=_luminance(rgb[vs, us]), minlength=n)
+    dz = depth[vs, us]
+    valid = dz > 0
+    sd = np.bincount(sid[valid], weights=dz[valid], minlength=n)
+    nd = np.bincount(sid[valid], minlength=n)
+    pts = frame.intrinsics.backproject(depth, frame.pose, samp)  # row-major, as np.nonzero
+    pt_ids = sid[valid]
     order = np.argsort(pt_ids, kind="stable")
     sorted_ids = pt_ids[order]
     seen: dict[int, Seen] = {}
@@ -224,12 +231,13 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
         sv_, su_ = slices[i - 1]
         lo, hi = np.searchsorted(sorted_ids, [i, i + 1])
         t = max(1, int(total[i]))
+        m = max(1, int(ns[i]))
         seen[i] = Seen(
             obj_id=i, pixels=int(counts[i]), bbox=(su_.start, sv_.start, su_.stop - 1, sv_.stop - 1),
-            centre=(float(su[i] / counts[i]), float(sv[i] / counts[i])),
+            centre=(float(su[i] / m), float(sv[i] / m)),
             depth=float(sd[i] / nd[i]) if nd[i] else 0.0,
             truncation=float(border[i] / t), occlusion=float(occl[i] / t),
-            brightness=float(sl[i] / counts[i]), contrast=float(contrast[i]), points=pts[order[lo:hi]],
+            brightness=float(sl[i] / m), contrast=float(contrast[i]), points=pts[order[lo:hi]],
         )
     contact: dict[tuple[int, int], int] = {}
     if len(codes):
