@@ -113,7 +113,9 @@ def bed(rng: np.random.Generator, detail: int = 1, *, double: bool | None = None
     """Bed: frame, mattress, blanket and a headboard at -x (pillows are separate objects)."""
     double = bool(rng.uniform() < 0.6) if double is None else double
     sx, sy = rng.uniform(2.0, 2.15), rng.uniform(1.4, 1.65) if double else rng.uniform(0.9, 1.0)
-    frame, hb_h, top = pick(rng, WOOD + PAINT[:3]), rng.uniform(0.9, 1.1), rng.uniform(0.5, 0.58)
+    frame, top = pick(rng, WOOD + PAINT[:3]), rng.uniform(0.5, 0.58)
+    # A tall headboard, or (half the beds) a low one just over the mattress (then the bed's box top is its top).
+    hb_h = rng.uniform(0.9, 1.1) if rng.uniform() < 0.5 else top + rng.uniform(0.02, 0.08)
     b = _mb(detail)
     b.box((-sx / 2 + 0.06, -sy / 2, 0.08), (sx / 2, sy / 2, 0.32), frame)
     _legs(b, sx - 0.06, sy, 0.08, 0.06, frame * 0.8)
@@ -234,6 +236,7 @@ def wardrobe(rng: np.random.Generator, detail: int = 1) -> Shape:
     b = _mb(detail)
     b.box((-sx / 2, -sy / 2, 0), (sx / 2 - 0.015, sy / 2, h), col * 0.95)
     _doors(b, sx / 2 - 0.015, -sy / 2, sy / 2, 0.08, h - 0.03, 3 if sy > 1.3 else 2, col, np.array(METAL[0]))
+    b.surface(-sx / 2 + 0.03, sx / 2 - 0.05, -sy / 2 + 0.03, sy / 2 - 0.03, h, 0.5)  # boxes on top
     return b.build("wardrobe")
 
 
@@ -253,8 +256,9 @@ def counter(rng: np.random.Generator, detail: int = 1) -> Shape:
     b.box((-sx / 2, ys[1], h - 0.04), (-sx / 2 + 0.08, ys[2], h), top)
     b.box((sx / 2 - 0.06, ys[1], h - 0.04), (sx / 2, ys[2], h), top)
     b.box((-sx / 2 + 0.08, ys[1], h - 0.2), (sx / 2 - 0.06, ys[2], h - 0.19), METAL[0])  # basin floor
-    b.box((-sx / 2 + 0.02, sink_y - 0.015, h), (-sx / 2 + 0.05, sink_y + 0.015, h + 0.28), METAL[2])  # tap
-    b.box((-sx / 2 + 0.02, sink_y - 0.015, h + 0.25), (-sx / 2 + 0.2, sink_y + 0.015, h + 0.28), METAL[2])
+    tap = rng.uniform(0.1, 0.13)  # a low mixer tap
+    b.box((-sx / 2 + 0.02, sink_y - 0.015, h), (-sx / 2 + 0.05, sink_y + 0.015, h + tap), METAL[2])
+    b.box((-sx / 2 + 0.02, sink_y - 0.015, h + tap - 0.03), (-sx / 2 + 0.2, sink_y + 0.015, h + tap), METAL[2])
     return b.build("counter")
 
 

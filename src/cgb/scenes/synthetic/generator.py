@@ -256,7 +256,7 @@ def generator_fingerprint() -> str:
     import importlib
 
     h = hashlib.sha256()
-    for name in ("synthetic.shapes", "synthetic.furniture", "synthetic.props", "synthetic.layout",
+    for name in ("synthetic.shapes", "synthetic.furniture", "synthetic.props", "synthetic.decor", "synthetic.layout",
                  "synthetic.rooms", "synthetic.changes", "synthetic.generator", "rscan.writer",
                  "rscan.objio", "rscan.plyio"):
         mod = importlib.import_module(f"cgb.scenes.{name}")

@@ -14,11 +14,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cgb.scenes.synthetic import furniture, props
+from cgb.scenes.synthetic import decor, furniture, props
 from cgb.scenes.synthetic.layout import Layout, Placed, Placer, Room
 from cgb.scenes.synthetic.shapes import Shape
 
-BUILDERS: dict[str, Callable[..., Shape]] = {**furniture.BUILDERS, **props.BUILDERS}
+BUILDERS: dict[str, Callable[..., Shape]] = {**furniture.BUILDERS, **props.BUILDERS, **decor.BUILDERS}
 
 #: Room kind -> ((width range), (depth range)), metres.
 ROOM_SIZES = {
@@ -32,11 +32,11 @@ KINDS = tuple(ROOM_SIZES)
 
 #: Small objects that may rest on surfaces, by room kind (for furnishing and for rescans).
 SMALL = {
-    "bedroom": ("book", "cup", "lamp", "box", "bottle", "vase", "plant"),
-    "living room": ("book", "cup", "vase", "bowl", "plant", "box", "bottle"),
-    "office": ("book", "cup", "box", "plant", "bottle", "laptop"),
-    "kitchen": ("cup", "bowl", "bottle", "vase", "plant", "box"),
-    "dining room": ("cup", "bowl", "bottle", "vase", "plant", "book"),
+    "bedroom": ("book", "cup", "lamp", "box", "bottle", "vase", "plant", "candle", "teddy bear"),
+    "living room": ("book", "cup", "vase", "bowl", "plant", "box", "bottle", "candle"),
+    "office": ("book", "cup", "box", "plant", "bottle", "laptop", "bag"),
+    "kitchen": ("cup", "bowl", "bottle", "vase", "plant", "box", "kettle"),
+    "dining room": ("cup", "bowl", "bottle", "vase", "plant", "book", "candle"),
 }
 #: Floor objects a rescan may bring in.
 FLOOR_ADDS = ("box", "trash can", "plant", "chair", "stool")
@@ -107,13 +107,21 @@ class Furnisher(Placer):
 
     def picture_above(self, p: Placed | None) -> Placed | None:
         """A picture on the wall centred above furniture standing against it (a sofa, a bed)."""
+        return self.hang_above(self.make("picture"), p, (0.15, 0.35), lowest=1.15)
+
+    def hang_above(self, shape: Shape, p: Placed | None, gap: tuple[float, float], *, lowest: float = 0.0,
+                   shift: float = 0.0) -> Placed | None:
+        """``shape`` on the wall above ``p`` (standing against that wall), ``gap`` metres over its top.
+
+        ``shift`` moves it along the wall from ``p``'s centre, as a share of ``p``'s width.
+        """
         if p is None or p.wall is None:
             return None
-        pic = self.make("picture")
-        z = max(1.15, p.z + p.shape.size[2] + float(self.rng.uniform(0.15, 0.35)))
-        if z + pic.size[2] > self.room.height - 0.15:
+        z = max(lowest, p.z + p.shape.size[2] + float(self.rng.uniform(*gap)))
+        if z + shape.size[2] > self.room.height - 0.1:
             return None
-        return self.against_wall(pic, walls=[p.wall], t=_along(self.room, p), z=z, mount="wall", gap=0.0)
+        t = _along(self.room, p) + shift * p.shape.size[1]
+        return self.against_wall(shape, walls=[p.wall], t=t, z=z, mount="wall", gap=0.0)
 
     def ceiling_light(self, x: float, y: float) -> Placed | None:
         """A pendant light hanging from the ceiling at (x, y)."""
@@ -122,9 +130,10 @@ class Furnisher(Placer):
                        z=self.room.height - float(shape.size[2]), mount="ceiling")
 
     # -- groups ----------------------------------------------------------------
-    def scatter(self, categories: tuple[str, ...], supports: list[Placed], n: int) -> list[Placed]:
-        """Up to ``n`` small objects on random supports."""
+    def scatter(self, categories: tuple[str, ...], supports: list[Placed | None], n: int) -> list[Placed]:
+        """Up to ``n`` small objects on random supports (``None`` entries, not placed, are skipped)."""
         out: list[Placed] = []
+        supports = [s for s in supports if s is not None]
         if not supports:
             return out
         for _ in range(n):
@@ -229,31 +238,50 @@ def bedroom(f: Furnisher) -> None:
             t = _along(f.room, bed) + side * (bed.shape.size[1] / 2 + ns.size[1] / 2 + 0.05)
             stand = f.against_wall(ns, walls=[bed.wall or 0], t=t)
             if stand is not None:
-                if f.chance(0.7):
+                if f.chance(0.8) and f.layout.count("lamp") == 0:  # one bedside lamp
                     f.on(f.make("lamp"), stand)
                 f.scatter(("book", "cup", "bottle"), [stand], f.n(0, 2))
-        if f.chance(0.6):
+                if f.chance(0.4):  # a reading light on the wall over the nightstand
+                    f.hang_above(f.make("light"), stand, (0.45, 0.7))
+        if f.chance(0.7):
             f.picture_above(bed)
+        if f.chance(0.6):  # a folded blanket at the foot end (+x) of the bed
+            f.on(f.make("blanket"), bed, yaw_rel=0.0, uv=(0.97, 0.5)) or f.on(f.make("blanket"), bed)
+        for cat, p_ in (("teddy bear", 0.35), ("bag", 0.25)):
+            if f.chance(p_):
+                f.on(f.make(cat), bed)
         n_p = max(1, int(bed.shape.size[1] / 0.7))
         for k in range(n_p):
             f.on(f.make("pillow"), bed, yaw_rel=0.0, uv=(0.02, spread(k, n_p)))
-    f.against_wall(f.make("wardrobe"), corner=0.1)
-    f.windows(f.n(1, 2))
+    wd = f.against_wall(f.make("wardrobe"), corner=0.1)
+    if wd is not None and f.chance(0.5):
+        f.on(f.make("suitcase" if f.chance(0.5) else "box"), wd)
+    f.windows(1 if f.chance(0.65) else 2)
     if f.chance(0.6):
         dsk = f.against_wall(f.make("desk"))
         if dsk is not None:
             f.in_front(f.make("chair"), dsk, 0.02)
             f.scatter(SMALL["bedroom"], [dsk], f.n(1, 4))
+            if f.chance(0.5):
+                f.on(f.make("laptop"), dsk, yaw_rel=0.0)
+            if f.chance(0.5):
+                f.scatter(("book", "box", "plant"), [f.hang_above(f.make("wall rack"), dsk, (0.45, 0.7))], f.n(0, 2))
     if f.chance(0.6):
         sh = f.against_wall(f.make("shelf"))
         f.group_on("book", sh, f.n(2, 5))
     if f.chance(0.5):
         f.free(f.make("rug"), yaw=float(f.rng.choice([0.0, np.pi / 2])))
+    if f.chance(0.4):
+        f.against_wall(f.make("mirror"), z=float(f.rng.uniform(1.0, 1.3)), mount="wall", gap=0.0, tries=20)
+    if f.chance(0.4):  # a chest of drawers with a small tv, a lamp or a plant on it
+        cab = f.against_wall(f.make("cabinet"))
+        if cab is not None:
+            f.on(f.make(("tv", "lamp", "plant")[int(f.rng.integers(3))]), cab, yaw_rel=0.0)
     for _ in range(f.n(0, 2)):
         f.against_wall(f.make("box", small=False), gap=0.05)
-    if f.chance(0.6):
-        f.ceiling_light(0.0, 0.0)
-    _common(f, (1, 3), 0.4, (0, 1), 0.5)
+    if f.chance(0.6):  # over the bed when there is one
+        f.ceiling_light(*((bed.x, bed.y) if bed is not None else (0.0, 0.0)))
+    _common(f, (0, 2), 0.4, (0, 1), 0.5)
 
 
 def living_room(f: Furnisher) -> None:
@@ -264,22 +292,32 @@ def living_room(f: Furnisher) -> None:
         for k in range(n):
             pil = f.make("pillow", small=True)
             f.on(pil, sofa, yaw_rel=0.0, uv=(0.05, spread(k, n))) or f.on(pil, sofa)
-        if f.chance(0.6):
+        if f.chance(0.35):
+            f.on(f.make("blanket"), sofa)
+        if f.chance(0.7):
             f.picture_above(sofa)
         if ct is not None:
             f.scatter(SMALL["living room"], [ct], f.n(2, 4))
+            if f.chance(0.3):
+                f.on(f.make("laptop"), ct)
             if f.chance(0.6):
                 f.ceiling_light(ct.x, ct.y)
-    f.windows(f.n(1, 2))
+    f.windows(1 if f.chance(0.65) else 2)
     for _ in range(f.n(1, 2)):
-        f.against_wall(f.make("armchair"), corner=0.2) or f.free(f.make("armchair"))
+        arm = f.against_wall(f.make("armchair"), corner=0.2) or f.free(f.make("armchair"))
+        if arm is not None and f.chance(0.35):
+            f.hang_above(f.make("light"), arm, (0.5, 0.8))
     tvs = f.against_wall(f.make("tv stand"))
     if tvs is not None:
         f.on(f.make("tv"), tvs, yaw_rel=0.0, uv=(0.3, 0.5))
+        if f.chance(0.4):
+            f.scatter(("vase", "plant", "box"), [f.hang_above(f.make("wall rack"), tvs, (1.0, 1.2))], f.n(0, 2))
     if f.chance(0.6):
         fp = f.against_wall(f.make("fireplace"))
         if fp is not None:
-            f.scatter(("vase", "clock", "bowl", "plant"), [fp], f.n(1, 3))
+            f.scatter(("vase", "candle", "bowl", "plant"), [fp], f.n(1, 3))
+            if f.chance(0.5):
+                f.hang_above(f.make("clock" if f.chance(0.5) else "mirror"), fp, (0.25, 0.5))
     sh = f.against_wall(f.make("shelf"))
     f.group_on("book", sh, f.n(2, 6))
     f.scatter(("vase", "box", "plant"), [s for s in [sh] if s is not None], f.n(0, 2))
@@ -290,7 +328,7 @@ def living_room(f: Furnisher) -> None:
         f.against_wall(f.make("lamp", floor=True), gap=0.1) or f.free(f.make("lamp", floor=True))
     if f.chance(0.6):
         f.free(f.make("rug"), yaw=float(f.rng.choice([0.0, np.pi / 2])))
-    _common(f, (1, 3), 0.6, (1, 2), 0.3)
+    _common(f, (0, 2), 0.6, (1, 2), 0.3)
 
 
 def office(f: Furnisher) -> None:
@@ -305,7 +343,13 @@ def office(f: Furnisher) -> None:
             f.on(f.make("keyboard"), d, yaw_rel=0.0, uv=(0.7, float(f.rng.uniform(0.3, 0.7))))
         f.in_front(f.make("chair"), d, 0.02)
         f.scatter(SMALL["office"], [d], f.n(1, 3))
-    f.windows(f.n(1, 2))
+        if f.chance(0.5):
+            f.scatter(("book", "box"), [f.hang_above(f.make("wall rack"), d, (0.55, 0.75))], f.n(0, 2))
+        elif f.chance(0.4):
+            f.hang_above(f.make("light"), d, (0.5, 0.8))
+    if desks and f.chance(0.7) and not any(o.category == "laptop" for o in f.layout.objects.values()):
+        f.on(f.make("laptop"), desks[int(f.rng.integers(len(desks)))], yaw_rel=0.0)
+    f.windows(1 if f.chance(0.65) else 2)
     for _ in range(f.n(1, 2)):
         sh = f.against_wall(f.make("shelf"))
         if sh is not None:
@@ -317,9 +361,10 @@ def office(f: Furnisher) -> None:
             f.scatter(("plant", "box", "cup", "bottle"), [cab], f.n(0, 2))
     for _ in range(f.n(0, 2)):
         f.free(f.make("box", small=False))
-    if f.chance(0.5):
-        f.ceiling_light(0.0, 0.0)
-    _common(f, (0, 2), 0.7, (1, 2), 0.9)
+    if f.chance(0.5):  # over a desk when there is one
+        d = desks[int(f.rng.integers(len(desks)))] if desks else None
+        f.ceiling_light(*((d.x, d.y) if d is not None else (0.0, 0.0)))
+    _common(f, (0, 1), 0.7, (1, 2), 0.9)
 
 
 def kitchen(f: Furnisher) -> None:
@@ -331,11 +376,14 @@ def kitchen(f: Furnisher) -> None:
             if f.chance(0.8):  # upper cabinets over the counter
                 kc = f.make("kitchen cabinet", width=float(c.shape.size[1]) * float(f.rng.uniform(0.6, 1.0)))
                 f.against_wall(kc, walls=[c.wall or 0], t=_along(f.room, c), z=1.45, mount="wall", gap=0.0)
-            if f.chance(0.5):
+            if f.chance(0.6) and f.layout.count("microwave") == 0:
                 f.on(f.make("microwave"), c, yaw_rel=0.0, uv=(0.1, float(f.rng.uniform())))
     f.against_wall(f.make("refrigerator"), corner=0.0)
     f.against_wall(f.make("oven"), corner=0.2)
-    f.windows(f.n(1, 2))
+    f.windows(1 if f.chance(0.65) else 2)
+    for cat, p_ in (("kettle", 0.6), ("coffee maker", 0.5)):
+        if counters and f.chance(p_):
+            f.on(f.make(cat), counters[int(f.rng.integers(len(counters)))])
     f.scatter(SMALL["kitchen"], counters, f.n(3, 6))
     shape = f.make("table", size=(f.rng.uniform(0.75, 0.9), f.rng.uniform(1.0, 1.4), 0.75))
     tb = f.free(shape, yaw=float(f.rng.choice([0.0, np.pi / 2]))) or f.against_wall(shape)
@@ -344,12 +392,15 @@ def kitchen(f: Furnisher) -> None:
             f.ceiling_light(tb.x, tb.y)
         f.chairs_around(tb, f.n(2, 4))
         f.scatter(("cup", "bowl", "vase", "bottle"), [tb], f.n(2, 4))
-    for _ in range(f.n(0, 2)):
-        f.against_wall(f.make("stool"), gap=0.05) or f.free(f.make("stool"))
+        if f.chance(0.25):
+            f.on(f.make("laptop"), tb)
+    stools = [f.against_wall(f.make("stool"), gap=0.05) or f.free(f.make("stool")) for _ in range(f.n(0, 2))]
+    if f.chance(0.4):
+        f.scatter(("bag",), stools, 1)
     if f.chance(0.4):
         cab = f.against_wall(f.make("cabinet"))
         f.scatter(("bowl", "plant", "bottle"), [c for c in [cab] if c is not None], f.n(1, 2))
-    _common(f, (0, 2), 0.7, (0, 1), 0.9)
+    _common(f, (0, 1), 0.7, (0, 1), 0.9)
 
 
 def dining_room(f: Furnisher) -> None:
@@ -360,11 +411,15 @@ def dining_room(f: Furnisher) -> None:
             f.ceiling_light(tb.x, tb.y)
         f.chairs_around(tb, f.n(4, 6))
         f.scatter(SMALL["dining room"], [tb], f.n(2, 4))
-    f.windows(f.n(1, 2))
+        if f.chance(0.5):
+            f.on(f.make("candle"), tb)
+    f.windows(1 if f.chance(0.65) else 2)
     for _ in range(f.n(1, 2)):
         cab = f.against_wall(f.make("cabinet"))
         if cab is not None:
             f.scatter(("vase", "bowl", "bottle", "lamp"), [cab], f.n(1, 3))
+            if f.chance(0.4):
+                f.hang_above(f.make("mirror" if f.chance(0.5) else "light"), cab, (0.3, 0.6))
     if f.chance(0.6):
         sh = f.against_wall(f.make("shelf"))
         f.group_on("book", sh, f.n(1, 4))
@@ -373,7 +428,7 @@ def dining_room(f: Furnisher) -> None:
         f.against_wall(f.make("armchair"))
     if f.chance(0.5):
         f.against_wall(f.make("lamp", floor=True), gap=0.1)
-    _common(f, (1, 3), 0.6, (1, 2), 0.3)
+    _common(f, (0, 2), 0.6, (1, 2), 0.3)
 
 
 RECIPES: dict[str, Callable[[Furnisher], None]] = {
