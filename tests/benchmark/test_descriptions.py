@@ -1,15 +1,14 @@
 from __future__ import annotations
 
 import csv
+import re
 
 import pytest
 from tests.benchmark.bench_layouts import living_room, make_scan, obj, scene_of
 
 from cgb.benchmark import descriptions as D
-from cgb.benchmark.record import RELATION_PHRASES, RELATIONS, RecordError
-from cgb.benchmark.utterances import all_forms, make_utterance
-from cgb.perception.oracle.text import parse_query
-from cgb.scenes.categories import categories
+from cgb.benchmark.record import RecordError
+from cgb.benchmark.sr3d_format import decode_stimulus_id, stimulus_id
 
 
 def _by(descs, relation, target=None):
@@ -102,25 +101,6 @@ def test_change_status_in_descriptions():
     assert d.target_status == "moved" and d.anchor_status == ["static"]
 
 
-def test_every_template_parses():
-    names = sorted(categories())
-    for relation in RELATIONS:
-        anchors = ["coffee table", "tv stand"] if relation == "between" else ["coffee table"]
-        forms = all_forms(relation, "office chair", anchors)
-        expected = len(RELATION_PHRASES[relation]) * 4 if relation != "between" else 4
-        assert len(set(forms)) == expected
-        for u in forms:
-            p = parse_query(u)
-            assert p is not None, u
-            assert (p.target, p.anchors, p.relation) == ("office chair", anchors, relation), u
-    # every category survives as target and anchor of the longest phrase
-    for name in names:
-        p = parse_query(make_utterance("supported_by", name, ["dresser"], key=name))
-        assert p is not None and p.target == name and p.relation == "supported_by", name
-        p = parse_query(f"the {name} between the {name} and the sofa")
-        assert p is not None and p.anchors == [name, "sofa"], name
-
-
 def test_determinism_and_csv_round_trip(tmp_path):
     a, b = _gen([living_room()], seed=3), _gen([living_room()], seed=3)
     assert [d.utterance for d in a] == [d.utterance for d in b]
@@ -128,16 +108,83 @@ def test_determinism_and_csv_round_trip(tmp_path):
     D.write_descriptions_csv(path, a)
     back = D.read_descriptions_csv(path)
     assert [x.__dict__ for x in back] == [x.__dict__ for x in a]
-    with path.open() as f:
-        header = next(csv.reader(f))
-    assert header[:10] == ["scan_id", "target_id", "distractor_ids", "utterance", "stimulus_id",
-                           "coarse_reference_type", "reference_type", "instance_type", "anchors_types",
-                           "anchor_ids"]
     text = path.read_text().splitlines()
-    text[2] = text[2].replace(text[2].split(",")[1], "x", 1)
+    text[2] = text[2].replace("," + str(a[1].target_id) + ",", ",x,", 1)
     path.write_text("\n".join(text) + "\n")
     with pytest.raises(RecordError, match=r"line 3: field 'target_id'"):
         D.read_descriptions_csv(path)
+
+
+SR3D_HEADER = ["assignmentid", "scan_id", "stimulus_id", "instance_type", "target_id", "distractor_ids",
+               "utterance", "tokens", "anchor_ids", "reference_type", "coarse_reference_type",
+               "anchors_types", "dataset", "mentions_target_class"]
+
+
+def test_csv_reads_like_sr3d(tmp_path):
+    """What a ReferIt3D-style loader does: csv rows, ``ast.literal_eval`` on the list columns."""
+    import ast
+
+    descs = _gen([living_room("3b7b33a9-1b11-283e-9b02-e8f35f6ba24c")], style="sr3d")
+    path = tmp_path / "descriptions.csv"
+    D.write_descriptions_csv(path, descs)
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+        f.seek(0)
+        header = next(csv.reader(f))
+    assert header[:14] == SR3D_HEADER
+    assert len(rows) == len(descs) and [r["assignmentid"] for r in rows] == [str(i) for i in range(len(rows))]
+    for r, d in zip(rows, descs, strict=True):
+        assert ast.literal_eval(r["tokens"]) == r["utterance"].lower().split()
+        assert ast.literal_eval(r["distractor_ids"]) == d.distractor_ids
+        assert ast.literal_eval(r["anchor_ids"]) == d.anchor_ids
+        assert ast.literal_eval(r["anchors_types"]) == d.anchor_labels
+        assert r["anchors_types"].startswith("['") or r["anchors_types"] == "[]"  # Python literal, not JSON
+        assert r["mentions_target_class"] == "True" and r["dataset"] == "sr3d"
+        assert r["reference_type"] == d.relation and r["coarse_reference_type"] == d.coarse_type
+        assert r["instance_type"] in r["utterance"]
+        # the stimulus id of a UUID scan decodes from the right (ReferIt3D's split would not)
+        scan, label, n, tid, distractors = decode_stimulus_id(r["stimulus_id"])
+        assert (scan, label, n, tid, distractors) == (d.scan_id, d.target_label, 1 + len(d.distractor_ids),
+                                                      d.target_id, d.distractor_ids)
+    assert {r["reference_type"] for r in rows} >= {"supported_by", "closest", "between"}
+
+
+@pytest.mark.parametrize("sid, parts", [
+    ("scene0000_00-chair-3-5-6-7", ("scene0000_00", "chair", 3, 5, [6, 7])),
+    ("3b7b33a9-1b11-283e-9b02-e8f35f6ba24c-tv_stand-1-12", ("3b7b33a9-1b11-283e-9b02-e8f35f6ba24c",
+                                                            "tv stand", 1, 12, [])),
+    ("0cac7578-8d6f-2d13-8c2d-bfa7a04f8af3-chair-3-2-1-7", ("0cac7578-8d6f-2d13-8c2d-bfa7a04f8af3",
+                                                            "chair", 3, 2, [1, 7])),
+    ("synth-000-ref-table-2-8-9", ("synth-000-ref", "table", 2, 8, [9])),
+])
+def test_decode_stimulus_id(sid, parts):
+    assert decode_stimulus_id(sid) == parts
+    assert stimulus_id(parts[0], parts[1], parts[3], parts[4]) == sid
+
+
+@pytest.mark.parametrize("bad", ["chair-1-2", "scan-chair-3-1", "scan-chair-x-1", ""])
+def test_decode_stimulus_id_rejects(bad):
+    with pytest.raises(ValueError, match="stimulus id"):
+        decode_stimulus_id(bad)
+
+
+def test_wording_conditions_pick_sr3d_sets():
+    room = living_room()
+    del room.objects[2]  # the lamp on the table lies in the table-chair hull (Sr3D: not next to)
+    descs = _gen([room], style="sr3d")
+    # chair 3 is 0.3 m from the table with nothing in between: "next to" / "beside"
+    [near] = [d for d in _by(descs, "closest", "chair") if d.anchor_labels == ["table"]]
+    assert " next to the table" in near.utterance or " beside the table" in near.utterance
+    # the farthest chair never gets the next-to words
+    assert all(" next to " not in d.utterance and " beside " not in d.utterance
+               for d in _by(descs, "farthest"))
+    # plant 8 sits on the line between sofa and cabinet: "in the middle of" / "in the center of"
+    [btw] = [d for d in _by(descs, "between", "plant") if set(d.anchor_labels) == {"sofa", "cabinet"}]
+    assert re.search(r" in the (middle|center) of the (sofa|cabinet) and the (sofa|cabinet)$", btw.utterance)
+    with_lamp = [d for d in _by(_gen([living_room()], style="sr3d"), "closest", "chair")
+                 if d.anchor_labels == ["table"]]
+    assert [d.target_id for d in with_lamp] == [3]
+    assert " next to " not in with_lamp[0].utterance and " beside " not in with_lamp[0].utterance
 
 
 def test_scan_without_objects_gives_nothing():
@@ -151,4 +198,4 @@ def test_between_puts_the_nearer_anchor_first():
     btw = [d for d in _by(descs, "between", "plant") if set(d.anchor_labels) == {"sofa", "cabinet"}]
     assert [d.anchor_labels for d in btw] == [["cabinet", "sofa"]]
     assert btw[0].anchor_ids == [7, 6]
-    assert parse_query(btw[0].utterance).anchors == ["cabinet", "sofa"]
+    assert btw[0].utterance.endswith("the cabinet and the sofa")

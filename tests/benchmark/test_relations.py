@@ -142,3 +142,32 @@ def test_resolve_on_clouds():
         R.resolve("between", {1: inside}, [sofa])
     with pytest.raises(ValueError):
         R.resolve("left_of", {1: inside}, [sofa])
+
+
+# Sr3D's NEXT_TO: within 1.2 m and no other object with over half its footprint in the hull.
+TABLE, CHAIR = box([0, 0, 0], [1, 1, 0.75]), box([1.3, 0, 0], [1.8, 0.5, 0.9])
+
+
+@pytest.mark.parametrize("distance, others, expected", [
+    (0.3, [], True),
+    (1.2, [], True),
+    (1.21, [], False),
+    (0.3, [box([1.05, 0.1, 0], [1.25, 0.3, 0.5])], False),   # a bin wedged between them
+    (0.3, [box([1.1, 0.6, 0], [1.3, 1.2, 0.5])], True),    # 46% of its footprint in the hull
+    (0.3, [box([1.0, 0.05, 0], [1.28, 0.45, 0.5])], False),  # all of it inside
+    (0.3, [box([5, 5, 0], [6, 6, 1])], True),               # far away
+])
+def test_next_to(distance, others, expected):
+    assert R.next_to(CHAIR, TABLE, distance, others) is expected
+
+
+@pytest.mark.parametrize("centre, expected", [
+    ((0.0, 0.0), True), ((0.0, 0.5), True), ((0.0, 1.2), False), ((-1.5, 0.5), False),
+    ((1.8, 0.0), True), ((2.3, 0.0), False), ((0.0, -0.8), True),
+])
+def test_in_center(centre, expected):
+    a, b = box([-2.5, -0.5, 0], [-1.5, 0.5, 1]), box([1.5, -0.5, 0], [2.5, 0.5, 1])  # centres (+-2, 0)
+    x, y = centre
+    t = box([x - 0.1, y - 0.1, 0], [x + 0.1, y + 0.1, 0.5])
+    # angle seen from each anchor: atan(|y| / 2) must stay below 30 degrees, and both anchors count
+    assert R.in_center(t, a, b) is expected

@@ -87,3 +87,76 @@ def test_read_samples_errors(tmp_path):
     p.write_text(got[0].to_json() + "\n" + got[0].to_json() + "\n")
     with pytest.raises(RecordError, match="duplicate"):
         S.read_samples(p)
+
+
+def _avail(u, m):
+    return {r: {"unique": u.get(r, 0), "multiple": m.get(r, 0)} for r in RELATIONS}
+
+
+PLENTY = _avail(dict.fromkeys(RELATIONS[2:], 100), dict.fromkeys(RELATIONS, 100))  # closest/farthest: multiple only
+
+
+def test_unique_count():
+    assert [S.unique_count(n) for n in (250, 50, 48, 14, 5, 1, 0)] == [150, 30, 29, 8, 3, 1, 0]
+
+
+def test_plan_is_the_papers_mix():
+    plan = S.plan_composition(PLENTY, 250)
+    want = plan["want"]
+    assert sum(w["unique"] for w in want.values()) == 150
+    assert sum(w["multiple"] for w in want.values()) == 100
+    assert {r: w["unique"] + w["multiple"] for r, w in want.items()} == S.quotas(None, 250)
+    assert want["closest"]["unique"] == want["farthest"]["unique"] == 0  # Sr3D: two instances needed
+    uniques = [want[r]["unique"] for r in RELATIONS[2:]]
+    assert max(uniques) - min(uniques) <= 1 and plan["short"] == {}
+
+
+def test_plan_scarce_relation_hands_over_and_is_reported():
+    avail = {r: dict(v) for r, v in PLENTY.items()}
+    avail["supporting"] = {"unique": 10, "multiple": 5}
+    plan = S.plan_composition(avail, 250)
+    want = plan["want"]
+    assert want["supporting"] == {"unique": 10, "multiple": 5}
+    assert sum(w["unique"] + w["multiple"] for w in want.values()) == 250
+    assert sum(w["unique"] for w in want.values()) == 150
+    assert plan["short"] == {"supporting": {"samples": 20}}
+    others = [want[r]["unique"] + want[r]["multiple"] for r in RELATIONS if r != "supporting"]
+    assert max(others) - min(others) <= 1  # the 20 went evenly to the others
+
+
+def test_plan_too_few_uniques_keeps_the_total():
+    avail = _avail({"between": 40}, dict.fromkeys(RELATIONS, 100))
+    plan = S.plan_composition(avail, 250)
+    got_u = sum(w["unique"] for w in plan["want"].values())
+    # per-relation evenness first: between keeps its 35 even if it has 40 uniques
+    assert got_u == 35 and sum(w["unique"] + w["multiple"] for w in plan["want"].values()) == 250
+    assert plan["short"] == {"all": {"unique": 115}}
+
+
+def test_plan_explicit_quota_and_empty():
+    plan = S.plan_composition(PLENTY, 0, {"closest": 4, "between": 6})
+    assert {r: w["unique"] + w["multiple"] for r, w in plan["want"].items() if w["unique"] + w["multiple"]} == \
+        {"closest": 4, "between": 6}
+    assert plan["want"]["between"]["unique"] == 6 and plan["want"]["closest"]["unique"] == 0
+    empty = S.plan_composition(_avail({}, {}), 250)
+    assert all(w == {"unique": 0, "multiple": 0} for w in empty["want"].values())
+    assert empty["short"]["all"] == {"unique": 150, "multiple": 100}
+
+
+@pytest.mark.slow
+def test_synthetic_rooms_fill_the_papers_mix():
+    """10 generated scenes give 100 samples as 60 unique / 40 multiple with every relation even.
+
+    (The done-when measurement is 20 scenes and 250 samples: see docs/benchmark-construction.md.)
+    """
+    from cgb.scenes.synthetic.generator import generate_scenes
+
+    scenes = generate_scenes(10, 0)
+    descs = generate_descriptions(scenes, min_scenes_per_class=4)
+    got, plan = S.select_samples(scenes, descs, total=100, seed=0)
+    mix = S.sample_mix(got)
+    assert len(got) == 100 and mix["instance"] == {"unique": 60, "multiple": 40}
+    assert plan["short"] == {}
+    per = {r: c["unique"] + c["multiple"] for r, c in mix["relation_instance"].items()}
+    assert set(per) == set(RELATIONS) and max(per.values()) - min(per.values()) <= 1, per
+    assert all(c["unique"] > 0 for r, c in mix["relation_instance"].items() if r not in ("closest", "farthest"))

@@ -44,8 +44,11 @@ def test_cli_stats(tmp_path):
     r = CliRunner().invoke(app, ["stats", str(tmp_path), "--json", "--no-figure"])
     assert r.exit_code == 0, r.output
     st = json.loads(r.output)
-    assert st["descriptions"]["total"] > 0 and "word_figure" not in st
-    r = CliRunner().invoke(app, ["stats", str(tmp_path)])
-    assert r.exit_code == 0 and "descriptions" in r.output
+    assert st["descriptions"]["total"] > 0 and "word_figure" not in st and st["samples"]["total"] > 0
+    mix = st["samples"]["relation_instance"]
+    assert sum(c["unique"] + c["multiple"] for c in mix.values()) == st["samples"]["total"]
+    assert sum(c["unique"] for c in mix.values()) == st["samples"]["instance"].get("unique", 0)
+    r = CliRunner().invoke(app, ["stats", str(tmp_path)], env={"COLUMNS": "100"})
+    assert r.exit_code == 0 and "descriptions" in r.output and "sample mix" in r.output
     r = CliRunner().invoke(app, ["stats", str(tmp_path / "nope")])
     assert r.exit_code != 0 and "missing" in r.output

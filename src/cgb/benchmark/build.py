@@ -36,7 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from cgb.benchmark.descriptions import class_sets, scan_descriptions, write_descriptions_csv
+from cgb.benchmark.descriptions import (
+    DEFAULT_STYLE,
+    class_sets,
+    scan_descriptions,
+    write_descriptions_csv,
+)
+from cgb.benchmark.queries import import_queries, imported_composition
 from cgb.benchmark.record import RELATIONS, SCHEMA_VERSION
 from cgb.benchmark.resume import (
     BuildConflict,
@@ -45,7 +51,14 @@ from cgb.benchmark.resume import (
     remove_orphans,
     start_build,
 )
-from cgb.benchmark.samples import make_samples, quotas, sample_mix, write_samples
+from cgb.benchmark.samples import (
+    quotas,
+    sample_mix,
+    select_samples,
+    write_samples,
+    write_samples_csv,
+)
+from cgb.benchmark.utterances import STYLES
 from cgb.geometry import Intrinsics
 from cgb.scenes.categories import UNKNOWN, CategoryTable, default_table, recategorize
 from cgb.scenes.errors import atomic_write
@@ -114,6 +127,18 @@ def parse_per_relation(text: str) -> dict[str, int] | int:
     return out
 
 
+def _file_hash(path: str | Path | None) -> str | None:
+    """Content hash of an input file (so a build notices a changed query list), None for no file."""
+    if path is None:
+        return None
+    import hashlib
+
+    try:
+        return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e.strerror or e})") from None
+
+
 def _count_frames(d: Path) -> int:
     return sum(1 for _ in d.glob("frame-*.pose.txt")) if d.is_dir() else 0
 
@@ -155,10 +180,10 @@ def _bar(total: int, desc: str, enabled: bool):
 _FORK_STATE: dict[str, Any] = {}
 
 
-def _describe_scene(scene: SceneHistory, classes, max_distractors: int, seed: int):
+def _describe_scene(scene: SceneHistory, classes, max_distractors: int, seed: int, style: str):
     descs, empty, no_objects = [], [], []
     for scan in scene.scans:
-        got = scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
+        got = scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed, style=style)
         descs += got
         if not got:
             empty.append(scan.id)
@@ -170,11 +195,11 @@ def _describe_scene(scene: SceneHistory, classes, max_distractors: int, seed: in
 def _describe_task(i: int):
     """Pool task (forked workers share the loaded scenes): descriptions of scene ``i``."""
     st = _FORK_STATE
-    return _describe_scene(st["scenes"][i], st["classes"], st["max_distractors"], st["seed"])
+    return _describe_scene(st["scenes"][i], st["classes"], st["max_distractors"], st["seed"], st["style"])
 
 
-def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, seed: int, workers: int,
-                  progress: bool):
+def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, seed: int, style: str,
+                  workers: int, progress: bool):
     """Descriptions of every scan, scene order kept; per scene in forked workers when ``workers`` > 1."""
     import multiprocessing as mp
 
@@ -182,10 +207,11 @@ def _describe_all(scenes: list[SceneHistory], classes, max_distractors: int, see
     with _bar(len(scenes), "descriptions", progress) as bar:
         if workers <= 1 or len(scenes) <= 1 or "fork" not in mp.get_all_start_methods():
             for i, scene in enumerate(scenes):
-                results[i] = _describe_scene(scene, classes, max_distractors, seed)
+                results[i] = _describe_scene(scene, classes, max_distractors, seed, style)
                 bar.update(1)
         else:
-            _FORK_STATE.update(scenes=scenes, classes=classes, max_distractors=max_distractors, seed=seed)
+            _FORK_STATE.update(scenes=scenes, classes=classes, max_distractors=max_distractors, seed=seed,
+                               style=style)
             try:
                 with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork")) as pool:
                     futs = {pool.submit(_describe_task, i): i for i in range(len(scenes))}
@@ -296,6 +322,9 @@ def build_benchmark(
     scenes: list[SceneHistory] | None = None,
     overwrite: bool = False,
     categories: str | Path | None = None,
+    templates: str = DEFAULT_STYLE,
+    queries: str | Path | None = None,
+    previous_scans: str | Path | None = None,
 ) -> Manifest:
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
@@ -306,7 +335,11 @@ def build_benchmark(
     (``BuildConflict``) unless ``overwrite`` (``cgb.benchmark.resume``).
     ``categories`` is a label -> category table to use instead of the
     paper's (``CategoryTable.read``: tab-separated, ``Label`` and ``category``
-    columns); it is copied to ``OUT/categories.tsv``.
+    columns); it is copied to ``OUT/categories.tsv``. ``templates`` is the
+    utterance style (``cgb.benchmark.utterances.STYLES``). ``queries`` (and
+    ``previous_scans``) build the samples from a given query list instead of
+    sampling (``cgb.benchmark.queries``); rows that do not fit the root are
+    skipped and listed in ``problems.bad_queries``.
     """
     import cgb
     from cgb.benchmark.scene_loading import load_scenes
@@ -315,10 +348,14 @@ def build_benchmark(
     root, out = Path(root), Path(out)
     if memory not in MEMORY_MODES:
         raise ValueError(f"memory must be one of {MEMORY_MODES}, not {memory!r}")
+    if templates not in STYLES:
+        raise ValueError(f"templates must be one of {STYLES}, not {templates!r}")
     intrinsics = intrinsics or Intrinsics.scannet()
     table = CategoryTable.read(categories) if categories is not None else default_table()
     requested = {"n_samples": n_samples, "per_relation": per_relation, "min_scenes_per_class": min_scenes_per_class,
-                 "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance}
+                 "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance,
+                 "templates": templates, "queries": _file_hash(queries),
+                 "previous_scans": _file_hash(previous_scans)}
     settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=table.version,
                               root=os.path.relpath(root.resolve(), out.resolve()), config=requested,
                               mode=memory, intrinsics=intrinsics)
@@ -331,7 +368,7 @@ def build_benchmark(
     if memory == "real" and not any(s.sequence_dir is not None for sc in scenes for s in sc.scans):
         raise ValueError(f"{root}: memory 'real' needs scans with a sequence/ folder and none has one "
                          "(synthetic roots have none); use memory 'rendered'")
-    if sum(quotas(per_relation, n_samples).values()) > 0 and not any(sc.rescans for sc in scenes):
+    if queries is None and sum(quotas(per_relation, n_samples).values()) > 0 and not any(sc.rescans for sc in scenes):
         raise ValueError(f"{root}: no scene has a readable rescan, and every test sample needs one "
                          f"(a reference scan and a rescan of it){_first_problem(bad)}")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
@@ -340,8 +377,11 @@ def build_benchmark(
         recategorize(scenes, table)
         atomic_write(out / CATEGORIES_FILE, Path(categories).read_bytes())
 
+    imported, bad_queries = (import_queries(scenes, queries, previous_scans, seed=seed)
+                             if queries is not None else ([], []))
     classes = class_sets(scenes, min_scenes)
-    descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, workers, progress)
+    descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, templates, workers,
+                                             progress)
     write_descriptions_csv(out / "descriptions.csv", descs)
     by_id = {s.id: s for sc in scenes for s in sc.scans}
     # Sample, render the memory the samples need, and re-sample without scans
@@ -349,8 +389,12 @@ def build_benchmark(
     frames: dict[str, int] = {}
     failed: dict[str, str] = {}
     while True:
-        samples = make_samples(_without(scenes, set(failed)), descs, per_relation=per_relation,
-                               total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed)
+        if queries is not None:
+            samples = [s for s in imported if not {s.current_scan, s.previous_scan} & set(failed)]
+            plan = imported_composition(samples)
+        else:
+            samples, plan = select_samples(_without(scenes, set(failed)), descs, per_relation=per_relation,
+                                           total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed)
         roles = _roles(samples)
         jobs = [by_id[k] for k in roles if k not in frames]
         if memory == "real":
@@ -367,6 +411,7 @@ def build_benchmark(
             break
     frames = {k: frames[k] for k in roles}
     write_samples(out / "samples.jsonl", samples)
+    write_samples_csv(out / "samples.csv", samples)
     remove_orphans(out / "memory", set(roles))  # a finished build holds exactly the memory it lists
 
     unknown = Counter(o.label for sc in scenes for s in sc.scans for o in s.objects.values()
@@ -376,19 +421,22 @@ def build_benchmark(
         category_version=table.version, root=os.path.relpath(root.resolve(), out.resolve()),
         config={"n_samples": n_samples, "per_relation": per_relation, "workers": workers,
                 "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,
-                "max_anchor_distance": max_anchor_distance},
+                "max_anchor_distance": max_anchor_distance, "templates": templates,
+                "queries": str(queries) if queries is not None else None,
+                "previous_scans": str(previous_scans) if previous_scans is not None else None},
         counts={
             "scenes": len(scenes), "scans": len(by_id), "descriptions": len(descs),
             "descriptions_by_relation": {r: sum(d.relation == r for d in descs) for r in RELATIONS},
             "target_classes": len(classes.targets), "anchor_classes": len(classes.anchors),
-            "samples": len(samples), "sample_mix": sample_mix(samples),
+            "samples": len(samples), "sample_mix": sample_mix(samples), "composition": plan,
             "memory_scans": len(frames), "memory_frames": sum(frames.values()),
         },
         memory={"mode": memory, "width": intrinsics.width, "height": intrinsics.height,
                 "intrinsics": intrinsics.to_dict(), "dir": "memory", "frames": frames, "roles": roles},
         problems={"bad_scans": bad, "memory_failed": dict(sorted(failed.items())),
                   "scans_without_descriptions": empty,
-                  "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items()))},
+                  "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items())),
+                  "bad_queries": bad_queries},
         seconds=round(time.perf_counter() - t0, 3),
     )
     manifest.write(out / MANIFEST)

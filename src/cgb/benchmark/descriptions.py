@@ -15,22 +15,33 @@ unambiguous becomes a ``Description``:
   where direction groups relations a reader could confuse (on/above: up,
   supporting/below: down; closest, farthest and between are their own).
 
-Utterances come from ``cgb.benchmark.utterances``. ``descriptions.csv`` has the
-ReferIt3D/Sr3D columns (list fields as JSON) plus ours (scene_id, relation,
-verifiable, target_status, anchor_status).
+Utterances come from ``cgb.benchmark.utterances`` (Sr3D's templates; the
+closest "next to" and between "in the middle of" wordings where Sr3D's
+conditions hold). ``descriptions.csv`` has Sr3D's columns in Sr3D's encodings
+(``cgb.benchmark.sr3d_format``: Python-literal lists, ``tokens``) plus ours
+(scene_id, verifiable, target_status, anchor_status); ``reference_type`` is
+the fine relation in ``cgb``'s one spelling (``supported_by``).
 """
 
 from __future__ import annotations
 
 import csv
 import itertools
-import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from cgb.benchmark import relations as rel
 from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts
+from cgb.benchmark.sr3d_format import (
+    RELATION_ALIASES,
+    SR3D_COLUMNS,
+    decode_int_list,
+    decode_list,
+    encode_list,
+    sr3d_row,
+    stimulus_id,
+)
 from cgb.benchmark.utterances import make_utterance
 from cgb.scenes.categories import (
     EXCLUDED_ANCHORS_HORIZONTAL,
@@ -40,6 +51,9 @@ from cgb.scenes.categories import (
 )
 from cgb.scenes.errors import atomic_open
 from cgb.scenes.model import ChangeStatus, ObjectInstance, Scan, SceneHistory
+
+#: Utterance templates of a build unless told otherwise (``utterances.STYLES``).
+DEFAULT_STYLE = "compat"
 
 #: Direction groups for the uniqueness rule (see module docstring).
 DIRECTION = {
@@ -74,10 +88,8 @@ class Description(RelationFacts):
 
     @property
     def stimulus_id(self) -> str:
-        """ReferIt3D form: scan-class-#instances-target-distractors..."""
-        parts = [self.scan_id, self.target_label.replace(" ", "_"),
-                 str(1 + len(self.distractor_ids)), str(self.target_id)]
-        return "-".join(parts + [str(d) for d in self.distractor_ids])
+        """ReferIt3D form: scan-class-#instances-target-distractors... (``sr3d_format``)."""
+        return stimulus_id(self.scan_id, self.target_label, self.target_id, self.distractor_ids)
 
     @property
     def key(self) -> tuple:
@@ -164,10 +176,25 @@ def _between(targets: list[ObjectInstance], a: ObjectInstance, b: ObjectInstance
     return hits[0] if rel.far_from_distractors(hits[0].box, others) else None
 
 
+def _wording(r: str, t: ObjectInstance, anc: list[ObjectInstance], objs: dict[int, ObjectInstance]) -> dict:
+    """Sr3D's template conditions of one reference: ``next_to`` (closest), ``in_center`` (between)."""
+    if r == "closest":
+        d = rel.min_distance(t.vertices, anc[0].vertices)
+        others = [o.box for i, o in objs.items() if i not in (t.id, anc[0].id)]
+        return {"next_to": rel.next_to(t.box, anc[0].box, d, others)}
+    if r == "between":
+        return {"in_center": rel.in_center(t.box, anc[0].box, anc[1].box)}
+    return {}
+
+
 def scan_descriptions(
-    scene: SceneHistory, scan: Scan, classes: Classes, *, max_distractors: int = 6, seed: int = 0
+    scene: SceneHistory, scan: Scan, classes: Classes, *, max_distractors: int = 6, seed: int = 0,
+    style: str = DEFAULT_STYLE,
 ) -> list[Description]:
-    """Every valid description of one scan, in a deterministic order."""
+    """Every valid description of one scan, in a deterministic order.
+
+    ``style`` chooses the utterance templates (``cgb.benchmark.utterances.STYLES``).
+    """
     objs = scan.non_structure()
     by_cat: dict[str, list[ObjectInstance]] = defaultdict(list)
     for oid in sorted(objs):
@@ -200,7 +227,8 @@ def scan_descriptions(
     for r, t, anc in found:
         distractors = [o.id for o in by_cat[t.category] if o.id != t.id]
         labels = [a.category for a in anc]
-        utt = make_utterance(r, t.category, labels, seed=seed, key=f"{scan.id}:{t.id}:{r}:{[a.id for a in anc]}")
+        utt = make_utterance(r, t.category, labels, seed=seed, key=f"{scan.id}:{t.id}:{r}:{[a.id for a in anc]}",
+                             style=style, **_wording(r, t, anc, objs))
         out.append(Description(
             scan_id=scan.id, scene_id=scene.id, target_id=t.id, target_label=t.category,
             relation=r, anchor_ids=[a.id for a in anc], anchor_labels=labels, utterance=utt,
@@ -212,7 +240,7 @@ def scan_descriptions(
 
 def generate_descriptions(
     scenes: list[SceneHistory], *, min_scenes_per_class: int = 4, max_distractors: int = 6, seed: int = 0,
-    classes: Classes | None = None,
+    classes: Classes | None = None, style: str = DEFAULT_STYLE,
 ) -> list[Description]:
     """Descriptions of every scan of every scene (see the module docstring for the rules).
 
@@ -223,29 +251,24 @@ def generate_descriptions(
     out: list[Description] = []
     for scene in scenes:
         for scan in scene.scans:
-            out += scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed)
+            out += scan_descriptions(scene, scan, classes, max_distractors=max_distractors, seed=seed, style=style)
     return out
 
 
 # --- descriptions.csv --------------------------------------------------------------------
 
-#: ReferIt3D/Sr3D columns, then ours.
-CSV_COLUMNS = (
-    "scan_id", "target_id", "distractor_ids", "utterance", "stimulus_id", "coarse_reference_type",
-    "reference_type", "instance_type", "anchors_types", "anchor_ids",
-    "scene_id", "relation", "verifiable", "target_status", "anchor_status",
-)
+#: Sr3D's columns (``cgb.benchmark.sr3d_format``), then ours.
+CSV_COLUMNS = (*SR3D_COLUMNS, "scene_id", "verifiable", "target_status", "anchor_status")
 
 
-def _row(d: Description) -> dict[str, str]:
+def _row(i: int, d: Description) -> dict[str, str]:
     return {
-        "scan_id": d.scan_id, "target_id": str(d.target_id),
-        "distractor_ids": json.dumps(d.distractor_ids), "utterance": d.utterance,
-        "stimulus_id": d.stimulus_id, "coarse_reference_type": d.coarse_type,
-        "reference_type": d.relation.replace("_", "-"), "instance_type": d.instance_type,
-        "anchors_types": json.dumps(d.anchor_labels), "anchor_ids": json.dumps(d.anchor_ids),
-        "scene_id": d.scene_id, "relation": d.relation, "verifiable": str(d.verifiable).lower(),
-        "target_status": d.target_status, "anchor_status": json.dumps(d.anchor_status),
+        **sr3d_row(i, scan_id=d.scan_id, stimulus=d.stimulus_id, instance_type=d.instance_type,
+                   target_id=d.target_id, distractor_ids=d.distractor_ids, utterance=d.utterance,
+                   anchor_ids=d.anchor_ids, relation=d.relation, coarse_type=d.coarse_type,
+                   anchors_types=d.anchor_labels),
+        "scene_id": d.scene_id, "verifiable": str(d.verifiable), "target_status": d.target_status,
+        "anchor_status": encode_list(d.anchor_status),
     }
 
 
@@ -256,8 +279,16 @@ def write_descriptions_csv(path: str | Path, descs: list[Description]) -> None:
     with atomic_open(path, "w", encoding="utf-8", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, lineterminator="\n")
         w.writeheader()
-        for d in descs:
-            w.writerow(_row(d))
+        for i, d in enumerate(descs):
+            w.writerow(_row(i, d))
+
+
+def parse_relation(text: str) -> str:
+    """A relation name as written in a CSV (Sr3D's "supported-by" too); ``ValueError`` if unknown."""
+    r = RELATION_ALIASES.get(text.strip(), text.strip())
+    if r not in RELATIONS:
+        raise ValueError(f"unknown relation {text!r} (expected one of {', '.join(RELATIONS)})")
+    return r
 
 
 def read_descriptions_csv(path: str | Path) -> list[Description]:
@@ -266,35 +297,32 @@ def read_descriptions_csv(path: str | Path) -> list[Description]:
     out: list[Description] = []
     with path.open("r", encoding="utf-8", newline="") as f:
         reader = csv.DictReader(f)
-        missing = set(CSV_COLUMNS) - set(reader.fieldnames or ())
+        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ())]
         if missing:
-            raise RecordError(f"{path}: missing columns {sorted(missing)}")
+            raise RecordError(f"{path}: missing columns {missing}")
         for line, row in enumerate(reader, start=2):
-            where = f"{path}: line {line}"
             field_name = ""
             try:
-                field_name = "relation"
-                if row["relation"] not in RELATIONS:
-                    raise ValueError(f"unknown relation {row['relation']!r}")
+                field_name = "reference_type"
+                relation = parse_relation(row["reference_type"])
                 field_name = "target_id"
                 tid = int(row["target_id"])
-                lists = {}
-                for field_name in ("distractor_ids", "anchors_types", "anchor_ids", "anchor_status"):
-                    v = json.loads(row[field_name])
-                    if not isinstance(v, list):
-                        raise ValueError("expected a JSON list")
-                    lists[field_name] = v
+                field_name = "distractor_ids"
+                distractors = decode_int_list(row["distractor_ids"])
                 field_name = "anchor_ids"
-                anchor_ids = [int(x) for x in lists["anchor_ids"]]
-                if len(anchor_ids) != len(lists["anchors_types"]):
+                anchor_ids = decode_int_list(row["anchor_ids"])
+                field_name = "anchors_types"
+                anchor_labels = [str(x) for x in decode_list(row["anchors_types"])]
+                if len(anchor_ids) != len(anchor_labels):
                     raise ValueError("anchor_ids and anchors_types differ in length")
+                field_name = "anchor_status"
+                anchor_status = [str(x) for x in decode_list(row["anchor_status"])]
             except (ValueError, TypeError) as e:
-                raise RecordError(f"{where}: field {field_name!r}: {e}") from None
+                raise RecordError(f"{path}: line {line}: field {field_name!r}: {e}") from None
             out.append(Description(
                 scan_id=row["scan_id"], scene_id=row["scene_id"], target_id=tid,
-                target_label=row["instance_type"], relation=row["relation"], anchor_ids=anchor_ids,
-                anchor_labels=[str(x) for x in lists["anchors_types"]], utterance=row["utterance"],
-                distractor_ids=[int(x) for x in lists["distractor_ids"]],
-                target_status=row["target_status"], anchor_status=[str(x) for x in lists["anchor_status"]],
+                target_label=row["instance_type"], relation=relation, anchor_ids=anchor_ids,
+                anchor_labels=anchor_labels, utterance=row["utterance"], distractor_ids=distractors,
+                target_status=row["target_status"], anchor_status=anchor_status,
             ))
     return out

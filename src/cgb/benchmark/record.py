@@ -11,6 +11,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from cgb.benchmark.utterances import ALL_WORDS
 from cgb.geometry import Box3D
 
 #: Fine relation names (ReferIt3D/Sr3D minus allocentric), in a fixed order.
@@ -125,14 +126,6 @@ class Sample(RelationFacts):
         return cls.from_dict(d, where)
 
 
-#: Words used for each relation in utterances (ReferIt3D's vocabulary). The
-#: description templates draw from these and the oracle's query parser reads them.
-RELATION_PHRASES: dict[str, tuple[str, ...]] = {
-    "supported_by": ("on", "on top of", "lying on", "placed on"),
-    "supporting": ("supporting", "holding up", "under and supporting"),
-    "above": ("above", "over"),
-    "below": ("below", "under", "beneath"),
-    "closest": ("closest to", "nearest to"),
-    "farthest": ("farthest from", "furthest from"),
-    "between": ("between",),
-}
+#: Words used for each relation in utterances: Sr3D's and the paper's variants,
+#: every condition included (``cgb.benchmark.utterances.ALL_WORDS``).
+RELATION_PHRASES: dict[str, tuple[str, ...]] = ALL_WORDS

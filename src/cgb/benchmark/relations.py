@@ -243,18 +243,27 @@ def heavily_intersecting(boxes: Sequence[Box3D], ratio: float = SAME_CLASS_INTER
 
 # --- between -----------------------------------------------------------------------------
 
+def _hull(a: Box3D, b: Box3D) -> np.ndarray | None:
+    """(K, 2) CCW convex hull of two boxes' footprints; None when degenerate."""
+    pts = np.vstack([_rect(footprint(a)), _rect(footprint(b))])
+    try:
+        return pts[ConvexHull(pts).vertices]  # CCW in 2D
+    except QhullError:  # degenerate (collinear) footprints: no area between them
+        return None
+
+
+def _share_in(box: Box3D, hull: np.ndarray | None) -> float:
+    """Share of a box's footprint inside a convex polygon."""
+    fp = footprint(box)
+    area = footprint_area(fp)
+    if area <= 0 or hull is None:
+        return 0.0
+    return polygon_area(clip_convex(_rect(fp), hull)) / area
+
+
 def hull_coverage(target: Box3D, anchor_a: Box3D, anchor_b: Box3D) -> float:
     """Share of the target footprint inside the convex hull of both anchors' footprints."""
-    ft = footprint(target)
-    area = footprint_area(ft)
-    if area <= 0:
-        return 0.0
-    pts = np.vstack([_rect(footprint(anchor_a)), _rect(footprint(anchor_b))])
-    try:
-        hull = pts[ConvexHull(pts).vertices]  # CCW in 2D
-    except QhullError:  # degenerate (collinear) anchors: no area between them
-        return 0.0
-    return polygon_area(clip_convex(_rect(ft), hull)) / area
+    return _share_in(target, _hull(anchor_a, anchor_b))
 
 
 def _z_overlap(a: Box3D, b: Box3D) -> float:
@@ -291,6 +300,48 @@ def far_from_distractors(target: Box3D, distractors: Sequence[Box3D]) -> bool:
     """Between: every same-class distractor's footprint centre is >= 0.3 m from the target's."""
     c = target.center[:2]
     return all(np.linalg.norm(d.center[:2] - c) >= BETWEEN_DISTRACTOR_DISTANCE for d in distractors)
+
+
+# --- wording conditions (which Sr3D phrases fit) ------------------------------------------
+
+#: "Next to": the target is at most this far from the anchor, metres.
+NEXT_TO_DISTANCE = 1.2
+#: "Next to": no other object has more than this share of its footprint between them.
+NEXT_TO_BLOCKING = 0.5
+#: "In the middle of": the target's centre is within this angle of the anchor-anchor line, degrees.
+IN_CENTER_ANGLE = 30.0
+
+
+def next_to(target: Box3D, anchor: Box3D, distance: float, others: Sequence[Box3D]) -> bool:
+    """Closest target right beside its anchor (Sr3D's NEXT_TO condition).
+
+    ``distance`` is the target-anchor minimum point distance; true when it is
+    at most 1.2 m and no other object has more than half of its footprint
+    inside the convex hull of the target's and the anchor's footprints.
+    """
+    if distance > NEXT_TO_DISTANCE:
+        return False
+    hull = _hull(target, anchor)
+    return all(_share_in(o, hull) <= NEXT_TO_BLOCKING for o in others)
+
+
+def in_center(target: Box3D, anchor_a: Box3D, anchor_b: Box3D) -> bool:
+    """Between target in the middle of its anchors (Sr3D's IN_CENTER condition).
+
+    Seen from each anchor's footprint centre, the direction to the target's is
+    less than 30 degrees from the direction to the other anchor. (Sr3D also
+    asks for an angle above 0, which drops the exactly centred case; we keep it.)
+    """
+    t, a, b = target.center[:2], anchor_a.center[:2], anchor_b.center[:2]
+
+    def angle(origin: np.ndarray, to: np.ndarray, p: np.ndarray) -> float:
+        u, v = to - origin, p - origin
+        nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+        if nu == 0 or nv == 0:
+            return 180.0  # coincident centres: no direction, not in the middle
+        return float(np.degrees(np.arccos(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
+
+    return all(angle(o, other, t) < IN_CENTER_ANGLE for o, other in ((a, b), (b, a)))
 
 
 # --- resolving a relation on (partial) clouds ---------------------------------------------

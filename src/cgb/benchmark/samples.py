@@ -4,15 +4,24 @@ For every scene with at least one rescan, S_c is the reference scan and S_p
 one rescan drawn at random (seeded per scene). Candidates are the
 descriptions of S_c whose target is within ``max_anchor_distance`` of its
 anchor (minimum point-to-point distance; for between, of the first anchor,
-which descriptions make the nearer one). Each relation gets a quota
-(balanced to ``total`` by default; a relation short of candidates hands its
-remainder to the others). Within a relation, picks rotate over strata of
-(target changed?, unique?, anchor changed?) so that static and changed,
-unique and multiple targets all appear; the mix is reported by ``sample_mix``.
+which descriptions make the nearer one).
+
+The composition is the paper's (``plan_composition``): ``total`` samples, a
+fixed and even number per relation (a relation short of candidates hands its
+remainder to the others), of which 0.6 * total rounded are "unique" (the
+target is the only instance of its category in S_c) and the rest
+"multiple" (250 -> 150 / 100). Closest and farthest targets always have
+distractors (Sr3D needs two instances), so the unique samples come from the
+other relations. Within each (relation, unique/multiple) cell the draw is
+random: anchor and target are static or changed as they come. The plan,
+with every shortfall, goes into the manifest; ``sample_mix`` counts a set.
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import math
 import random
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -20,6 +29,7 @@ from pathlib import Path
 from cgb.benchmark.descriptions import Description
 from cgb.benchmark.record import RELATIONS, RecordError, Sample
 from cgb.benchmark.relations import min_distance
+from cgb.benchmark.sr3d_format import SR3D_COLUMNS, sr3d_row
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
@@ -82,25 +92,102 @@ def candidates(
     return out
 
 
-def _stratum(s: Sample) -> tuple[bool, bool, bool]:
-    return (_changed(s.target_status), s.unique, any(_changed(a) for a in s.anchor_status))
+#: Share of unique-target samples (the paper: 150 of 250).
+UNIQUE_SHARE = 0.6
+KINDS = ("unique", "multiple")
 
 
-def _pick(pool: list[Sample], n: int, rng: random.Random) -> list[Sample]:
-    """``n`` samples rotating over strata (shuffled within each)."""
-    strata: dict[tuple, list[Sample]] = defaultdict(list)
-    for s in pool:
-        strata[_stratum(s)].append(s)
-    order = sorted(strata)
-    for k in order:
-        rng.shuffle(strata[k])
-    rng.shuffle(order)
+def unique_count(n: int) -> int:
+    """Unique samples of ``n``: 0.6 n rounded half up (250 -> 150)."""
+    return int(math.floor(UNIQUE_SHARE * n + 0.5))
+
+
+def _water_fill(total: int, caps: dict[str, int]) -> dict[str, int]:
+    """Split ``total`` over relations as evenly as ``caps`` allow (fixed order breaks ties)."""
+    q = dict.fromkeys(caps, 0)
+    order = list(caps)
+    for _ in range(total):
+        open_ = [r for r in order if q[r] < caps[r]]
+        if not open_:
+            break
+        q[min(open_, key=lambda r: (q[r], order.index(r)))] += 1
+    return q
+
+
+def plan_composition(avail: dict[str, dict[str, int]], total: int,
+                     per_relation: dict[str, int] | int | None = None) -> dict:
+    """How many unique and multiple samples to draw per relation.
+
+    ``avail`` gives the candidates per relation and kind. Relations get a
+    fixed, even number (``quotas``; the shortfall of a scarce relation goes
+    to the others when no explicit ``per_relation`` is given), then 60% of
+    all samples are unique and the rest multiple, spread so that every
+    relation's unique share is as even as its candidates allow. Returns
+    ``{"want": {relation: {"unique": n, "multiple": m}}, "requested": ...,
+    "short": ...}`` (``short``: relations and kinds that ran short, with the
+    number missing).
+    """
+    requested = quotas(per_relation, total)
+    caps = {r: avail[r]["unique"] + avail[r]["multiple"] for r in RELATIONS}
+    if per_relation is None:
+        q = _water_fill(total, caps)
+    else:
+        q = {r: min(requested[r], caps[r]) for r in RELATIONS}
+    n = sum(q.values())
+    lo = {r: max(0, q[r] - avail[r]["multiple"]) for r in RELATIONS}
+    hi = {r: min(q[r], avail[r]["unique"]) for r in RELATIONS}
+    want_u = unique_count(sum(requested.values()))
+    u_target = min(max(unique_count(n), sum(lo.values())), sum(hi.values()))
+    x = dict(lo)
+    for _ in range(u_target - sum(lo.values())):
+        room = [r for r in RELATIONS if x[r] < hi[r]]
+        r = min(room, key=lambda r: (x[r] / q[r], RELATIONS.index(r)))
+        x[r] += 1
+    want = {r: {"unique": x[r], "multiple": q[r] - x[r]} for r in RELATIONS}
+    short: dict[str, dict[str, int]] = {}
+    for r in RELATIONS:
+        if q[r] < requested[r]:
+            short.setdefault(r, {})["samples"] = requested[r] - q[r]
+    got_u = sum(x.values())
+    if got_u < want_u:
+        short.setdefault("all", {})["unique"] = want_u - got_u
+    if n - got_u < sum(requested.values()) - want_u:
+        short.setdefault("all", {})["multiple"] = sum(requested.values()) - want_u - (n - got_u)
+    return {
+        "requested": {"samples": sum(requested.values()), "unique": want_u,
+                      "multiple": sum(requested.values()) - want_u, "per_relation": requested},
+        "available": {r: dict(avail[r]) for r in RELATIONS},
+        "want": want, "short": short,
+    }
+
+
+def select_samples(
+    scenes: list[SceneHistory],
+    descriptions: list[Description],
+    *,
+    per_relation: dict[str, int] | int | None = None,
+    total: int = 250,
+    max_anchor_distance: float = 1.5,
+    seed: int = 0,
+) -> tuple[list[Sample], dict]:
+    """Test samples and their composition plan (``plan_composition``); deterministic.
+
+    Within each (relation, unique/multiple) cell the samples are a seeded
+    random draw: target and anchor are static or changed as they come.
+    """
+    pools: dict[tuple[str, str], list[Sample]] = defaultdict(list)
+    for s in candidates(scenes, descriptions, max_anchor_distance=max_anchor_distance, seed=seed):
+        pools[(s.relation, "unique" if s.unique else "multiple")].append(s)
+    avail = {r: {k: len(pools[(r, k)]) for k in KINDS} for r in RELATIONS}
+    plan = plan_composition(avail, total, per_relation)
+    rng = random.Random(f"{seed}|samples")
     out: list[Sample] = []
-    while len(out) < n and any(strata[k] for k in order):
-        for k in order:
-            if strata[k] and len(out) < n:
-                out.append(strata[k].pop())
-    return out
+    for r in RELATIONS:
+        for k in KINDS:
+            for s in rng.sample(pools[(r, k)], plan["want"][r][k]):
+                s.sample_id = f"{len(out):04d}-{r}-{s.current_scan}-{s.target_id}"
+                out.append(s)
+    return out, plan
 
 
 def make_samples(
@@ -113,38 +200,19 @@ def make_samples(
     seed: int = 0,
 ) -> list[Sample]:
     """Test samples (see the module docstring); same inputs and seed -> same samples."""
-    want = quotas(per_relation, total)
-    pools: dict[str, list[Sample]] = defaultdict(list)
-    for s in candidates(scenes, descriptions, max_anchor_distance=max_anchor_distance, seed=seed):
-        pools[s.relation].append(s)
-    rng = random.Random(f"{seed}|samples")
-    chosen = {r: _pick(pools[r], want[r], rng) for r in RELATIONS}
-    if per_relation is None:
-        # Balanced default: hand the shortfall of scarce relations to the others.
-        short = total - sum(len(v) for v in chosen.values())
-        while short > 0:
-            spare = [r for r in RELATIONS if len(pools[r]) > len(chosen[r])]
-            if not spare:
-                break
-            for r in spare:
-                if short == 0:
-                    break
-                taken = {id(s) for s in chosen[r]}
-                rest = [s for s in pools[r] if id(s) not in taken]
-                chosen[r] += _pick(rest, 1, rng)
-                short -= 1
-    out: list[Sample] = []
-    for r in RELATIONS:
-        for s in chosen[r]:
-            s.sample_id = f"{len(out):04d}-{r}-{s.current_scan}-{s.target_id}"
-            out.append(s)
-    return out
+    return select_samples(scenes, descriptions, per_relation=per_relation, total=total,
+                          max_anchor_distance=max_anchor_distance, seed=seed)[0]
 
 
-def sample_mix(samples: list[Sample]) -> dict[str, dict[str, int]]:
-    """Counts by relation, unique/multiple, target status, changed/static anchors."""
+def sample_mix(samples: list[Sample]) -> dict[str, dict]:
+    """Counts by relation, unique/multiple (overall and per relation), target status, anchors."""
+    per: dict[str, dict[str, int]] = {}
+    for s in samples:
+        cell = per.setdefault(s.relation, dict.fromkeys(KINDS, 0))
+        cell["unique" if s.unique else "multiple"] += 1
     return {
         "relation": dict(Counter(s.relation for s in samples)),
+        "relation_instance": {r: per[r] for r in RELATIONS if r in per},
         "instance": dict(Counter("unique" if s.unique else "multiple" for s in samples)),
         "target_status": dict(Counter(s.target_status for s in samples)),
         "target": dict(Counter("changed" if _changed(s.target_status) else "static" for s in samples)),
@@ -161,6 +229,26 @@ def write_samples(path: str | Path, samples: list[Sample]) -> None:
     if len(set(ids)) != len(ids):
         raise ValueError(f"{path}: duplicate sample ids")
     atomic_write(path, "".join(s.to_json() + "\n" for s in samples))
+
+
+#: ``samples.csv``: Sr3D's columns, then the sample's own.
+SAMPLES_CSV_COLUMNS = (*SR3D_COLUMNS, "previous_scan", "scene_id", "sample_id")
+
+
+def write_samples_csv(path: str | Path, samples: list[Sample]) -> None:
+    """The samples as Sr3D-format rows plus ``previous_scan`` (``cgb build --queries`` reads them back)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=SAMPLES_CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for i, s in enumerate(samples):
+        w.writerow({
+            **sr3d_row(i, scan_id=s.current_scan, stimulus=s.stimulus_id, instance_type=s.target_label,
+                       target_id=s.target_id, distractor_ids=s.distractor_ids, utterance=s.utterance,
+                       anchor_ids=s.anchor_ids, relation=s.relation, coarse_type=s.coarse_type,
+                       anchors_types=s.anchor_labels),
+            "previous_scan": s.previous_scan, "scene_id": s.scene_id, "sample_id": s.sample_id,
+        })
+    atomic_write(path, buf.getvalue())
 
 
 def read_samples(path: str | Path) -> list[Sample]:

@@ -21,7 +21,8 @@ from cgb.scenes.errors import atomic_write
 
 #: Words left out of the word frequencies (articles and template glue).
 STOP_WORDS = frozenset({
-    "the", "a", "an", "that", "is", "which", "find", "locate", "and", "to", "from", "of",
+    "the", "a", "an", "that", "is", "are", "which", "find", "locate", "choose", "select", "pick", "and",
+    "to", "from", "of", "it", "its", "them", "their", "with",
 })
 
 WORD_FIGURE = "word_frequency.png"

@@ -31,6 +31,14 @@ def register(app: typer.Typer) -> None:
         categories: Path = typer.Option(None, "--categories",
                                         help="Label -> category table (TSV with Label and category columns) "
                                              "instead of the paper's 528 -> 225 merge."),
+        templates: str = typer.Option(None, "--templates",
+                                      help="Utterance templates: sr3d (all of Sr3D's phrasings) or compat "
+                                           "(the 'the/find the X that is ...' subset); default compat."),
+        queries: Path = typer.Option(None, "--queries",
+                                     help="Build the samples from this query list (Sr3D-format rows, or the "
+                                          "authors' 'today' file) instead of sampling."),
+        previous_scans: Path = typer.Option(None, "--previous-scans",
+                                            help="With --queries: the paired 'yesterday' file naming S_p per row."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
@@ -41,6 +49,8 @@ def register(app: typer.Typer) -> None:
             parse_per_relation,
             parse_size,
         )
+        from cgb.benchmark.descriptions import DEFAULT_STYLE
+        from cgb.benchmark.utterances import STYLES
         from cgb.geometry import Intrinsics
         from cgb.scenes.errors import DatasetError
 
@@ -53,6 +63,11 @@ def register(app: typer.Typer) -> None:
         at_least("--min-scenes", min_scenes, 1)
         if memory not in MEMORY_MODES:
             fail(f"--memory must be one of {', '.join(MEMORY_MODES)}, not {memory!r}")
+        templates = templates or DEFAULT_STYLE
+        if previous_scans is not None and queries is None:
+            fail("--previous-scans needs --queries")
+        if templates not in STYLES:
+            fail(f"--templates must be one of {', '.join(STYLES)}, not {templates!r}")
         intr = Intrinsics.scannet()
         if memory_size:
             try:
@@ -70,11 +85,16 @@ def register(app: typer.Typer) -> None:
         try:
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
-                                progress=not quiet, overwrite=overwrite, categories=categories)
+                                progress=not quiet, overwrite=overwrite, categories=categories,
+                                templates=templates, queries=queries, previous_scans=previous_scans)
         except (DatasetError, ValueError) as e:
             fail(str(e))
+        bad_rows = m.problems.get("bad_queries") or []
+        for line in bad_rows:
+            typer.secho(f"skipped query: {line}", fg=typer.colors.YELLOW, err=True)
         if json_out:
             print_json(m.to_dict())
+            _exit_if_skipped(bad_rows)
             return
         c, p = m.counts, m.problems
         typer.echo(f"{out}: {c['descriptions']} descriptions over {c['scans']} scans of {c['scenes']} scenes; "
@@ -83,6 +103,12 @@ def register(app: typer.Typer) -> None:
         typer.echo("by relation: " + ", ".join(f"{k} {v}" for k, v in c["descriptions_by_relation"].items()))
         mix = c["sample_mix"]
         typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']}")
+        want = c["composition"]["want"]
+        typer.echo("per relation (unique/multiple): "
+                   + ", ".join(f"{r} {v['unique']}/{v['multiple']}" for r, v in want.items()))
+        for where, miss in c["composition"]["short"].items():
+            typer.secho(f"ran short ({where}): " + ", ".join(f"{k} {v} fewer than asked" for k, v in miss.items()),
+                        fg=typer.colors.YELLOW, err=True)
         for err in p.get("bad_scans") or []:
             typer.secho(f"skipped: {err}", fg=typer.colors.YELLOW, err=True)
         if p.get("scans_without_descriptions"):
@@ -93,3 +119,11 @@ def register(app: typer.Typer) -> None:
             typer.secho(f"no memory for scan {sid} (left out of the samples): {err}", fg=typer.colors.YELLOW, err=True)
         if p.get("unknown_labels"):
             typer.secho(f"unknown labels (category 'unknown'): {p['unknown_labels']}", fg=typer.colors.YELLOW, err=True)
+        _exit_if_skipped(bad_rows)
+
+
+def _exit_if_skipped(bad_rows: list[str]) -> None:
+    if bad_rows:
+        typer.secho(f"{len(bad_rows)} query rows skipped (listed above and in manifest.json, "
+                    "problems.bad_queries)", fg=typer.colors.RED, err=True)
+        raise typer.Exit(1)

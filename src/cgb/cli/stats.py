@@ -27,6 +27,16 @@ def _print_tables(st: dict, quiet: bool = False) -> None:
         for k in keys:
             t.add_row(k, str(d.get(key, {}).get(k, 0)), str(s.get(key, {}).get(k, 0)))
         con.print(t)
+    if s.get("relation_instance"):
+        t = Table(title="sample mix (the paper: 60% unique, a fixed number per relation)", title_justify="left")
+        for col in ("relation", "unique", "multiple", "total"):
+            t.add_column(col, justify="left" if col == "relation" else "right")
+        for r, cell in s["relation_instance"].items():
+            t.add_row(r, str(cell["unique"]), str(cell["multiple"]), str(cell["unique"] + cell["multiple"]))
+        tu = sum(c["unique"] for c in s["relation_instance"].values())
+        tm = sum(c["multiple"] for c in s["relation_instance"].values())
+        t.add_row("all", str(tu), str(tm), str(tu + tm))
+        con.print(t)
     t = Table(title="top target categories (descriptions)", title_justify="left")
     t.add_column("category")
     t.add_column("count", justify="right")
