@@ -10,7 +10,11 @@ from tests.benchmark.bench_layouts import living_room, scene_of
 from typer.testing import CliRunner
 
 from cgb.benchmark.build import build_benchmark
-from cgb.benchmark.descriptions import generate_descriptions, read_descriptions_csv, write_descriptions_csv
+from cgb.benchmark.descriptions import (
+    generate_descriptions,
+    read_descriptions_csv,
+    write_descriptions_csv,
+)
 from cgb.benchmark.queries import import_queries
 from cgb.benchmark.samples import make_samples, read_samples, write_samples_csv
 from cgb.geometry import Intrinsics
