@@ -20,6 +20,7 @@ with ``abort`` (not stored), which stops the run.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import importlib
 import json
@@ -29,6 +30,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from cgb.benchmark.record import Sample
@@ -133,8 +135,22 @@ def _meta(s: Sample) -> dict[str, Any]:
     }
 
 
-def _labels(history: Any, *scan_ids: str) -> dict[str, dict[int, str]]:
-    return {sid: {oid: o.category for oid, o in history.scan(sid).objects.items()} for sid in scan_ids}
+def _labels(history: Any, *scan_ids: str, table: Any = None) -> dict[str, dict[int, str]]:
+    """Category of every object, by the benchmark's own table when it was built with ``--categories``."""
+    def cat(o: Any) -> str:
+        return table.category_of(o.label) if table is not None else o.category
+
+    return {sid: {oid: cat(o) for oid, o in history.scan(sid).objects.items()} for sid in scan_ids}
+
+
+@functools.lru_cache(maxsize=8)
+def _bench_table(bench: str) -> Any:
+    """``BENCH/categories.tsv`` (written by ``cgb build --categories``) as a table, else None."""
+    from cgb.benchmark.build import CATEGORIES_FILE
+    from cgb.scenes.categories import CategoryTable
+
+    path = Path(bench) / CATEGORIES_FILE
+    return CategoryTable.read(path) if path.is_file() else None
 
 
 class MeteredVLM:
@@ -213,7 +229,7 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         tl = time.perf_counter()
         history = cache.scene(cache.scene_root(task.bench), sample.scene_id)
         current = history.scan(sample.current_scan)
-        labels = _labels(history, sample.current_scan, sample.previous_scan)
+        labels = _labels(history, sample.current_scan, sample.previous_scan, table=_bench_table(str(task.bench)))
         sequence = cache.store(task.bench, sample.current_scan, required=False)
 
         def memory() -> Any:  # opened when the method first reads memory
