@@ -28,7 +28,7 @@ def _print_tables(st: dict, quiet: bool = False) -> None:
             t.add_row(k, str(d.get(key, {}).get(k, 0)), str(s.get(key, {}).get(k, 0)))
         con.print(t)
     if s.get("relation_instance"):
-        t = Table(title="sample mix (the paper: 60% unique, a fixed number per relation)", title_justify="left")
+        t = Table(title="sample mix (paper: 60% unique)", title_justify="left")
         for col in ("relation", "unique", "multiple", "total"):
             t.add_column(col, justify="left" if col == "relation" else "right")
         for r, cell in s["relation_instance"].items():
