@@ -372,13 +372,15 @@ def build_benchmark(
         raise ValueError(f"{root}: no scene has a readable rescan, and every test sample needs one "
                          f"(a reference scan and a rescan of it){_first_problem(bad)}")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
-    start_build(out, settings, diffs)
     if categories is not None:
         recategorize(scenes, table)
-        atomic_write(out / CATEGORIES_FILE, Path(categories).read_bytes())
-
+    # A query list is read (and every row checked) before anything is written.
     imported, bad_queries = (import_queries(scenes, queries, previous_scans, seed=seed)
                              if queries is not None else ([], []))
+    start_build(out, settings, diffs)
+    if categories is not None:
+        atomic_write(out / CATEGORIES_FILE, Path(categories).read_bytes())
+
     classes = class_sets(scenes, min_scenes)
     descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, templates, workers,
                                              progress)
