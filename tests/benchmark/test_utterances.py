@@ -17,7 +17,7 @@ import re
 import pytest
 
 from cgb.benchmark.record import RELATION_PHRASES, RELATIONS
-from cgb.benchmark.utterances import all_forms, make_utterance, tokens
+from cgb.benchmark.utterances import ALL_WORDS, all_forms, make_utterance, tokens
 from cgb.scenes.categories import categories
 
 # --- Sr3D's templates, as written in referit3d ---------------------------------------------
@@ -173,8 +173,9 @@ def test_every_relation_word_is_used_and_known():
         anchors = ["sofa", "tv"] if relation == "between" else ["sofa"]
         used = " ".join(u for nt, ic in itertools.product((False, True), repeat=2)
                         for u in all_forms(relation, "chair", anchors, next_to=nt, in_center=ic))
-        for phrase in RELATION_PHRASES[relation]:
+        for phrase in ALL_WORDS[relation]:
             assert f" {phrase} " in used, (relation, phrase)
+        assert set(ALL_WORDS[relation]) <= set(RELATION_PHRASES[relation])
 
 
 def test_no_category_contains_a_relation_word():

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from tests.benchmark.bench_layouts import living_room, scene_of
-
 from cgb.eval import tasks
+from tests.benchmark.bench_layouts import living_room, scene_of
 
 
 def test_labels_follow_the_benchmark_table(tmp_path):

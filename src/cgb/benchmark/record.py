@@ -126,6 +126,14 @@ class Sample(RelationFacts):
         return cls.from_dict(d, where)
 
 
-#: Words used for each relation in utterances: Sr3D's and the paper's variants,
-#: every condition included (``cgb.benchmark.utterances.ALL_WORDS``).
-RELATION_PHRASES: dict[str, tuple[str, ...]] = ALL_WORDS
+#: Phrases of earlier ``cgb`` templates, no longer written but still read.
+LEGACY_PHRASES: dict[str, tuple[str, ...]] = {
+    "supporting": ("holding up", "under and supporting"), "farthest": ("furthest from",),
+}
+
+#: Words a reader should take for each relation: what the templates write (Sr3D's
+#: and the paper's, every condition; ``cgb.benchmark.utterances.ALL_WORDS``) and
+#: ``LEGACY_PHRASES``.
+RELATION_PHRASES: dict[str, tuple[str, ...]] = {
+    r: ALL_WORDS[r] + LEGACY_PHRASES.get(r, ()) for r in RELATIONS
+}
