@@ -53,7 +53,7 @@ from cgb.scenes.errors import atomic_open
 from cgb.scenes.model import ChangeStatus, ObjectInstance, Scan, SceneHistory
 
 #: Utterance templates of a build unless told otherwise (``utterances.STYLES``).
-DEFAULT_STYLE = "compat"
+DEFAULT_STYLE = "sr3d"
 
 #: Direction groups for the uniqueness rule (see module docstring).
 DIRECTION = {

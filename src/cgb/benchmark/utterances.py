@@ -16,9 +16,10 @@ allocentric set) and one of the relation's words:
 
 ``RELATION_WORDS`` holds Sr3D's words per relation plus the variants the paper
 uses ("closest to", "nearest to", "placed on"). Plural category names take
-"are", "them" and "their". Style ``compat`` is the subset written with the
-verbs "the" / "find the" and the relative clause only (no "with ... on top"
-forms), for query readers that know only those forms.
+"are", "them" and "their". Style ``sr3d`` (the default) writes all of them;
+``compat`` is the subset with the verbs "the" / "find the" and the relative
+clause only (no "with ... on top" forms), for query readers that know only
+those forms.
 """
 
 from __future__ import annotations

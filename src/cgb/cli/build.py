@@ -32,8 +32,8 @@ def register(app: typer.Typer) -> None:
                                         help="Label -> category table (TSV with Label and category columns) "
                                              "instead of the paper's 528 -> 225 merge."),
         templates: str = typer.Option(None, "--templates",
-                                      help="Utterance templates: sr3d (all of Sr3D's phrasings) or compat "
-                                           "(the 'the/find the X that is ...' subset); default compat."),
+                                      help="Utterance templates: sr3d (all of Sr3D's phrasings, the default) or "
+                                           "compat (the 'the/find the X that is ...' subset)."),
         queries: Path = typer.Option(None, "--queries",
                                      help="Build the samples from this query list (Sr3D-format rows, or the "
                                           "authors' 'today' file) instead of sampling."),
