@@ -92,7 +92,10 @@ def test_method_through_an_openai_compatible_server(tiny_bench, tmp_path, method
     assert len(rows) == 2
     for r in rows:
         assert r["perception"].startswith("vlm=openai:gpt-4.1-2025-04-14/high")
-        assert r["vlm_calls"] >= 2 and r["prompt_tokens"] > 0
+        assert r["vlm_calls"] >= 1 and r["prompt_tokens"] > 0
+    # A method may stop after the query analysis when no view shows the target class (CRG's
+    # 18 central views at 96x72 can miss a small lamp); the pair still asks the server more.
+    assert sum(r["vlm_calls"] for r in rows) >= 3
     assert all(req.body["model"] == "gpt-4.1-2025-04-14" for req in server.requests)
     assert "sk-test-not-a-real-key" not in json.dumps(rows, default=str)
 
