@@ -131,3 +131,57 @@ def test_no_memory_observes_the_wandering_route_instead():
 def test_bad_projection_option_is_rejected():
     with pytest.raises(ValueError, match="projection"):
         MemChangingGrounder(perception(ScriptedVLM(base_script())), projection="nope")
+
+
+class TwoBoxDetector:
+    """Two boxes per frame, so the VLM is asked to choose."""
+
+    name = "two"
+
+    def detect(self, frame, phrases):
+        from cgb.perception.detections import Detections2D
+
+        return Detections2D([[4, 16, 20, 32], [40, 16, 56, 32]], [0.9, 0.8], [phrases[0]] * 2)
+
+
+@pytest.mark.parametrize("verifiable", [True, False])
+def test_box_choice_gets_the_description_of_the_step_that_chose_the_image(verifiable):
+    said = "The cup is in the middle right of image 3, centred at 75% of the width and 50% of the height."
+    script = base_script(relation="on" if verifiable else "closest to", verifiable=verifiable)
+    script["sras_target_choice"] = lambda q: {"image_id": q.image_ids[0], "found": True, "description": said}
+    script["memory_retrieval_verifiable"] = lambda q: {
+        "found": True, "target_image_id": q.image_ids[1], "anchor_image_id": q.image_ids[2],
+        "target_class_image_id": q.image_ids[-1], "description": said}
+    vlm = ScriptedVLM(script)
+    from cgb.perception.base import Perception
+    from tests.methods.fakes import BoxSegmenter
+
+    pred = MemChangingGrounder(Perception(vlm, TwoBoxDetector(), BoxSegmenter())).run(FakeEnv())
+    asked = [q for q in vlm.asked if q.kind == "box_choice"]
+    assert asked and asked[0].description == said
+    assert pred.box is not None
+
+
+def test_fallback_box_choice_gets_no_stale_description():
+    script = base_script(relation="closest to", verifiable=False)
+    script["sras_target_choice"] = lambda q: {"image_id": None, "found": False, "description": "stale"}
+    vlm = ScriptedVLM(script)
+    from cgb.perception.base import Perception
+    from tests.methods.fakes import BoxSegmenter
+
+    MemChangingGrounder(Perception(vlm, TwoBoxDetector(), BoxSegmenter())).run(FakeEnv())
+    asked = [q for q in vlm.asked if q.kind == "box_choice"]
+    assert asked and asked[0].description == ""
+
+
+def test_paper_ring_keeps_all_sixteen_poses_free_space_ring_drops_some():
+    free, _, _ = _run(base_script())
+    paper, env, _ = _run(base_script(), ring="paper")
+    assert _ring(paper) == 16 and _ring(free) < 16
+    assert paper.trace is not None and "ring-paper" in MemChangingGrounder(
+        perception(ScriptedVLM(base_script())), ring="paper").name
+
+
+def test_bad_ring_option_is_rejected():
+    with pytest.raises(ValueError, match="ring"):
+        MemChangingGrounder(perception(ScriptedVLM(base_script())), ring="round")

@@ -15,7 +15,7 @@ trace records what each step decided so the evaluator can score modules.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -54,6 +54,14 @@ class GrounderConfig:
     """Most frames shown to the VLM at once (VLM-Grounder's largest grid); evenly subsampled beyond."""
     seed: int = 0
     """Seed of the point-cloud downsampling."""
+
+
+def split_grounder_options(options: dict) -> tuple[dict, GrounderConfig]:
+    """(the other options, a ``GrounderConfig`` of the ones naming its fields), for methods whose
+    config holds a ``grounder`` next to its own fields."""
+    keys = {f.name for f in fields(GrounderConfig)}
+    rest = {k: v for k, v in options.items() if k not in keys}
+    return rest, GrounderConfig(**{k: v for k, v in options.items() if k in keys})
 
 
 @dataclass
@@ -103,29 +111,61 @@ def detect_class(
     return dets
 
 
+def to_full_resolution(dets: Detections2D, small: Frame, full: Frame) -> Detections2D:
+    """Boxes detected on a preview (pixel u' = block ``s*u' .. s*u' + s - 1``) in ``full``'s pixels."""
+    if len(dets) == 0:
+        return dets
+    s = full.shape[1] / small.shape[1]
+    xyxy = dets.xyxy.astype(np.float64) * s
+    xyxy[:, 2:] += s - 1
+    h, w = full.shape
+    xyxy = np.clip(xyxy, 0, [w - 1, h - 1, w - 1, h - 1])
+    return Detections2D(xyxy, dets.scores, dets.labels)
+
+
+def detect_views(
+    perception: Perception, frames: list[Frame], phrases: list[str], cfg: GrounderConfig, trace: Trace,
+    *, previews: bool = False,
+) -> list[Detections2D]:
+    """Per frame, the filtered detections of any of ``phrases`` (one detector pass per frame),
+    each labelled with the phrase it names, in the frame's pixels.
+
+    With ``previews`` the detector looks at quarter-resolution previews (``cgb.env.preview``:
+    enough to tell which frames show a class and roughly where) and the boxes are
+    mapped back. Labels equal to a phrase count; other words the detector used count
+    when the category judge says they name that phrase's class (and are relabelled to it).
+    """
+    per_frame = []
+    for f in frames:
+        look = preview(f) if previews else f
+        d = filter_detections(perception.detector.detect(look, phrases), look, cfg)
+        per_frame.append(to_full_resolution(d, look, f) if look is not f else d)
+    labels = sorted({lab for d in per_frame for lab in d.labels})
+    rename = {lab: lab for lab in labels if lab in phrases}
+    others = [lab for lab in labels if lab not in phrases]
+    for p in phrases if others else []:  # only ask when the detector used other words
+        ans = perception.vlm.ask(CategoryJudge(target_class=p, candidates=others))
+        trace.add_usage(ans)
+        if ans.valid:
+            rename.update({lab: p for lab in set(ans.matching) & set(others) if lab not in rename})
+    out = []
+    for d in per_frame:
+        keep = np.array([lab in rename for lab in d.labels], bool)
+        kept = d.filter(keep) if len(d) else d
+        out.append(Detections2D(kept.xyxy, kept.scores, [rename[lab] for lab in kept.labels]) if len(kept) else kept)
+    return out
+
+
 def preselect_views(
     perception: Perception, frames: list[Frame], phrase: str | list[str], cfg: GrounderConfig, trace: Trace,
     module: str = "preselection",
 ) -> list[int]:
-    """Indices of frames in which the detector finds any of ``phrase`` (one detector pass per frame).
-
-    Labels equal to a phrase count; other words the detector used count when the
-    category judge says they name that phrase's class.
-    """
+    """Indices of frames in which the detector finds any of ``phrase`` (``detect_views``)."""
     phrases = [phrase] if isinstance(phrase, str) else list(phrase)
     with trace.timed(module):
         # Which frames show the class, not where: quarter-resolution previews keep that answer.
-        small = [preview(f) for f in frames]
-        per_frame = [filter_detections(perception.detector.detect(f, phrases), f, cfg) for f in small]
-        labels = sorted({lab for d in per_frame for lab in d.labels})
-        accepted = {lab for lab in labels if lab in phrases}
-        others = [lab for lab in labels if lab not in phrases]
-        for p in phrases if others else []:  # only ask when the detector used other words
-            ans = perception.vlm.ask(CategoryJudge(target_class=p, candidates=others))
-            trace.add_usage(ans)
-            if ans.valid:
-                accepted |= set(ans.matching) & set(others)
-        keep = [i for i, d in enumerate(per_frame) if any(lab in accepted for lab in d.labels)]
+        per_frame = detect_views(perception, frames, phrases, cfg, trace, previews=True)
+        keep = [i for i, d in enumerate(per_frame) if len(d)]
     trace.log(module, phrase=", ".join(phrases), kept=[frame_key(frames[i]) for i in keep], total=len(frames))
     return keep
 
@@ -173,10 +213,12 @@ def select_image(
 def choose_box(
     perception: Perception, query: str, target_class: str, frame: Frame, cfg: GrounderConfig,
     trace: Trace, module: str = "box_choice", *, anchor_class: str = "", description: str = "",
+    detections: Detections2D | None = None,
 ) -> np.ndarray | None:
-    """Detect the target class in ``frame`` and let the VLM pick the box (skip with one box)."""
+    """Detect the target class in ``frame`` (or take ``detections`` made already) and let the
+    VLM pick the box (skip with one box)."""
     with trace.timed(module):
-        dets = detect_class(perception, frame, target_class, cfg)
+        dets = detections if detections is not None else detect_class(perception, frame, target_class, cfg)
         if len(dets) == 0:
             trace.log(module, n_boxes=0, frame=frame_key(frame), box=None)
             return None

@@ -3,17 +3,15 @@ needed (OSS / SRAS), fall back, then fuse multi-view evidence into a box."""
 
 from __future__ import annotations
 
-import dataclasses
 from typing import TYPE_CHECKING, Any
 
 from cgb.methods.base import Prediction, Trace, frame_key
-from cgb.methods.grounder import GrounderConfig, analyse_query
+from cgb.methods.grounder import analyse_query, split_grounder_options
 from cgb.methods.mcg.context import Episode, MCGConfig
 from cgb.methods.mcg.multiview import project_target
 from cgb.methods.mcg.retrieval import fallback, ground_unverifiable, ground_verifiable
 from cgb.methods.mcg.space import FreeSpace
 from cgb.perception.base import Perception
-from cgb.perception.questions import QueryClassification, RelationParsing
 
 if TYPE_CHECKING:
     from cgb.env.environment import GroundingEnv
@@ -32,9 +30,8 @@ class MemChangingGrounder:
     name = "mcg"
 
     def __init__(self, perception: Perception, **options: Any) -> None:
-        grounder_keys = {f.name for f in dataclasses.fields(GrounderConfig)}
-        g = {k: options.pop(k) for k in list(options) if k in grounder_keys}
-        self.cfg = MCGConfig(**options, grounder=GrounderConfig(**g))
+        rest, grounder = split_grounder_options(options)
+        self.cfg = MCGConfig(**rest, grounder=grounder)
         self.perception = perception
         suffix = []
         if not self.cfg.use_memory:
@@ -43,6 +40,8 @@ class MemChangingGrounder:
             suffix.append("no-fallback")
         if self.cfg.projection != "ring+filter":
             suffix.append(f"proj-{self.cfg.projection}")
+        if self.cfg.ring != "free-space":
+            suffix.append(f"ring-{self.cfg.ring}")
         self.name = "mcg" + "".join(f"[{s}]" for s in suffix)
 
     def _memory(self, env: GroundingEnv, trace: Trace) -> list:
@@ -69,11 +68,7 @@ class MemChangingGrounder:
             query=env.query, target_class=analysis.target_class,
             anchor_class=(analysis.anchor_classes or [""])[0], anchor_classes=list(analysis.anchor_classes),
         )
-        cls = ep.ask(QueryClassification(query=env.query), "query_classification")
-        ep.verifiable = bool(cls.valid and cls.verifiable)  # type: ignore[attr-defined]
-        rel = ep.ask(RelationParsing(query=env.query), "relation_parsing")
-        ep.direction = rel.direction if rel.valid else "near"  # type: ignore[attr-defined]
-        trace.log("classification", verifiable=ep.verifiable, direction=ep.direction)
+        ep.classify()
         if not ep.anchor_class:
             target, clear_id = None, None
         elif ep.verifiable:

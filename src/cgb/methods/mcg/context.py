@@ -13,7 +13,14 @@ from cgb.methods.base import Trace
 from cgb.methods.grounder import GrounderConfig, image_ids
 from cgb.methods.mcg.space import FreeSpace
 from cgb.perception.base import Perception
-from cgb.perception.questions import Answer, ImageQuestion, Question, ask_with_feedback
+from cgb.perception.questions import (
+    Answer,
+    ImageQuestion,
+    QueryClassification,
+    Question,
+    RelationParsing,
+    ask_with_feedback,
+)
 
 if TYPE_CHECKING:
     from cgb.env.environment import GroundingEnv
@@ -39,12 +46,19 @@ class MCGConfig:
     """Ring candidates must lie within this distance (m) of the reference centre unless large/cut off."""
     volume_ratio: float = 2.2
     """Drop leading ring clouds whose box volume is >= this times the next one's."""
+    ring: str = "free-space"
+    """Ring poses of the multi-view projection: 'free-space' pulls a pose that falls outside the
+    remembered free space toward the target (dropping it when no free spot is found, so small
+    rooms keep 8-10 of 16 views); 'paper' keeps all 16 poses of the paper's ring, rendering
+    whatever they see (inside furniture or beyond a wall)."""
     grounder: GrounderConfig = field(default_factory=GrounderConfig)
     """Detection and VLM retry settings shared with VLM-Grounder."""
 
     def __post_init__(self) -> None:
         if self.projection not in ("single", "ring", "ring+filter"):
             raise ValueError(f"MCGConfig.projection: expected single|ring|ring+filter, got {self.projection!r}")
+        if self.ring not in ("free-space", "paper"):
+            raise ValueError(f"MCGConfig.ring: expected free-space|paper, got {self.ring!r}")
 
 
 @dataclass
@@ -64,6 +78,9 @@ class Episode:
     anchor_classes: list[str] = field(default_factory=list)
     direction: str = "near"
     verifiable: bool = False
+    description: str = ""
+    """What the step that chose the target image said about the target (appearance, place in
+    the image); passed on to the box choice, as VLM-Grounder does."""
 
     @property
     def room_centre(self) -> np.ndarray | None:
@@ -83,6 +100,14 @@ class Episode:
             frames = [self.env.observe(p) for p in poses]
         self.trace.log("observe", purpose=module, count=len(poses))
         return frames
+
+    def classify(self) -> None:
+        """Ask whether the query is verifiable in one view and which way to search (MCG's steps)."""
+        cls = self.ask(QueryClassification(query=self.query), "query_classification")
+        self.verifiable = bool(cls.valid and cls.verifiable)  # type: ignore[attr-defined]
+        rel = self.ask(RelationParsing(query=self.query), "relation_parsing")
+        self.direction = rel.direction if rel.valid else "near"  # type: ignore[attr-defined]
+        self.trace.log("classification", verifiable=self.verifiable, direction=self.direction)
 
     def ask(self, question: Question, module: str) -> Answer:
         """Ask the VLM with feedback retries, counting usage and time under ``module``."""

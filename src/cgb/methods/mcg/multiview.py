@@ -12,6 +12,11 @@
    k = 5, std 1.0); clouds sorted by box volume, leading ones >= 2.2x the next
    dropped; the rest fused with the reference cloud; axis-aligned box.
 
+The box choice gets the description the image-choosing step gave of the target
+(its place in the image), as the paper's box-choice question does. ``ring``
+selects the ring: 'free-space' (default) moves or drops poses outside the
+remembered free space, 'paper' keeps all 16.
+
 ``mode`` selects the ablation rows: 'single' stops after step 1, 'ring' fuses
 every ring view's nearest cloud without the VLM view choice, gate or volume
 filter, 'ring+filter' is the full module.
@@ -49,6 +54,7 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
     """Box of the target seen in ``target`` (a current-scene frame), refined by the surround scan."""
     box2d = choose_box(
         ep.perception, ep.query, ep.target_class, target, ep.cfg.grounder, ep.trace, anchor_class=ep.anchor_class,
+        description=ep.description,
     )
     if box2d is None:
         return None
@@ -65,7 +71,8 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
         return ref_box
     centre = ref_box.center
     diagonal = float(np.linalg.norm(ref_box.size))
-    frames = ep.look(ring_poses(centre, diagonal, ep.space), "ring")
+    space = ep.space if ep.cfg.ring == "free-space" else None  # 'paper': all 16 poses as given
+    frames = ep.look(ring_poses(centre, diagonal, space), "ring")
     if mode == "ring+filter" and frames:
         q = GoodViews(
             images=frames, image_ids=ids_of(frames), target_class=ep.target_class, target_point=centre,

@@ -16,7 +16,8 @@ class, go to its pose and run OSS there, taking a view that fits the query, or
 failing that one that shows the class.
 
 Every function returns the current-scene ``Frame`` chosen as target image, or
-None; the trace records each decision as a ``retrieval`` event.
+None, and leaves the chooser's description of the target in ``ep.description``
+for the box choice; the trace records each decision as a ``retrieval`` event.
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ from cgb.perception.questions import (
     UnverifiableRetrieval,
     VerifiableRetrieval,
 )
+
+
+def _description(answer: object) -> str:
+    """The answer's description of the target ('' when it gives none or is invalid)."""
+    return (getattr(answer, "description", "") or "") if getattr(answer, "valid", False) else ""
 
 
 def _memory_candidates(ep: Episode, classes: list[str]) -> list[Frame]:
@@ -62,6 +68,7 @@ def sras_search(ep: Episode, anchor_pose: Pose) -> Frame | None:
     )
     ans = ep.ask(q, "sras_choice")
     chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
+    ep.description = _description(ans) if chosen is not None else ""
     ep.trace.log("sras", direction=ep.direction, views=len(frames), frame=None if chosen is None else frame_key(chosen))
     return chosen
 
@@ -82,6 +89,8 @@ def oss_search(ep: Episode, start: Pose, seek: str) -> Frame | None:
         chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
         if chosen is not None:
             break
+    if seek == "target":
+        ep.description = _description(ans) if chosen is not None else ""
     ep.trace.log("oss", seek=seek, views=len(frames), frame=None if chosen is None else frame_key(chosen))
     return chosen
 
@@ -134,6 +143,7 @@ def ground_verifiable(ep: Episode) -> tuple[Frame | None, int | None]:
         anchor_same, _ = still_there(ep, ep.anchor_class, anchor_mem, "revisit_anchor")
     if target_same and anchor_same:
         ep.trace.log("retrieval_outcome", outcome="both_stayed")
+        ep.description = _description(ans)  # of the memory image taken from the same pose
         return target_now, clear_id
     if anchor_same and anchor_mem is not None:
         ep.trace.log("retrieval_outcome", outcome="anchor_stayed")
@@ -153,6 +163,7 @@ def fallback(ep: Episode, clear_id: int | None) -> Frame | None:
     q = FallbackChoice(images=frames, image_ids=ids_of(frames), query=ep.query, target_class=ep.target_class)
     ans = ep.ask(q, "fallback_choice")
     chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
+    ep.description = ""  # the fallback question asks for no description
     ep.trace.log(
         "fallback", memory_frame=clear_id, match=getattr(ans, "match", "none"),
         frame=None if chosen is None else frame_key(chosen),
