@@ -25,6 +25,7 @@ METHODS: dict[str, str] = {
     "mog": "cgb.methods.baselines:MemoryOnlyGrounding",
     "crop3d": "cgb.methods.crop3d:MemoryCropped3DGrounding",
     "mcg": "cgb.methods.mcg.agent:MemChangingGrounder",
+    "cag": "cgb.methods.cag.agent:ChangeAwareGrounder",
 }
 
 
