@@ -15,7 +15,7 @@ from cgb.perception.factory import PerceptionConfig
 from cgb.perception.lenient_json import parse_json_object
 from tests.perception.fake_openai import FakeOpenAIServer, kind_of, request_text
 
-METHODS = ("wg", "crg", "mog", "crop3d", "mcg")
+METHODS = ("wg", "crg", "mog", "crop3d", "mcg", "cag")
 
 
 def _run(bench, out, method, perception, **kw):
@@ -43,13 +43,13 @@ def test_method_under_the_oracle_accounts_costs_by_definition(tiny_bench, tmp_pa
             assert r["actions"] == len(seq)
         if method == "crop3d":
             assert r["actions"] == 18
-        if method == "mcg":
+        if method in ("mcg", "cag"):
             assert r["modules"]["classification"] is True
             assert 0 < r["actions"] < 120
-    # Perfect perception finds most targets with MCG; WG, which grounds in the one image it
+    # Perfect perception finds most targets with MCG and CAG; WG, which grounds in the one image it
     # picks among ~150 views, misses more of the merged-category tables (6 of 14 found here).
-    if method in ("wg", "mcg"):
-        assert sum(r["iou"] >= 0.25 for r in rows) >= len(rows) / (2 if method == "mcg" else 3)
+    if method in ("wg", "mcg", "cag"):
+        assert sum(r["iou"] >= 0.25 for r in rows) >= len(rows) / (3 if method == "wg" else 2)
 
 
 def scripted_chat(samples_by_query):
@@ -101,7 +101,7 @@ def test_method_through_an_openai_compatible_server(tiny_bench, tmp_path, method
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["crg", "mcg"])
+@pytest.mark.parametrize("method", ["crg", "mcg", "cag"])
 def test_method_with_groundingdino_and_sam_from_local_folders(tiny_bench, tmp_path, method, monkeypatch):
     """The HF backends wired into a method run (tiny random models saved locally; nothing downloaded)."""
     pytest.importorskip("transformers")
@@ -116,3 +116,31 @@ def test_method_with_groundingdino_and_sam_from_local_folders(tiny_bench, tmp_pa
     (row,) = rows
     assert "det=gdino" in row["perception"] and "seg=sam" in row["perception"]
     assert row["actions"] > 0 and row["modules"]["query_analysis"] is True
+
+
+CAG_ABLATIONS = [
+    {"change_check": "off"}, {"change_check": "compare"}, {"change_check": "both"}, {"memory_fusion": False},
+    {"views": "ring"}, {"views": "none"}, {"early_stop": False}, {"route": False}, {"joint_check": False},
+    {"relation_check": False}, {"scope_views": 0}, {"use_fallback": False},
+]
+
+
+@pytest.mark.slow
+def test_cag_ablations_run_and_are_labelled_rows(tiny_bench, tmp_path):
+    """Every CAG ablation runs under the oracle, is recorded under its own name, and reports as its own row."""
+    from cgb.eval import report as R
+
+    sample = read_samples(tiny_bench / "samples.jsonl")[0]
+    runs = []
+    for i, options in enumerate(CAG_ABLATIONS):
+        out = tmp_path / f"abl{i}"
+        cfg = RunConfig(bench=tiny_bench, out=out, method="cag", method_options=options,
+                        perception=PerceptionConfig(noise="paper"), workers=0, samples=[sample.sample_id])
+        outcome = run(cfg, progress=False)
+        rows = ResultStore(out / "results.sqlite").rows()
+        assert outcome.failed == 0, [r.get("error") for r in rows]
+        assert rows[0]["status"] == "ok" and rows[0]["modules"]["query_analysis"] is True
+        runs.append(R.load_run(out))
+    labels = [it.label for it in R.summaries(runs)]
+    assert len(set(labels)) == len(CAG_ABLATIONS)
+    assert "cag [change_check=off]" in labels and "cag [views=ring]" in labels

@@ -9,11 +9,10 @@
    Unchanged target and anchors: the relation memory resolved still holds,
    unless a target-class object arrived in view since (moved in or added),
    which the VLM is then asked about (``joint_check``).
-4. Changed: MCG's search - SRAS from the anchor if it stayed, else OSS for the
-   anchor at the room centre then SRAS (MCG does this for verifiable queries
-   only and searches unverifiable ones for the target directly), OSS for the
-   target if no anchor is found - with an early stop and a short route
-   (``cag.search``); MCG's fallback.
+4. Changed: MCG's search - SRAS from the anchor if it stayed; else OSS for the
+   anchor at the room centre then SRAS (verifiable queries) or OSS for the
+   target (the others, or no anchor found) - with an early stop and a short
+   route (``cag.search``); MCG's fallback.
 5. Box (``cag.box``): an unchanged target's box comes from the remembered views
    plus today's revisit; a moved one's from today's views; extra views only
    where the coverage of the box's faces is still short.
@@ -31,7 +30,7 @@ from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import MemoryView, recall
 from cgb.methods.cag.search import Scanner
 from cgb.methods.cag.verify import Verdict, Verifier
-from cgb.methods.grounder import analyse_query, split_grounder_options
+from cgb.methods.grounder import analyse_query, detect_class, segment_target, split_grounder_options
 from cgb.methods.mcg.context import Episode, MCGConfig
 from cgb.methods.mcg.retrieval import fallback, oss_search
 from cgb.methods.mcg.space import FreeSpace
@@ -39,6 +38,15 @@ from cgb.perception.base import Perception
 
 if TYPE_CHECKING:
     from cgb.env.environment import GroundingEnv
+
+
+def anchor_cloud(ep: Episode, frame: Frame) -> list:
+    """The anchor's cloud in today's ``frame`` (its largest detection, segmented), as a one-item list."""
+    dets = detect_class(ep.perception, frame, ep.anchor_class, ep.cfg.grounder)
+    if len(dets) == 0:
+        return []
+    pts = segment_target(ep.perception, frame, dets.xyxy[int(dets.area.argmax())]).points
+    return [pts] if len(pts) else []
 
 
 class ChangeAwareGrounder:
@@ -53,15 +61,19 @@ class ChangeAwareGrounder:
         self.name = "cag" + "".join(f"[{t}]" for t in self.cfg.ablation_tags())
 
     def _search(self, ep: Episode, mem: MemoryView, scanner: Scanner, anchor_states: list[str]) -> Frame | None:
-        """MCG's search with early stop: SRAS from a staying anchor; else find the anchor first
-        (OSS at the room centre, stopping once seen) and SRAS from there; without one, OSS for the target."""
+        """MCG's search with early stop: SRAS from a staying anchor; else, for a verifiable query, find
+        the anchor (OSS at the room centre, stopping once seen) and SRAS from there; otherwise (or
+        when the anchor is not found) OSS at the centre for the target."""
         if mem.anchors and anchor_states and anchor_states[0] != CHANGED:
             ep.trace.log("retrieval_outcome", outcome="anchor_stayed")
+            # Anchors that stayed are where memory has them; the others are unknown today.
+            scanner.anchors = [a.points for a, s in zip(mem.anchors, anchor_states, strict=True) if s != CHANGED]
             return scanner.sras(mem.anchors[0].frame.pose)
-        if ep.anchor_class:
+        if ep.anchor_class and ep.verifiable:
             ep.trace.log("retrieval_outcome", outcome="anchor_moved")
             found = oss_search(ep, ep.centre_pose(), "anchor")
             if found is not None:
+                scanner.anchors = anchor_cloud(ep, found)
                 return scanner.sras(found.pose)
         ep.trace.log("retrieval_outcome", outcome="target_search")
         return scanner.oss_target(ep.centre_pose())
@@ -85,21 +97,27 @@ class ChangeAwareGrounder:
             anchor_classes=list(analysis.anchor_classes),
         )
         ep.classify()
-        mem = recall(ep, analysis, check=cfg.relation_check, retries=cfg.relation_retries)
+        mem = recall(ep, analysis, check=cfg.relation_check, retries=cfg.relation_retries, limit=cfg.memory_views)
         scanner = Scanner(ep, cfg, verifiable=ep.verifiable, remembered_instances=mem.target_instances)
         verifier = Verifier(ep, cfg, mem)
         # 'off': nothing is verified; the anchor is assumed where memory saw it (MCG's SRAS path).
         v = verifier.verify() if cfg.change_check != "off" else Verdict(anchors=[OCCLUDED] * len(mem.anchors))
-        frame, description, path = None, "", "search"
+        frame, description, path, today = None, "", "search", None
         if v.trusted and mem.plausible and v.now is not None and mem.target is not None:
-            arrival = verifier.arrival(v) if cfg.joint_check else None
-            if arrival is None:
+            today = boxes.seen_today(ep, mem.target, v.now)
+            # Seen as the target class by memory (two views) or today: else a false box led memory astray.
+            confirmed = len(mem.target.views) >= 2 or today[2] is not None
+            arrival = verifier.arrival(v) if cfg.joint_check and confirmed else None
+            if not confirmed:
+                ep.trace.log("retrieval_outcome", outcome="unconfirmed")
+            elif arrival is None:
                 frame, description, path = v.now, mem.target.description, "memory"
             else:
                 (frame, description), path = arrival, "arrival"
+        view = None
         if frame is None:
             frame = self._search(ep, mem, scanner, v.anchors)
-            description = scanner.description
+            description, view = scanner.description, scanner.view
         if frame is None and cfg.use_fallback:
             path = "fallback"
             frame = fallback(ep, None if mem.clearest is None else mem.clearest.frame_id)
@@ -108,7 +126,9 @@ class ChangeAwareGrounder:
                   frame=None if frame is None else frame_key(frame))
         if frame is None:
             return Prediction(None, trace)
-        if path == "memory" and cfg.memory_fusion:
-            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame), trace)  # type: ignore[arg-type]
-        return Prediction(boxes.from_today(ep, cfg, frame, description), trace)
+        if path == "memory" and cfg.memory_fusion and today is not None:
+            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame, today), trace)  # type: ignore[arg-type]
+        if view is None or view.frame is not frame:
+            view = boxes.locate(ep, frame, description)
+        return Prediction(None if view is None else boxes.from_today(ep, cfg, view), trace)
 

@@ -3,10 +3,10 @@
 * Verified unchanged (``from_memory``): the remembered cloud (fused over every
   memory frame that sees the target) plus today's mask in the revisit view
   (found by projecting the remembered cloud: ``projection.match_mask``, no VLM).
-* Otherwise (``from_today``): the VLM's box choice in today's target image
-  (given the chooser's description), the segmenter, and every view already
-  taken today that sees the same object (``projection.fuse_ensemble``: paid for
-  already, so free now).
+* Otherwise (``locate`` + ``from_today``): the VLM's box choice in today's
+  target image (given the chooser's description), the segmenter, and every
+  view already taken today that sees the same object
+  (``projection.fuse_ensemble``: paid for already, so free now).
 
 Then, in both cases, extra views only for what is still unseen: with
 ``views='coverage'`` the few poses that add most coverage of the box's unseen
@@ -27,7 +27,7 @@ from cgb.methods.base import frame_key
 from cgb.methods.cag import coverage as cov
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import Remembered
-from cgb.methods.grounder import choose_box, detect_class, segment_target
+from cgb.methods.grounder import TargetView, choose_box, detect_class, segment_target
 from cgb.methods.mcg.context import Episode
 from cgb.methods.mcg.policies import ring_poses
 
@@ -135,39 +135,50 @@ def _finish(ep: Episode, clouds: list[np.ndarray], stage: str, contact: tuple[Fr
     return box
 
 
-def from_memory(ep: Episode, cfg: CAGConfig, target: Remembered, now: Frame) -> Box3D | None:
-    """Box of a target verified unchanged: remembered views + today's revisit (+ extra views)."""
+def seen_today(ep: Episode, target: Remembered, now: Frame) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The remembered target in today's revisit view: (cloud, xyxy box, mask) of the target-class
+    detection that covers the remembered cloud (no VLM question), or an empty cloud and Nones."""
     with ep.trace.timed("projection"):
         today, box2d, mask = _mask_cloud(ep, now, target.points)
         dets = detect_class(ep.perception, now, ep.target_class, ep.cfg.grounder)
     ep.trace.log("box_choice", n_boxes=len(dets), frame=frame_key(now),
                  box=None if box2d is None else [float(v) for v in box2d], boxes=dets.xyxy.round(1).tolist(),
                  how="remembered cloud")
-    clouds = [target.points, proj.clean_cloud(today, seed=ep.cfg.grounder.seed)]
+    return today, box2d, mask
+
+
+def from_memory(ep: Episode, cfg: CAGConfig, target: Remembered, now: Frame,
+                today: tuple[np.ndarray, np.ndarray | None, np.ndarray | None]) -> Box3D | None:
+    """Box of a target verified unchanged: remembered views + today's revisit (``seen_today``) + extra views."""
+    today_pts, _, mask = today
+    clouds = [target.points, proj.clean_cloud(today_pts, seed=ep.cfg.grounder.seed)]
     cloud = np.concatenate([c for c in clouds if len(c)])
     clouds += _extra_views(ep, cfg, cloud, [*target.views, now])
     contact = None if mask is None else (now, mask)
     return _finish(ep, clouds, "memory", contact, memory_views=[frame_key(f) for f in target.views])
 
 
-def from_today(ep: Episode, cfg: CAGConfig, frame: Frame, description: str) -> Box3D | None:
-    """Box of a target seen in today's ``frame``: box choice, segmenter, today's views (+ extra views)."""
+def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
+    """The target in today's ``frame``: the VLM's box choice (given ``description``) and its mask and cloud."""
     box2d = choose_box(ep.perception, ep.query, ep.target_class, frame, ep.cfg.grounder, ep.trace,
                        anchor_class=ep.anchor_class, description=description)
     if box2d is None:
         return None
-    g = ep.cfg.grounder
     with ep.trace.timed("projection"):
-        ref = segment_target(ep.perception, frame, box2d)
-        if len(ref.points) == 0:
-            ep.trace.log("projection", stage="reference", points=0, box=None)
-            return None
+        view = segment_target(ep.perception, frame, box2d)
+    return view if len(view.points) else None
+
+
+def from_today(ep: Episode, cfg: CAGConfig, view: TargetView) -> Box3D | None:
+    """Box of a target located in today's ``view``: its cloud, today's views that see it (+ extra views)."""
+    g, frame = ep.cfg.grounder, view.frame
+    with ep.trace.timed("projection"):
         others = [f for f in ep.env.observations if f is not frame]
-        ens = proj.fuse_ensemble(ref.points, others, ep.perception.detector, ep.perception.segmenter,
+        ens = proj.fuse_ensemble(view.points, others, ep.perception.detector, ep.perception.segmenter,
                                  ep.target_class, max_frames=g.ensemble - 1, min_score=g.score_threshold,
                                  max_box_share=g.max_box_fraction, seed=g.seed)
     used = [others[i] for i in ens.used]
-    cloud = ens.points if len(ens.points) else proj.clean_cloud(ref.points, seed=g.seed)
+    cloud = ens.points if len(ens.points) else proj.clean_cloud(view.points, seed=g.seed)
     clouds = [cloud, *_extra_views(ep, cfg, cloud, [frame, *used])]
-    return _finish(ep, clouds, "today", (frame, ref.mask), frame=frame_key(frame),
+    return _finish(ep, clouds, "today", (frame, view.mask), frame=frame_key(frame),
                    ensemble=[frame_key(f) for f in used])

@@ -36,6 +36,9 @@ class CAGConfig:
     """Views per step of a scan with early stop."""
     route: bool = True
     """Visit revisits and extra views in an order of least motion (else as generated)."""
+    memory_views: int = 24
+    """Most memory images in the target's image choice: each remembered look-alike's two best
+    views (0 = every frame where the target class was detected, as VLM-Grounder)."""
     relation_check: bool = True
     """Check memory's pick against the anchors in 3D (``cag.relation``) and re-ask the VLM without
     the rejected image (``relation_retries`` times); a pick that never passes is not trusted."""
@@ -64,8 +67,8 @@ class CAGConfig:
             raise ValueError(f"CAGConfig.change_check: expected {'|'.join(CHANGE_CHECKS)}, got {self.change_check!r}")
         if self.views not in VIEW_MODES:
             raise ValueError(f"CAGConfig.views: expected {'|'.join(VIEW_MODES)}, got {self.views!r}")
-        if min(self.max_views, self.scope_views, self.relation_retries) < 0 or self.scan_batch < 1:
-            raise ValueError("CAGConfig: max_views, scope_views, relation_retries must be >= 0, scan_batch >= 1")
+        if min(self.max_views, self.scope_views, self.relation_retries, self.memory_views) < 0 or self.scan_batch < 1:
+            raise ValueError("CAGConfig: max_views, scope_views, relation_retries, memory_views must be >= 0, scan_batch >= 1")
         if not 0 < self.agree_share <= 1 or not 0 < self.coverage_target <= 1 or self.depth_tol <= 0 or self.colour_tol < 0:
             raise ValueError("CAGConfig: agree_share and coverage_target in (0, 1], depth_tol > 0, colour_tol >= 0")
 

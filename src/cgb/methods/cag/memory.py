@@ -1,15 +1,17 @@
 """What memory says about the query, before a single step is taken (all free).
 
 * one detector pass over the memory frames for the target and anchor classes;
-* the target as memory shows it: VLM-Grounder's image selection over the frames
-  where the target class was detected, the box choice (with the chooser's
+* the target as memory shows it: VLM-Grounder's image selection over a short
+  list of the frames where the target class was detected (each remembered
+  look-alike's two best views, those that also show an anchor first: fewer
+  stitched images, each candidate still shown), the box choice (with the chooser's
   description), the segmenter, and the remembered cloud fused over every
   memory frame that sees it (``projection.fuse_ensemble``); a pick that fails
   the 3D sanity check against the anchors (``cag.relation``) is re-asked
   without that image;
-* each anchor: the best-supported cluster of its class's detections (anchors are
-  unique in a scan; ties go to the one nearest the target), segmented and fused
-  the same way;
+* each anchor: the VLM names the memory images that show it best (MCG's
+  retrieval question); the cluster of its class's detections found most in
+  them (ties: support) is segmented and fused the same way;
 * how many target-class objects memory holds (detections clustered in 3D and
   kept when seen in two frames or more: a detector's false box rarely repeats),
   which tells a unique query from a "multiple" one;
@@ -29,9 +31,9 @@ from cgb.methods.base import frame_key
 from cgb.methods.cag.coverage import motion_seconds
 from cgb.methods.cag.relation import plausible
 from cgb.methods.grounder import choose_box, detect_views, segment_target, select_image, subsample
-from cgb.methods.mcg.context import Episode
+from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.perception.detections import Detections2D
-from cgb.perception.questions import QueryAnalysisAnswer
+from cgb.perception.questions import QueryAnalysisAnswer, UnverifiableRetrieval
 
 
 @dataclass
@@ -170,19 +172,43 @@ def _fused(ep: Episode, frame: Frame, box2d: np.ndarray, phrase: str, pool: list
     return pts, [frame, *(others[i] for i in ens.used)]
 
 
+def shortlist(clusters: list[Cluster], dets: list[Detections2D], anchors: list[str], *, limit: int,
+              per_object: int = 2, excluded: set[int] | None = None) -> list[int]:
+    """Memory frame indices to show the VLM: for each remembered look-alike (cluster) its
+    ``per_object`` best views - frames that also detect an anchor first, then by box size -
+    at most ``limit`` in all (0 = every frame that detected one), in frame order."""
+    excluded = excluded or set()
+    if limit <= 0:
+        return sorted({i for c in clusters for i, _, _ in c.members} - excluded)
+    picks: list[int] = []
+    for c in clusters:
+        ranked = sorted((m for m in c.members if m[0] not in excluded),
+                        key=lambda m: (not any(lab in anchors for lab in dets[m[0]].labels), -m[2]))
+        for i, _, _ in ranked[:per_object]:
+            if i not in picks:
+                picks.append(i)
+    return sorted(picks[:limit])
+
+
+def _box_list(points: np.ndarray) -> list[float] | None:
+    box = proj.box_of(points)
+    return None if box is None else [round(v, 3) for v in box.to_list()]
+
+
 def find_target(ep: Episode, analysis: QueryAnalysisAnswer, dets: list[Detections2D],
                 clusters: list[Cluster], anchors: list[Remembered], *, retries: int = 1,
-                check: bool = True) -> tuple[Remembered | None, bool]:
+                check: bool = True, limit: int = 24) -> tuple[Remembered | None, bool]:
     """The query's target in memory (VLM image choice + box choice + fused cloud) and whether it
     passed the 3D sanity check (``relation.plausible``; re-asked without the rejected image up
-    to ``retries`` times). The VLM sees the memory frames that detected a target-class object."""
+    to ``retries`` times). The VLM sees a ``shortlist`` of the frames that detected a
+    target-class object (``limit`` 0: all of them)."""
     with_target = sorted({i for c in clusters for i, _, _ in c.members})
     ep.trace.log("preselection", phrase=ep.target_class, kept=[frame_key(ep.memory[i]) for i in with_target],
                  total=len(ep.memory))
     excluded: set[int] = set()
     found: Remembered | None = None
     for _ in range(retries + 1 if check else 1):
-        pool = [i for i in with_target if i not in excluded]
+        pool = shortlist(clusters, dets, ep.anchor_classes, limit=limit, excluded=excluded)
         if not pool:
             break
         cands = [ep.memory[i] for i in subsample(pool, ep.cfg.grounder.max_views)]
@@ -205,24 +231,46 @@ def find_target(ep: Episode, analysis: QueryAnalysisAnswer, dets: list[Detection
             continue
         found = Remembered(frame, box2d, pts, views, description)
         # The other remembered look-alikes: clusters that are not part of the chosen object.
-        others = [c.centre for c in clusters
-                  if float(np.min(np.linalg.norm(pts - c.centre, axis=1))) > max(0.3, c.extent / 2)]
+        # (Seen in three frames or more: false boxes on a large object can repeat twice.)
+        others = [c.centre for c in clusters if c.support >= 3
+                  and float(np.min(np.linalg.norm(pts - c.centre, axis=1))) > max(0.3, c.extent / 2)]
         ok = not check or plausible(ep.direction, pts, [a.points for a in anchors], others)
-        ep.trace.log("relation_check", frame=frame_key(frame), plausible=ok, checked=check)
+        ep.trace.log("relation_check", frame=frame_key(frame), plausible=ok, checked=check,
+                     target=_box_list(pts), anchors=[_box_list(a.points) for a in anchors], rivals=len(others))
         if ok:
             return found, True
     return found, False
 
 
-def find_anchor(ep: Episode, name: str, dets: list[Detections2D]) -> Remembered | None:
-    """The anchor of class ``name`` in memory: its best-supported detection cluster (ties: the
-    largest detection), segmented in the frame where it is detected largest and fused over the others."""
-    # Strictly two frames or more: a lone detection is more often a false box than the anchor.
-    clusters = [c for c in cluster_detections(ep.memory, dets, name) if c.support >= 2]
-    if not clusters:
+def find_anchor(ep: Episode, name: str, dets: list[Detections2D], *, limit: int = 24) -> Remembered | None:
+    """The anchor of class ``name`` in memory.
+
+    The VLM names the memory images that show it best (MCG's unverifiable
+    retrieval question, over a ``shortlist`` of the frames where its class was
+    detected); of the
+    class's detection clusters, the one with most detections in those images
+    wins (ties: support), segmented where it is detected largest among them
+    and fused over its other views. A detector's false boxes rarely repeat on
+    one object, and the VLM does not name images that lack the anchor.
+    """
+    clusters = cluster_detections(ep.memory, dets, name)
+    with_class = shortlist(clusters, dets, [ep.target_class], limit=limit)
+    if not with_class:
         return None
-    best = max(clusters, key=lambda c: (c.support, c.members[0][2]))
-    i, j, _ = best.members[0]
+    cands = [ep.memory[i] for i in subsample(with_class, ep.cfg.grounder.max_views)]
+    q = UnverifiableRetrieval(images=cands, image_ids=ids_of(cands), query=ep.query,
+                              target_class=ep.target_class, anchor_class=name)
+    ans = ep.ask(q, "anchor_retrieval")
+    named = [frame_by_id(q, i) for i in (ans.anchor_image_ids if ans.valid else [])]  # type: ignore[attr-defined]
+    shown = {ep.memory.index(f) for f in named if f is not None}
+    votes = [(sum(i in shown for i, _, _ in c.members), c.support, k) for k, c in enumerate(clusters)]
+    best_votes, _, k = max(votes)
+    ep.trace.log("anchor_retrieval", anchor_class=name, images=[frame_key(f) for f in named if f is not None],
+                 clusters=len(clusters), votes=best_votes)
+    if best_votes == 0:
+        return None
+    best = clusters[k]
+    i, j, _ = next(m for m in best.members if m[0] in shown)
     frame = ep.memory[i]
     pool = [ep.memory[f] for f, _, _ in best.members]
     with ep.trace.timed("memory_projection"):
@@ -232,7 +280,8 @@ def find_anchor(ep: Episode, name: str, dets: list[Detections2D]) -> Remembered 
     return Remembered(frame, dets[i].xyxy[j], pts, views)
 
 
-def recall(ep: Episode, analysis: QueryAnalysisAnswer, *, check: bool = True, retries: int = 1) -> MemoryView:
+def recall(ep: Episode, analysis: QueryAnalysisAnswer, *, check: bool = True, retries: int = 1,
+           limit: int = 24) -> MemoryView:
     """Everything memory says about the query (see the module docstring)."""
     phrases = list(dict.fromkeys([ep.target_class, *ep.anchor_classes]))
     with ep.trace.timed("memory_preselection"):
@@ -244,11 +293,11 @@ def recall(ep: Episode, analysis: QueryAnalysisAnswer, *, check: bool = True, re
         i, _, _ = max((m for c in targets for m in c.members), key=lambda m: m[2])
         view.clearest = ep.memory[i]
     for name in ep.anchor_classes[: 2 if ep.direction == "between" else 1]:
-        a = find_anchor(ep, name, dets)
+        a = find_anchor(ep, name, dets, limit=limit)
         if a is not None:
             view.anchors.append(a)
     view.target, view.plausible = find_target(ep, analysis, dets, targets, view.anchors, retries=retries,
-                                              check=check)
+                                              check=check, limit=limit)
     ep.trace.log(
         "memory", target=None if view.target is None else frame_key(view.target.frame),
         target_views=0 if view.target is None else len(view.target.views),

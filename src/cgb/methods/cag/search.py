@@ -1,10 +1,13 @@
-"""MCG's scans (SRAS from the anchor, OSS from a standpoint) with an early stop and a short route.
+"""MCG's scans (SRAS from the anchor, OSS from a standpoint) with an early stop, a short route and a checked pick.
 
 The poses are MCG's (``mcg.policies``). Two changes:
 
 * order: with ``route`` the views are visited in an order of least motion,
   starting from the one facing the way the generating pose faced (the anchor
   for SRAS), so that the likeliest views come first and neighbours follow;
+* a checked pick: the target is located in the chosen view (box choice,
+  segmenter) and its cloud checked against today's anchors in 3D
+  (``cag.relation``); a pick that fails is re-asked without that view;
 * early stop: with ``early_stop`` the VLM is asked after every ``scan_batch``
   views over all views so far, and the scan ends once it reports the target
   found *and* the find can be trusted on a partial scan: the relation can be
@@ -17,13 +20,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
+
 from cgb.frame import Frame
 from cgb.geometry import Pose, pose_from_yaw_pitch
 from cgb.methods.base import frame_key
+from cgb.methods.cag.box import locate
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.coverage import order_poses
 from cgb.methods.cag.memory import cluster_detections
-from cgb.methods.grounder import detect_class
+from cgb.methods.cag.relation import plausible
+from cgb.methods.grounder import TargetView, detect_class
 from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.methods.mcg.policies import oss_poses, sras_poses
 from cgb.perception.detections import Detections2D
@@ -41,6 +48,10 @@ class Scanner:
         self._dets: list = []
         self.description = ""
         """The chooser's description of the target in the frame the last scan returned."""
+        self.view: TargetView | None = None
+        """The target located in the frame the last scan returned (box choice + mask + cloud)."""
+        self.anchors: list[np.ndarray] = []
+        """Today's anchor clouds, when known, for the 3D check of a scan's pick."""
 
     def instances_seen(self, frames: list[Frame]) -> int:
         """Distinct target-class objects detected in two or more of ``frames`` (each frame detected once)."""
@@ -78,9 +89,30 @@ class Scanner:
             self.description = (getattr(ans, "description", "") or "") if chosen is not None else ""
             if chosen is not None and found and k + step < len(poses) and self.trusted(frames):
                 break
-        ep.trace.log(module, direction=ep.direction, views=len(frames), of=len(poses), questions=asked,
-                     found=found, frame=None if chosen is None else frame_key(chosen))
+        chosen, rejected = self._checked(frames, chosen, question, module)
+        ep.trace.log(module, direction=ep.direction, views=len(frames), of=len(poses), questions=asked + rejected,
+                     found=found, rejected=rejected, frame=None if chosen is None else frame_key(chosen))
         return chosen
+
+    def _checked(self, frames: list[Frame], chosen: Frame | None, question: Callable[[list[Frame]], ImageQuestion],
+                 module: str) -> tuple[Frame | None, int]:
+        """Locate the target in the chosen frame; while it fails the 3D check against today's anchors
+        (``relation.plausible``), re-ask without the rejected frames (``relation_retries`` times)."""
+        ep, rejected = self.ep, 0
+        self.view = None if chosen is None else locate(ep, chosen, self.description)
+        pool = list(frames)
+        while (chosen is not None and self.cfg.relation_check and rejected < self.cfg.relation_retries
+               and (self.view is None or not plausible(ep.direction, self.view.points, self.anchors))):
+            pool = [f for f in pool if f is not chosen]
+            if not pool:
+                break
+            rejected += 1
+            q = question(pool)
+            ans = ep.ask(q, f"{module}_choice")
+            chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
+            self.description = (getattr(ans, "description", "") or "") if chosen is not None else ""
+            self.view = None if chosen is None else locate(ep, chosen, self.description)
+        return chosen, rejected
 
     def sras(self, anchor_pose: Pose) -> Frame | None:
         """SRAS from the anchor's pose; the VLM picks the view showing the target."""
