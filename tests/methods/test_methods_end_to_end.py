@@ -118,10 +118,10 @@ def test_method_with_groundingdino_and_sam_from_local_folders(tiny_bench, tmp_pa
     assert row["actions"] > 0 and row["modules"]["query_analysis"] is True
 
 
+# One switch per component (the finer options are driven path by path in test_cag_paths.py).
 CAG_ABLATIONS = [
-    {"change_check": "off"}, {"change_check": "compare"}, {"change_check": "both"}, {"memory_fusion": False},
-    {"views": "ring"}, {"views": "none"}, {"early_stop": False}, {"route": False}, {"joint_check": False},
-    {"relation_check": False}, {"scope_views": 0}, {"use_fallback": False},
+    {"change_check": "off"}, {"change_check": "compare"}, {"memory_fusion": False}, {"views": "ring"},
+    {"early_stop": False}, {"route": False}, {"joint_check": False}, {"relation_check": False},
 ]
 
 
