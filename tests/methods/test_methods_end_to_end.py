@@ -143,4 +143,6 @@ def test_cag_ablations_run_and_are_labelled_rows(tiny_bench, tmp_path):
         runs.append(R.load_run(out))
     labels = [it.label for it in R.summaries(runs)]
     assert len(set(labels)) == len(CAG_ABLATIONS)
-    assert "cag [change_check=off]" in labels and "cag [views=ring]" in labels
+    for label, options in zip(labels, CAG_ABLATIONS, strict=True):
+        (key, value), = options.items()
+        assert label.startswith("cag") and f"{key}={value}" in label, label
