@@ -33,10 +33,20 @@ FRAMES = {
 }
 
 
-def test_box_object_takes_the_dominant_id():
+def test_box_object_is_the_best_overlapping_mask_box():
     assert box_object(FRAMES["cur/0"], [24, 4, 36, 16]) == 7
     assert box_object(FRAMES["cur/0"], [1, 1, 9, 9]) == 9
     assert box_object(FRAMES["cur/0"], [15, 20, 18, 25]) == 0
+    # A thin frame-shaped object (a chair's outline) in front of a wall that fills its box:
+    # the box is the chair's although most of its pixels are the wall's.
+    truth = np.full((30, 40), 2, np.int32)
+    truth[5:25, 10:12] = 5
+    truth[5:25, 28:30] = 5
+    truth[5:7, 10:30] = 5
+    frame = Frame(np.zeros((30, 40, 3), np.uint8), np.ones((30, 40), np.float32), Pose.identity(), INTR, truth,
+                  0, "cur")
+    assert box_object(frame, [10, 5, 29, 24]) == 5
+    assert box_object(frame, [0, 0, 39, 29]) == 2
 
 
 def test_diagnose_a_successful_mcg_trace():

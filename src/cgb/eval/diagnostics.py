@@ -18,7 +18,9 @@ its job. One episode's outcomes (``diagnose``), with the paper's definitions
   view pre-selection; an explicit ``candidates`` list in the choosing event
   overrides both;
 * ``image_choice`` (VCI): the chosen target image shows the target;
-* ``detection`` (OD): a detection box in the target image lies on the target;
+* ``detection`` (OD): a detection box in the target image lies on the target
+  (``box_object``: of the objects in the box, the one whose mask box it
+  overlaps best, at 2D IoU >= 0.3);
 * ``box_choice`` (SRI): the chosen box lies on the target;
 * ``projection`` (MP): the final box has 3D IoU >= 0.25.
 
@@ -65,6 +67,8 @@ TABLE_ORDER = ("total", "query_analysis", "classification", "mrgs", "ms", "view_
 
 #: A frame "shows" an object when at least this share of its pixels are the object.
 MIN_VISIBLE = 0.001
+#: A box lies on the object whose mask box it overlaps best, with at least this 2D IoU.
+MIN_BOX_IOU = 0.3
 #: Observation batches that are a choice's candidate views (MCG's scans).
 _SCANS = ("sras", "oss_target", "oss_anchor", "fallback", "no_memory")
 
@@ -85,17 +89,32 @@ def shows(frame: Frame | None, object_id: int) -> bool | None:
     return bool((frame.truth == object_id).mean() >= MIN_VISIBLE)
 
 
-def box_object(frame: Frame, box: list[float]) -> int:
-    """The most frequent non-zero instance id inside an xyxy box (0 if none)."""
+def box_object(frame: Frame, box: list[float], min_iou: float = MIN_BOX_IOU) -> int:
+    """The object an xyxy box lies on: among the instances with pixels inside it, the one whose
+    mask box overlaps it best (2D IoU, at least ``min_iou``); 0 if none.
+
+    A box's most frequent id is not enough: a chair's box holds more of the wall behind it
+    than of the chair.
+    """
+    truth = frame.truth
+    if truth is None:
+        return 0
     h, w = frame.shape
     x0, y0 = max(0, int(np.floor(box[0]))), max(0, int(np.floor(box[1])))
     x1, y1 = min(w, int(np.ceil(box[2])) + 1), min(h, int(np.ceil(box[3])) + 1)
-    ids = frame.truth[y0:y1, x0:x1].ravel() if frame.truth is not None else np.zeros(0, int)
-    ids = ids[ids > 0]
-    if len(ids) == 0:
-        return 0
-    vals, counts = np.unique(ids, return_counts=True)
-    return int(vals[np.argmax(counts)])
+    inside = np.unique(truth[y0:y1, x0:x1])
+    best, best_iou = 0, min_iou
+    for oid in (int(i) for i in inside if i > 0):
+        vs, us = np.nonzero(truth == oid)
+        mb = (us.min(), vs.min(), us.max(), vs.max())
+        iw = min(mb[2], box[2]) - max(mb[0], box[0])
+        ih = min(mb[3], box[3]) - max(mb[1], box[1])
+        inter = max(0.0, iw) * max(0.0, ih)
+        union = (mb[2] - mb[0]) * (mb[3] - mb[1]) + (box[2] - box[0]) * (box[3] - box[1]) - inter
+        iou = inter / union if union > 0 else 0.0
+        if iou >= best_iou:
+            best, best_iou = oid, iou
+    return best
 
 
 def _first(events: list[dict[str, Any]], module: str) -> dict[str, Any] | None:
