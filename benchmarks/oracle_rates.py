@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/oracle_rates.py BENCH [--methods mcg] [--noise none,paper,vlm]
-        [--runs DIR] [--workers 2] [--limit N] [--detail high] [--fit] [--json]
+        [--runs DIR] [--workers 2] [--limit N] [--detail high] [--fit] [--json | --markdown]
 
 Each method runs on BENCH (a built benchmark, e.g. ``cgb synth`` + ``cgb
 build``) with the oracle VLM, detector and segmenter of each preset, through
@@ -54,7 +54,15 @@ def evaluate(bench: Path, runs: Path, method: str, noise: str, detail: str, work
     outcome = run(cfg, progress=False)
     rows = [r for r in load_run(out).rows if r.get("config_hash") == cfg.hash]
     ious = np.array([float(r.get("iou") or 0.0) for r in rows])
+    uniq = np.array([bool(r.get("unique")) for r in rows], bool)
+    acc = {}
+    for name, sel in (("unique", uniq), ("multiple", ~uniq)):
+        for t in (25, 50):
+            acc[f"{name}{t}"] = 100 * float(np.mean(ious[sel] >= t / 100)) if sel.any() else math.nan
     return {
+        **acc, "n_unique": int(uniq.sum()), "n_multiple": int((~uniq).sum()),
+        "total_actions": float(sum(r.get("actions") or 0 for r in rows)),
+        "total_motion_s": float(sum(r.get("total_s") or 0.0 for r in rows)),
         "method": method, "noise": noise, "detail": detail, "samples": len(rows), "failed": outcome.failed,
         "acc25": 100 * float(np.mean(ious >= 0.25)) if len(rows) else math.nan,
         "acc50": 100 * float(np.mean(ious >= 0.5)) if len(rows) else math.nan,
@@ -77,6 +85,40 @@ def print_table(results: list[dict]) -> None:
           + "  ".join(f"{PAPER_RATES[m]:>17}" for m in TABLE_ORDER))
     print("rate [95% interval] (episodes counted); QAS, QCS over all episodes, VP..MP each over the "
           "episodes where every earlier stage was right; C_a = observations per sample")
+
+
+#: The paper's Table 1 (GPT-4.1, high detail; low detail in brackets): Acc@0.25 / @0.5 overall,
+#: unique, multiple; C_a and C_m in its unit (totals over 250 samples / 1000).
+PAPER_TABLE1 = {
+    "wg": ("Wandering Grounding", "32.4 / 12.8 (24.8 / 10.8)", "38.7 / 16.0", "23.0 / 8.0", "44.23", "17.51"),
+    "crg": ("Central Rotation Grounding", "17.2 / 6.8 (16.8 / 6.0)", "18.0 / 8.0", "16.0 / 5.0", "18.00", "1.70"),
+    "mog": ("Memory-Only Grounding", "26.0 / 12.4 (20.8 / 10.0)", "26.7 / 11.3", "25.0 / 14.0", "0.00", "0.00"),
+    "mcg": ("Mem-ChangingGrounder", "36.8 / 18.0 (29.2 / 14.8)", "42.7 / 19.3", "28.0 / 16.0", "8.47", "9.76"),
+    "crop3d": ("3D-VisTA, memory-cropped", "33.2 / -", "-", "-", "18 (per sample)", "-"),
+}
+
+
+def print_markdown(results: list[dict]) -> None:
+    """Table 1 layout (ours beside the paper's) and the module table, as Markdown."""
+    print("| method | perception | n | Overall @0.25 / @0.5 | Unique | Multiple | C_a | C_m (s) "
+          "| C_a, C_m (paper unit) | paper: Overall | paper: Unique | paper: Multiple | paper: C_a | paper: C_m |")
+    print("|" + " --- |" * 14)
+    for r in results:
+        paper = PAPER_TABLE1.get(r["method"], (r["method"], "-", "-", "-", "-", "-"))
+        name = f"oracle/{r['noise']}" + ("/low" if r["detail"] == "low" else "")
+        print(f"| {paper[0]} ({r['method']}) | {name} | {r['samples']} | {r['acc25']:.1f} / {r['acc50']:.1f} "
+              f"| {r['unique25']:.1f} / {r['unique50']:.1f} | {r['multiple25']:.1f} / {r['multiple50']:.1f} "
+              f"| {r['actions']:.1f} | {r['motion_s']:.1f} "
+              f"| {r['total_actions'] / 1000:.2f}, {r['total_motion_s'] / 1000:.2f} | " + " | ".join(paper[1:]) + " |")
+    print()
+    cols = [ABBREVIATIONS[m] for m in TABLE_ORDER]
+    print("| method | perception | " + " | ".join(cols) + " |")
+    print("|" + " --- |" * (len(cols) + 2))
+    for r in results:
+        name = f"oracle/{r['noise']}" + ("/low" if r["detail"] == "low" else "")
+        cells = [format_rate(r["modules"][m], intervals=True) or "-" for m in TABLE_ORDER]
+        print(f"| {r['method']} | {name} | " + " | ".join(cells) + " |")
+    print("| paper (MCG, GPT-4.1, 50 samples) | | " + " | ".join(str(PAPER_RATES[m]) for m in TABLE_ORDER) + " |")
 
 
 def logit(p: float) -> float:
@@ -109,6 +151,7 @@ def main() -> None:
     ap.add_argument("--detail", default="high", choices=("high", "low"))
     ap.add_argument("--fit", action="store_true", help="suggest vlm base rates from MCG's none and vlm runs")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--markdown", action="store_true", help="Table 1 beside the paper's and the module table")
     args = ap.parse_args()
     results = []
     for method in args.methods.split(","):
@@ -119,6 +162,8 @@ def main() -> None:
                   flush=True)
     if args.json:
         print(json.dumps(results, indent=1, default=float))
+    elif args.markdown:
+        print_markdown(results)
     else:
         print_table(results)
     if args.fit:
