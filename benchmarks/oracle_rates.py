@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -140,6 +141,12 @@ def suggest_rates(none: dict, vlm: dict) -> dict[str, float]:
     return out
 
 
+def _fail(message: str) -> None:
+    """Bad input: one line on stderr, exit status 2."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bench", type=Path)
@@ -153,10 +160,16 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--markdown", action="store_true", help="Table 1 beside the paper's and the module table")
     args = ap.parse_args()
+    unknown = sorted(set(args.noise.split(",")) - set(PRESETS))
+    if unknown:
+        _fail(f"--noise: unknown preset(s) {', '.join(unknown)}; choose from {', '.join(PRESETS)}")
     results = []
     for method in args.methods.split(","):
         for noise in args.noise.split(","):
-            res = evaluate(args.bench, args.runs, method, noise, args.detail, args.workers, args.limit)
+            try:
+                res = evaluate(args.bench, args.runs, method, noise, args.detail, args.workers, args.limit)
+            except (FileNotFoundError, ValueError, KeyError) as e:
+                _fail(f"oracle_rates: {e}")
             results.append(res)
             print(f"{method}/{noise}: {res['samples']} samples ({res['failed']} failed), {res['seconds']} s",
                   flush=True)
@@ -169,7 +182,7 @@ def main() -> None:
     if args.fit:
         by = {(r["method"], r["noise"]): r for r in results}
         if ("mcg", "none") not in by or ("mcg", "vlm") not in by:
-            raise SystemExit("--fit needs --methods mcg and --noise none,vlm")
+            _fail("--fit needs --methods mcg and --noise none,vlm")
         print("suggested vlm base rates:", {k: round(v, 4) for k, v in suggest_rates(
             by[("mcg", "none")], by[("mcg", "vlm")]).items()})
 
