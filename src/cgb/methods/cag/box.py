@@ -25,6 +25,7 @@ from cgb.geometry import Box3D
 from cgb.methods import projection as proj
 from cgb.methods.base import frame_key
 from cgb.methods.cag import coverage as cov
+from cgb.methods.cag.change import compare_depth
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import Remembered
 from cgb.methods.grounder import TargetView, choose_box, detect_class, segment_target
@@ -158,6 +159,23 @@ def from_memory(ep: Episode, cfg: CAGConfig, target: Remembered, now: Frame,
     return _finish(ep, clouds, "memory", contact, memory_views=[frame_key(f) for f in target.views])
 
 
+def stood_there(points: np.ndarray, now: Frame, memory: list[Frame], *, depth_tol: float = 0.03,
+                colour_tol: float = 60.0, min_seen: float = 0.3, min_agree: float = 0.8) -> list[Frame]:
+    """The memory frames that saw today's object (``points``, seen in ``now``) at the same place.
+
+    ``change.compare_depth`` from today's view to each memory frame: of the
+    object's points the memory frame does not see hidden behind something, at
+    least ``min_agree`` must agree in depth and colour, and they must be at
+    least ``min_seen`` of all its points inside that frame.
+    """
+    out = []
+    for m in memory:
+        c = compare_depth(points, now, m, abs_tol=depth_tol, colour_tol=colour_tol, max_points=1500)
+        if c.points and c.agree >= min_seen and c.agree >= min_agree * (c.agree + c.farther):
+            out.append(m)
+    return out
+
+
 def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
     """The target in today's ``frame``: the VLM's box choice (given ``description``) and its mask and cloud."""
     box2d = choose_box(ep.perception, ep.query, ep.target_class, frame, ep.cfg.grounder, ep.trace,
@@ -170,12 +188,19 @@ def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
 
 
 def from_today(ep: Episode, cfg: CAGConfig, view: TargetView) -> Box3D | None:
-    """Box of a target located in today's ``view``: its cloud, today's views that see it (+ extra views)."""
+    """Box of a target located in today's ``view``: its cloud, the views that see it (+ extra views).
+
+    The views are today's observations and, with ``memory_fusion``, the memory
+    frames that show the object where it stands today (``stood_there``: found
+    by a search, yet unchanged), which cost nothing.
+    """
     g, frame = ep.cfg.grounder, view.frame
     with ep.trace.timed("projection"):
         others = [f for f in ep.env.observations if f is not frame]
+        if cfg.memory_fusion:
+            others += stood_there(view.points, frame, ep.memory, depth_tol=cfg.depth_tol, colour_tol=cfg.colour_tol)
         ens = proj.fuse_ensemble(view.points, others, ep.perception.detector, ep.perception.segmenter,
-                                 ep.target_class, max_frames=g.ensemble - 1, min_score=g.score_threshold,
+                                 ep.target_class, max_frames=2 * (g.ensemble - 1), min_score=g.score_threshold,
                                  max_box_share=g.max_box_fraction, seed=g.seed)
     used = [others[i] for i in ens.used]
     cloud = ens.points if len(ens.points) else proj.clean_cloud(view.points, seed=g.seed)

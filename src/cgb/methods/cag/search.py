@@ -6,8 +6,10 @@ The poses are MCG's (``mcg.policies``). Two changes:
   starting from the one facing the way the generating pose faced (the anchor
   for SRAS), so that the likeliest views come first and neighbours follow;
 * a checked pick: the target is located in the chosen view (box choice,
-  segmenter) and its cloud checked against today's anchors in 3D
-  (``cag.relation``); a pick that fails is re-asked without that view;
+  segmenter) and its cloud checked in 3D (``cag.relation``) against today's
+  anchors (remembered ones that stayed, else found in the scan's views) and
+  the other target-class objects the scan saw; a pick that fails is re-asked
+  without that view;
 * early stop: with ``early_stop`` the VLM is asked after every ``scan_batch``
   views over all views so far, and the scan ends once it reports the target
   found *and* the find can be trusted on a partial scan: the relation can be
@@ -30,7 +32,7 @@ from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.coverage import order_poses
 from cgb.methods.cag.memory import cluster_detections
 from cgb.methods.cag.relation import plausible
-from cgb.methods.grounder import TargetView, detect_class
+from cgb.methods.grounder import TargetView, detect_class, segment_target
 from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.methods.mcg.policies import oss_poses, sras_poses
 from cgb.perception.detections import Detections2D
@@ -63,6 +65,32 @@ class Scanner:
             self._dets.append(Detections2D(d.xyxy, d.scores, [self.ep.target_class] * len(d)))
         clusters = cluster_detections(self._frames, self._dets, self.ep.target_class)
         return sum(c.support >= 2 for c in clusters)
+
+    def anchors_in(self, frames: list[Frame]) -> list[np.ndarray]:
+        """Today's anchor clouds from ``frames``: per anchor class, its best-supported detection
+        cluster (two frames or more), segmented where it is detected largest."""
+        ep, out = self.ep, []
+        for name in ep.anchor_classes[: 2 if ep.direction == "between" else 1]:
+            dets = []
+            for f in frames:
+                d = detect_class(ep.perception, f, name, ep.cfg.grounder)
+                dets.append(Detections2D(d.xyxy, d.scores, [name] * len(d)))
+            clusters = [c for c in cluster_detections(frames, dets, name) if c.support >= 2]
+            if not clusters:
+                return []
+            i, j, _ = clusters[0].members[0]
+            pts = segment_target(ep.perception, frames[i], dets[i].xyxy[j]).points
+            if len(pts) == 0:
+                return []
+            out.append(pts)
+        return out
+
+    def rivals(self, frames: list[Frame], target: np.ndarray) -> list[np.ndarray]:
+        """Centres of the other target-class objects seen today in ``frames`` (three detections or more)."""
+        self.instances_seen(frames)
+        clusters = cluster_detections(self._frames, self._dets, self.ep.target_class)
+        return [c.centre for c in clusters if c.support >= 3 and len(target)
+                and float(np.min(np.linalg.norm(target - c.centre, axis=1))) > max(0.3, c.extent / 2)]
 
     def trusted(self, frames: list[Frame]) -> bool:
         """May a 'found' on these views end the scan early?"""
@@ -100,9 +128,12 @@ class Scanner:
         (``relation.plausible``), re-ask without the rejected frames (``relation_retries`` times)."""
         ep, rejected = self.ep, 0
         self.view = None if chosen is None else locate(ep, chosen, self.description)
+        if self.cfg.relation_check and not self.anchors and ep.anchor_class:
+            self.anchors = self.anchors_in(frames)
         pool = list(frames)
         while (chosen is not None and self.cfg.relation_check and rejected < self.cfg.relation_retries
-               and (self.view is None or not plausible(ep.direction, self.view.points, self.anchors))):
+               and (self.view is None or not plausible(ep.direction, self.view.points, self.anchors,
+                                                       self.rivals(frames, self.view.points)))):
             pool = [f for f in pool if f is not chosen]
             if not pool:
                 break
