@@ -15,8 +15,8 @@ vertices as a ``flat`` attribute: a per-fragment lookup of the id in a face
 texture (``gl_PrimitiveID``) made llvmpipe about five times slower. Faces are
 grouped into 1 m chunks at upload and chunks outside the view frustum are not
 drawn, which roughly halves the geometry work of a room seen from inside.
-Depth and ids go to two R32F targets (ids are exact as floats up to 2**24),
-read back without reshuffling.
+Depth and ids share one RG32F target (ids are exact as floats up to 2**24),
+read back in one call.
 """
 
 from __future__ import annotations
@@ -79,8 +79,7 @@ in vec2 v_uv;
 in vec3 v_color;
 #endif
 layout(location = 0) out vec4 out_color;
-layout(location = 1) out float out_depth;
-layout(location = 2) out float out_id;
+layout(location = 1) out vec2 out_depth_id;
 void main() {
 #ifdef TEXTURED
     out_color = vec4(texture(tex, vec2(v_uv.x, 1.0 - v_uv.y)).rgb, 1.0);  // OBJ: v up
@@ -91,8 +90,7 @@ void main() {
     float oid = v_id;
     // Nearer than the sensor's minimum range: the colour camera still sees it, depth does not.
     bool blind = z < min_depth;
-    out_depth = blind ? 0.0 : z;
-    out_id = blind ? 0.0 : oid;
+    out_depth_id = blind ? vec2(0.0) : vec2(z, oid);
 }
 """
 
@@ -217,10 +215,9 @@ class Renderer:
         k, ctx = self.intrinsics, self.ctx
         size = (k.width, k.height)
         self._color = self._keep(ctx.renderbuffer(size, 4))
-        self._depth = self._keep(ctx.renderbuffer(size, 1, dtype="f4"))
-        self._ids = self._keep(ctx.renderbuffer(size, 1, dtype="f4"))
+        self._depth = self._keep(ctx.renderbuffer(size, 2, dtype="f4"))
         self._zbuf = self._keep(ctx.depth_renderbuffer(size))
-        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth, self._ids], self._zbuf))
+        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth], self._zbuf))
         # A colour-only framebuffer over the same attachment, so that colour can
         # be cleared to the background while depth/id clear to 0 (one glClear
         # colour applies to all targets).
@@ -258,14 +255,13 @@ class Renderer:
         for first, count in self._visible_ranges(pose):
             self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
         h, w = k.height, k.width
-        # Read straight into fresh arrays (no copies): the frame owns them.
+        # Read into fresh arrays: the frame owns them.
         rgb = np.empty((h, w, 3), np.uint8)
-        depth = np.empty((h, w), np.float32)
-        ids = np.empty((h, w), np.float32)
         self.fbo.read_into(rgb, components=3, attachment=0)
-        self.fbo.read_into(depth, components=1, attachment=1, dtype="f4")
-        self.fbo.read_into(ids, components=1, attachment=2, dtype="f4")
-        truth = ids.astype(np.int32)
+        both = np.empty((h, w, 2), np.float32)
+        self.fbo.read_into(both, components=2, attachment=1, dtype="f4")
+        depth = np.ascontiguousarray(both[..., 0])
+        truth = both[..., 1].astype(np.int32)
         return Frame(rgb, depth, pose, k, truth, frame_id, self.scan.id)
 
     def _visible_ranges(self, pose: Pose) -> list[tuple[int, int]]:
