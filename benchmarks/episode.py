@@ -12,9 +12,11 @@ scanning path, so that memories hold about N frames (a real 3RScan sequence is l
    sample spends outside VLM calls (wall and CPU), and the process's peak RSS.
 2. Against a local chat-completions server answering after ``--latency`` seconds, MCG with
    ``--workers 2`` and ``--concurrency`` 1, 4 and 16: samples per minute. Each VLM call
-   is a real request through the ``openai`` client to that server, followed by the oracle's
-   answer (the server only supplies the latency), so the episodes' own work, rendering
-   and the runner are all real. Ratios are printed side by side.
+   is a real request through the ``openai`` client to that server; its answer is the one
+   the oracle gave to the same call of the same sample in a recording pass run first (a
+   real VLM computes nothing on this machine, the oracle does: replaying keeps its CPU out
+   of the comparison), so the episodes' own work, rendering and the runner are all real.
+   Ratios are printed side by side.
 
 The machine's load (``os.getloadavg``) is printed with every figure: on a shared machine
 compare ratios, not absolute seconds.
@@ -205,40 +207,66 @@ class _Server:
         self._httpd.server_close()
 
 
-class _LatencyOracle:
-    """Each ask is one real request to the slow server (its latency), then the oracle's answer."""
+class _Recording:
+    """The oracle's answers to one sample's calls, in order, saved to ``DIR/<seed>.pkl``."""
 
-    def __init__(self, oracle: Any, url: str) -> None:
+    def __init__(self, oracle: Any, path: Path) -> None:
+        self.oracle, self.name, self.path, self.answers = oracle, oracle.name, path, []
+
+    def ask(self, question: Any) -> Any:
+        import pickle
+
+        answer = self.oracle.ask(question)
+        self.answers.append(answer)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(self.answers))
+        os.replace(tmp, self.path)
+        return answer
+
+
+class _Replay:
+    """Each ask is one real request to the slow server (its latency), answered with the recording."""
+
+    def __init__(self, path: Path, url: str) -> None:
+        import pickle
+
         from cgb.perception.openai_vlm import OpenAIVLM
 
-        self.oracle, self.name = oracle, oracle.name + "+latency"
+        self.answers, self.name = pickle.loads(path.read_bytes()), "oracle/none+latency"
         self.remote = OpenAIVLM("latency", base_url=url, cache=None, backoff_base=0.1, timeout=120)
 
     def ask(self, question: Any) -> Any:
         from cgb.perception.questions import QueryClassification
 
         self.remote.ask(QueryClassification(query="latency"))
-        return self.oracle.ask(question)
+        return self.answers.pop(0)
 
 
 def latency_oracle(cfg: Any, *, labels: Any, seed: int) -> Any:
-    """Perception factory: oracle perception whose VLM waits on the server at ``cfg['url']``."""
+    """Perception factory: oracle perception whose VLM records its answers (``cfg['url']`` None)
+    or replays them, each after a call to the server at ``cfg['url']``."""
     import logging
 
     from cgb.perception.factory import build_perception
 
     logging.getLogger("cgb.perception.openai_vlm").setLevel(logging.ERROR)  # "no price for 'latency'"
     p = build_perception(None, labels=labels, seed=seed)
-    p.vlm = _LatencyOracle(p.vlm, cfg["url"])
+    path = Path(cfg["answers"]) / f"{seed}.pkl"
+    p.vlm = _Recording(p.vlm, path) if cfg["url"] is None else _Replay(path, cfg["url"])
     return p
 
 
-def rate(bench: Path, out: Path, url: str, n: int, concurrency: int, workers: int) -> tuple[float, int, int]:
+def rate(bench: Path, out: Path, url: str | None, answers: Path, n: int, concurrency: int,
+         workers: int) -> tuple[float, int, int]:
+    import shutil
+
     from cgb.eval.runner import RunConfig, read_samples, run
 
+    shutil.rmtree(out, ignore_errors=True)
     ids = [s.sample_id for s in read_samples(bench)[:n]]
-    cfg = RunConfig(bench=bench, out=out, method="mcg", perception={"url": url}, workers=workers,
-                    perception_factory="benchmarks.episode:latency_oracle", samples=ids, concurrency=concurrency)
+    cfg = RunConfig(bench=bench, out=out, method="mcg", perception={"url": url, "answers": str(answers)},
+                    workers=workers, perception_factory="benchmarks.episode:latency_oracle", samples=ids,
+                    concurrency=concurrency)
     t0 = time.perf_counter()
     o = run(cfg, progress=False)
     return 60.0 * o.done / (time.perf_counter() - t0), o.done, o.failed
@@ -285,11 +313,16 @@ def main() -> None:
         levels = [int(c) for c in a.concurrency.split(",")]
         print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), "
               f"{a.rate_samples} samples")
+        answers = tmp / "answers"
+        answers.mkdir(parents=True, exist_ok=True)
+        spm, done, failed = rate(bench, tmp / "record", None, answers, a.rate_samples, 1, a.workers)
+        print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
         base = None
         with _Server(a.latency) as server:
             for c in levels:
                 r0 = server.requests
-                spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, a.rate_samples, c, a.workers)
+                spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, a.rate_samples, c,
+                                         a.workers)
                 base = base or spm
                 print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
                       f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)

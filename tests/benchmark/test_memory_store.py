@@ -159,3 +159,25 @@ def test_threads_reading_one_frame_decode_it_once(folder):
     assert store.reads["depth"] == 1 and all(a is out[0] for a in out)
     with pytest.raises(ValueError):
         out[0][0, 0] = 1.0  # shared: read-only
+
+
+def test_the_truth_channel_keeps_no_decoded_image(folder):
+    """The evaluator's channel holds a loader for a memory frame, so the store's bounded cache decides."""
+    from cgb.env import truth as channel
+
+    store = MemoryStore(folder)
+    f = MemoryView(store)[3]
+    a, b = truth_of(f), truth_of(f)
+    assert np.array_equal(a, b) and store.reads["truth"] == 1  # the second read is a cache hit
+    assert callable(channel._TRUTH[f])
+
+
+def test_rendered_observation_truth_is_kept_in_16_bits():
+    from cgb.env import truth as channel
+    from cgb.env.environment import GroundingEnv
+    from cgb.render import Renderer
+
+    env = GroundingEnv("the chair", memory=lambda: None, renderer=Renderer(box_room(), K), intrinsics=K)
+    f = env.observe(env.start_pose)
+    source = channel._TRUTH[f]
+    assert callable(source) and truth_of(f).dtype == np.int32 and (truth_of(f) > 0).any()

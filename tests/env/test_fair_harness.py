@@ -230,5 +230,5 @@ def test_evaluator_still_sees_the_truth_of_handed_frames(bench):
     assert f.truth is None and m.truth is None
     assert truth_of(f) is not None and (truth_of(f) > 0).any()
     assert np.array_equal(truth_of(m), store[1].truth)
-    assert with_truth(f).truth is truth_of(f)
+    assert np.array_equal(with_truth(f).truth, truth_of(f))
     assert env.memory[1] is m  # the same object while held: the oracle's per-frame cache works

@@ -26,7 +26,7 @@ import numpy as np
 from cgb.benchmark.memory_store import MemoryFrame, truth_loader
 from cgb.env.cost import Cost, CostMeter
 from cgb.env.memory_view import MemoryView
-from cgb.env.truth import seal
+from cgb.env.truth import compact, seal
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose, pose_from_yaw_pitch
 
@@ -278,6 +278,6 @@ def _make_render(
             f = get_renderer().render(pose)
             served = False
         out = Frame(f.rgb, f.depth, pose, f.intrinsics, None, index, f.scan_id)
-        return seal(out, f.truth), served
+        return seal(out, None if f.truth is None else compact(f.truth)), served
 
     return render

@@ -8,9 +8,10 @@ Two readers exist: the oracle perception (``require_truth`` in
 ``cgb.perception.oracle.evidence``), which judges the frames a method hands
 it, and the evaluator's diagnostics (``with_truth``), which score a trace.
 
-An entry is an array or a zero-argument loader (read on first use, so that
+An entry is an array or a zero-argument loader (read when asked, so that
 lazily read memory frames decode ``instance.png`` only when the oracle or the
-evaluator asks for it). Nothing here is reachable from the attributes of a
+evaluator asks for it; the loader's result is not kept here, so the memory
+store's bounded cache decides what stays decoded). Nothing here is reachable from the attributes of a
 frame, an environment or a perception bundle; a method that imports this
 module to read it is cheating as plainly as one that opens the benchmark's
 files, and the static check over ``cgb.methods`` forbids both for ours.
@@ -49,6 +50,15 @@ def file_truth(frame: Frame, source: TruthSource) -> None:
     _TRUTH[frame] = source
 
 
+def compact(truth: np.ndarray) -> TruthSource:
+    """A rendered instance image kept in 16 bits when its ids fit (half the memory of an episode's
+    observations), as a loader giving it back as int32."""
+    if truth.size and 0 <= int(truth.min()) and int(truth.max()) < 2**16:
+        small = truth.astype(np.uint16)
+        return lambda: small.astype(np.int32)
+    return truth
+
+
 def has_truth(frame: Frame) -> bool:
     """Whether ``frame`` carries an instance image or has one filed (without reading it)."""
     return frame.truth is not None or frame in _TRUTH
@@ -61,8 +71,8 @@ def truth_of(frame: Frame) -> np.ndarray | None:
     source = _TRUTH.get(frame)
     if source is None:
         return None
-    if callable(source):
-        source = _TRUTH[frame] = np.asarray(source())
+    if callable(source):  # read on each call, not kept: a loader's own cache bounds the memory held
+        source = np.asarray(source())
     h, w = frame.shape
     if source.shape != (h, w):
         raise ValueError(
