@@ -130,7 +130,7 @@ def test_sealed_observations_from_a_stored_sequence_stay_lazy(folder):
 
 def test_cache_is_bounded_in_bytes(folder):
     frame_bytes = K.width * K.height * 4
-    cache = ms._ByteLRU(3 * frame_bytes)
+    cache = ms.ByteLRU(3 * frame_bytes)
     store = MemoryStore(folder, cache=cache)
     for i in range(N):
         _ = store[i].depth
@@ -177,7 +177,14 @@ def test_rendered_observation_truth_is_kept_in_16_bits():
     from cgb.env.environment import GroundingEnv
     from cgb.render import Renderer
 
-    env = GroundingEnv("the chair", memory=lambda: None, renderer=Renderer(box_room(), K), intrinsics=K)
+    class Eager:  # a renderer without render_lazy: its views are kept whole
+        def __init__(self):
+            self.inner = Renderer(box_room(), K)
+
+        def render(self, pose):
+            return self.inner.render(pose)
+
+    env = GroundingEnv("the chair", memory=lambda: None, renderer=Eager(), intrinsics=K)
     f = env.observe(env.start_pose)
     source = channel._TRUTH[f]
     assert callable(source) and truth_of(f).dtype == np.int32 and (truth_of(f) > 0).any()

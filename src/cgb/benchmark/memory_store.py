@@ -14,19 +14,18 @@ the full frame.
 Decoded images sit in one process-wide LRU bounded in bytes
 (``CGB_MEMORY_CACHE_MB``, default 384), shared by every store and thread;
 arrays handed out are read-only so that no caller can change what the next one
-sees (copy to edit). A ``MemoryFrame`` keeps what it reads from in a table of
-this module, not in its attributes.
+sees (copy to edit). A ``MemoryFrame`` is a ``cgb.lazyframe.LazyFrame``: what it
+reads from is not in its attributes.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 import weakref
-from collections import Counter, OrderedDict
-from collections.abc import Callable, Iterator
+from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from PIL import Image
 
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose, PoseError
+from cgb.lazyframe import ByteLRU, LazyFrame, budget_from_env, source_of, truth_loader  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -70,59 +70,7 @@ def subsample(a: np.ndarray, stride: int) -> np.ndarray:
     return np.ascontiguousarray(a[s // 2::s, s // 2::s][:h, :w])
 
 
-def _cache_budget() -> int:
-    try:
-        mb = float(os.environ.get("CGB_MEMORY_CACHE_MB", "384"))
-    except ValueError:
-        mb = 384.0
-    return int(max(mb, 1.0) * 2**20)
-
-
-class _ByteLRU:
-    """Decoded images keyed by (folder, layer, index), bounded in bytes; one decode per key at a time."""
-
-    def __init__(self, budget: int) -> None:
-        self.budget = budget
-        self.used = 0
-        self._items: OrderedDict[tuple, np.ndarray] = OrderedDict()
-        self._lock = threading.Lock()
-        self._busy: dict[tuple, threading.Event] = {}
-
-    def get(self, key: tuple, make: Callable[[], np.ndarray]) -> np.ndarray:
-        while True:
-            with self._lock:
-                hit = self._items.get(key)
-                if hit is not None:
-                    self._items.move_to_end(key)
-                    return hit
-                ev = self._busy.get(key)
-                if ev is None:
-                    ev = self._busy[key] = threading.Event()
-                    break
-            ev.wait()
-        try:
-            value = make()
-            value.setflags(write=False)
-        finally:
-            with self._lock:
-                del self._busy[key]
-            ev.set()
-        with self._lock:
-            if key not in self._items:
-                self._items[key] = value
-                self.used += value.nbytes
-            while self.used > self.budget and len(self._items) > 1:
-                _, old = self._items.popitem(last=False)
-                self.used -= old.nbytes
-        return value
-
-    def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
-            self.used = 0
-
-
-PIXELS = _ByteLRU(_cache_budget())
+PIXELS = ByteLRU(budget_from_env("CGB_MEMORY_CACHE_MB", 384))
 """The process's cache of decoded memory images."""
 
 
@@ -132,75 +80,30 @@ class _Source:
     index: int
     level: int
     """1: full frame; ``PREVIEW_STRIDE``: its preview."""
-    with_truth: bool
+
+    def layer(self, name: str) -> np.ndarray:
+        return self.store.layer(name, self.index, self.level)
 
 
-_SOURCES: weakref.WeakKeyDictionary[Frame, _Source] = weakref.WeakKeyDictionary()
-
-
-class MemoryFrame(Frame):
+class MemoryFrame(LazyFrame):
     """A memory frame whose colour, depth and instance image are read on first access."""
-
-    def __init__(self, source: _Source, pose: Pose, frame_id: int) -> None:  # no arrays yet: no Frame.__init__
-        k = source.store.intrinsics
-        self.pose = pose
-        self.intrinsics = k if source.level == 1 else preview_intrinsics(k, source.level)
-        self.frame_id = frame_id
-        self.scan_id = source.store.scan_id
-        _SOURCES[self] = source
-
-    @property  # type: ignore[override]
-    def rgb(self) -> np.ndarray:
-        s = _SOURCES[self]
-        return s.store.layer("rgb", s.index, s.level)
-
-    @property  # type: ignore[override]
-    def depth(self) -> np.ndarray:
-        s = _SOURCES[self]
-        return s.store.layer("depth", s.index, s.level)
-
-    @property  # type: ignore[override]
-    def truth(self) -> np.ndarray | None:
-        s = _SOURCES[self]
-        return s.store.layer("truth", s.index, s.level) if s.with_truth else None
-
-    def _copy(self, **changes: object) -> MemoryFrame:
-        s = _SOURCES[self]
-        keep_truth = s.with_truth and bool(changes.get("with_truth", True))  # a copy never gains it
-        src = _Source(s.store, s.index, int(changes.get("level", s.level)), keep_truth)
-        return MemoryFrame(src, changes.get("pose", self.pose), int(changes.get("frame_id", self.frame_id)))  # type: ignore[arg-type]
-
-    def without_truth(self) -> MemoryFrame:
-        """The same lazy frame without the instance image (what a method may hold)."""
-        return self._copy(with_truth=False)
-
-    def at(self, frame_id: int, pose: Pose) -> MemoryFrame:
-        """The same images under another frame id and pose (an observation served from a stored sequence)."""
-        return self._copy(frame_id=frame_id, pose=pose)
 
     def preview(self, stride: int = PREVIEW_STRIDE) -> Frame:
         """The frame at 1/``stride`` resolution (``subsample``); lazy and from thumbnails at ``PREVIEW_STRIDE``."""
-        s = _SOURCES[self]
+        s = source_of(self)
         if s.level != 1:
             raise ValueError("MemoryFrame.preview: already a preview")
         if stride == PREVIEW_STRIDE:
-            return self._copy(level=stride)
+            return self._copy(_Source(s.store, s.index, stride), intrinsics=preview_intrinsics(self.intrinsics, stride))
         truth = self.truth
         return Frame(subsample(self.rgb, stride), subsample(self.depth, stride), self.pose,
                      preview_intrinsics(self.intrinsics, stride), None if truth is None else subsample(truth, stride),
                      self.frame_id, self.scan_id)
 
     def __repr__(self) -> str:
-        s = _SOURCES.get(self)
+        s = source_of(self)
         level = "" if s is None or s.level == 1 else f", preview 1/{s.level}"
         return f"MemoryFrame(scan={self.scan_id!r}, frame_id={self.frame_id}{level})"
-
-
-def truth_loader(frame: Frame) -> Callable[[], np.ndarray]:
-    """Evaluator side: a function reading the instance image behind a memory frame (also one handed
-    out without it); it holds the store, not the frame."""
-    s = _SOURCES[frame]
-    return lambda: s.store.layer("truth", s.index, s.level)
 
 
 class MemoryStore:
@@ -210,7 +113,7 @@ class MemoryStore:
     (``rgb``, ``depth``, ``truth``, ``thumbs:<layer>``).
     """
 
-    def __init__(self, folder: Path, *, cache: _ByteLRU | None = None) -> None:
+    def __init__(self, folder: Path, *, cache: ByteLRU | None = None) -> None:
         from cgb.benchmark.memory import read_index
 
         self.folder = Path(folder)
@@ -279,7 +182,8 @@ class MemoryStore:
         with self._lock:
             frame = self._frames.get(i)
         if frame is None:
-            frame = MemoryFrame(_Source(self, i, 1, True), self.poses[i], self.index.frame_ids[i])
+            frame = MemoryFrame(_Source(self, i, 1), self.poses[i], self.intrinsics, self.index.frame_ids[i],
+                                self.scan_id)
             with self._lock:
                 frame = self._frames.setdefault(i, frame)
         return frame

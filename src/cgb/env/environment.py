@@ -23,12 +23,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cgb.benchmark.memory_store import MemoryFrame, truth_loader
 from cgb.env.cost import Cost, CostMeter
 from cgb.env.memory_view import MemoryView
 from cgb.env.truth import compact, seal
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose, pose_from_yaw_pitch
+from cgb.lazyframe import LazyFrame, truth_loader
 
 if TYPE_CHECKING:
     from cgb.benchmark.memory import MemoryStore
@@ -271,11 +271,16 @@ def _make_render(
         i = find(pose) if same_camera else None
         if i is not None:
             f = seq[i]
-            if isinstance(f, MemoryFrame):  # stays lazy: nothing is decoded until looked at
+            if isinstance(f, LazyFrame):  # stays lazy: nothing is decoded until looked at
                 return seal(f.at(index, pose), truth_loader(f)), True
             served = True
         else:
-            f = get_renderer().render(pose)
+            renderer = get_renderer()
+            draw = getattr(renderer, "render_lazy", None)
+            if callable(draw):  # pixels kept in a bounded cache, drawn again when dropped
+                f = draw(pose, index)
+                return seal(f.at(index, pose), truth_loader(f)), False
+            f = renderer.render(pose)
             served = False
         out = Frame(f.rgb, f.depth, pose, f.intrinsics, None, index, f.scan_id)
         return seal(out, None if f.truth is None else compact(f.truth)), served

@@ -28,6 +28,7 @@ import numpy as np
 
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose, PoseError
+from cgb.perception import limits
 from cgb.render.context import get_context, gl_lock
 from cgb.scenes.model import Scan
 
@@ -233,6 +234,7 @@ class Renderer:
     # -- rendering --------------------------------------------------------
     def render(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
         """One frame from camera-to-world ``pose`` (a ``Pose`` or a 4x4 matrix)."""
+        limits.check("rendering")
         pose = _as_pose(pose)
         # One thread at a time may hold the context; make it current for this
         # call only (another GL library or thread may use its own in between).
@@ -287,6 +289,17 @@ class Renderer:
             else:
                 runs.append((f, n))
         return runs
+
+    def render_lazy(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
+        """``render``, kept as a view whose pixels may be dropped and drawn again (``cgb.render.lazy``)."""
+        from cgb.render.lazy import render_lazy
+
+        return render_lazy(self, _as_pose(pose), frame_id)
+
+    @property
+    def released(self) -> bool:
+        """True once ``release`` freed the GL objects (it cannot render any more)."""
+        return not self._resources
 
     def render_batch(self, poses: Iterable[Pose | np.ndarray]) -> list[Frame]:
         """``render`` for each pose; frame ids are the positions in ``poses``."""
