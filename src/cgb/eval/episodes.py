@@ -22,6 +22,7 @@ import time
 import traceback
 from typing import Any
 
+from cgb.eval import tasks as _tasks
 from cgb.eval.tasks import Task, failure_row, run_one
 from cgb.eval.worker_cache import WorkerCache
 
@@ -42,6 +43,7 @@ class EpisodeRunner:
             raise ValueError(f"EpisodeRunner: concurrency must be >= 1, got {concurrency}")
         self.concurrency = concurrency
         self.cache = cache
+        (cache or _tasks._CACHE).fit(concurrency)
         self.grace = grace
         self._done: queue.Queue = queue.Queue()
         self._running: dict[int, tuple[Any, Task, float, dict[str, Any]]] = {}

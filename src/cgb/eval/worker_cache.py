@@ -23,6 +23,10 @@ from typing import Any
 from cgb.geometry import Intrinsics
 
 
+MAX_RENDERERS = 3
+"""Most renderers one process keeps for episodes in flight (each holds a scene's mesh on the GPU)."""
+
+
 class _LRU(OrderedDict):
     """Tiny thread-safe LRU dict; ``on_evict`` releases what falls out (renderers hold GL memory)."""
 
@@ -81,6 +85,18 @@ class WorkerCache:
         self._retired: dict[int, Any] = {}  # evicted while held: released by the last holder
         self._released: weakref.WeakSet = weakref.WeakSet()
         self._use_lock = threading.Lock()
+
+    def fit(self, concurrency: int) -> None:
+        """Room for the scenes and renderers of ``concurrency`` episodes in flight.
+
+        Episodes in flight are on a few scenes at once (tasks come grouped by scene);
+        with room for one renderer, each alternation would build a renderer again
+        (scene mesh upload, framebuffers) for every episode. Never shrinks.
+        """
+        with self.renderers._lock:
+            self.renderers.size = max(self.renderers.size, min(concurrency, MAX_RENDERERS))
+        with self.scenes._lock:
+            self.scenes.size = max(self.scenes.size, min(concurrency + 1, MAX_RENDERERS + 1))
 
     def scene_root(self, bench: str) -> Path:
         """The scene root named by ``BENCH/manifest.json`` (key ``root``; relative to BENCH)."""
