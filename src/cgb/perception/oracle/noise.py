@@ -172,8 +172,8 @@ PRESETS: dict[str, NoiseModel] = {
         image_choice_error=0.20, box_choice_error=0.10, compare_flip_rate=0.05,
     ),
     "vlm": NoiseModel(
-        name="vlm", miss_rate=0.012, false_positive_rate=0.10, box_jitter_px=6.0, mask_bleed_px=4,
-        image_choice_error=0.05, box_choice_error=0.02, compare_flip_rate=0.03, **VLM_WEIGHTS,
+        name="vlm", miss_rate=0.087, false_positive_rate=0.10, box_jitter_px=6.0, mask_bleed_px=4,
+        image_choice_error=0.063, box_choice_error=0.033, compare_flip_rate=0.03, **VLM_WEIGHTS,
     ),
 }
 
