@@ -31,8 +31,9 @@ image when its mask covers at least ``MIN_SEEN_PX`` pixels at that scale.
 from __future__ import annotations
 
 import math
+import threading
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
@@ -81,8 +82,13 @@ class Seen:
     """Mean luminance of the mask's pixels, 0..1."""
     contrast: float
     """Mean luminance step across the mask's own outline, 0..1."""
-    points: np.ndarray
-    """(N, 3) float32 world points of the visible surface, metres (may be empty)."""
+    surface: _Surface = field(repr=False, compare=False)
+    """The frame's back-projected surfaces, computed when first read (``points``)."""
+
+    @property
+    def points(self) -> np.ndarray:
+        """(N, 3) float32 world points of the visible surface, metres (may be empty)."""
+        return self.surface.of(self.obj_id)
 
     @property
     def cut(self) -> bool:
@@ -141,6 +147,42 @@ def shown_scale(shape: tuple[int, int], n_views: int = 1, detail: str = "high") 
 
 
 _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDictionary()
+
+
+class _Surface:
+    """A frame's sampled mask pixels, back-projected to world points on first use.
+
+    The detector reads every memory frame's evidence but never its surfaces, so
+    back-projection waits for the first ``points``. It keeps only the sampled
+    pixels (not the frame's images) and computes exactly what
+    ``Intrinsics.backproject(depth, pose, mask)`` gives for them.
+    """
+
+    def __init__(self, frame: Frame, vs: np.ndarray, us: np.ndarray, z: np.ndarray, ids: np.ndarray) -> None:
+        self._intr, self._pose = frame.intrinsics, frame.pose
+        self._pix: tuple[np.ndarray, ...] | None = (vs, us, z, ids)
+        self._pts: np.ndarray | None = None
+        self._order = self._sorted = None
+        self._lock = threading.Lock()
+
+    def _build(self) -> None:
+        vs, us, z, ids = self._pix
+        k = self._intr
+        x = (us.astype(np.float32) - np.float32(k.cx)) / np.float32(k.fx) * z
+        y = (vs.astype(np.float32) - np.float32(k.cy)) / np.float32(k.fy) * z
+        pts = np.stack([x, y, z], axis=1)
+        if self._pose is not None:
+            pts = pts @ self._pose.rotation.astype(np.float32).T + self._pose.position.astype(np.float32)
+        self._order = np.argsort(ids, kind="stable")
+        self._sorted = ids[self._order]
+        self._pts, self._pix = pts, None
+
+    def of(self, obj_id: int) -> np.ndarray:
+        with self._lock:
+            if self._pts is None:
+                self._build()
+        lo, hi = np.searchsorted(self._sorted, [obj_id, obj_id + 1])
+        return self._pts[self._order[lo:hi]]
 
 
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32) / 255.0
@@ -222,14 +264,12 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     valid = dz > 0
     sd = np.bincount(sid[valid], weights=dz[valid], minlength=n)
     nd = np.bincount(sid[valid], minlength=n)
-    pts = frame.intrinsics.backproject(depth, frame.pose, samp)  # row-major, as np.nonzero
-    pt_ids = sid[valid]
-    order = np.argsort(pt_ids, kind="stable")
-    sorted_ids = pt_ids[order]
+    if depth.shape != frame.intrinsics.shape:
+        raise ValueError(f"backproject: depth shape {depth.shape} != intrinsics {frame.intrinsics.shape}")
+    surface = _Surface(frame, vs[valid], us[valid], dz[valid], sid[valid])
     seen: dict[int, Seen] = {}
     for i in ids:
         sv_, su_ = slices[i - 1]
-        lo, hi = np.searchsorted(sorted_ids, [i, i + 1])
         t = max(1, int(total[i]))
         m = max(1, int(ns[i]))
         seen[i] = Seen(
@@ -237,7 +277,7 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
             centre=(float(su[i] / m), float(sv[i] / m)),
             depth=float(sd[i] / nd[i]) if nd[i] else 0.0,
             truncation=float(border[i] / t), occlusion=float(occl[i] / t),
-            brightness=float(sl[i] / m), contrast=float(contrast[i]), points=pts[order[lo:hi]],
+            brightness=float(sl[i] / m), contrast=float(contrast[i]), surface=surface,
         )
     contact: dict[tuple[int, int], int] = {}
     if len(codes):
