@@ -86,8 +86,8 @@ class FreeSpace:
             raise ValueError("FreeSpace: memory has too few depth points to estimate the room")
         p = np.concatenate(pts)
         floor = float(np.percentile(p[:, 2], 1))
-        lo = np.percentile(p[:, :2], 2, axis=0) + wall_margin
-        hi = np.percentile(p[:, :2], 98, axis=0) - wall_margin
+        lo, hi = np.percentile(p[:, :2], [2, 98], axis=0).astype(p.dtype)  # one partition for both
+        lo, hi = lo + wall_margin, hi - wall_margin
         if np.any(hi <= lo):
             mid = (lo + hi) / 2
             lo, hi = mid - 0.1, mid + 0.1
@@ -97,7 +97,6 @@ class FreeSpace:
         inside = np.all((obst >= lo) & (obst <= hi), axis=1)
         ij = ((obst[inside] - lo) / cell).astype(int)
         ij = np.minimum(ij, shape - 1)
-        counts = np.zeros(shape, int)
-        np.add.at(counts, (ij[:, 0], ij[:, 1]), 1)
+        counts = np.bincount(ij[:, 0] * shape[1] + ij[:, 1], minlength=int(shape[0] * shape[1])).reshape(shape)
         occ = counts >= 3  # a few points: not a stray pixel
         return cls(lo, hi, occ, cell, floor)
