@@ -61,7 +61,7 @@ def test_table1_values(run_dir):
     assert rec_cost["Central Rotation Grounding (crg)"][4] == "6.0 (0.01)*"  # lowest is marked
     md = to_markdown(acc)
     assert "| Wandering Grounding (wg) | 3 | 1 | 66.7* | 100.0* | 50.0 | 33.3* | 100.0* | 0.0 |" in md
-    assert "- Acc@0.25, Acc@0.5: % of samples" in md
+    assert "- @0.25, @0.5: Acc@0.25, Acc@0.5: % of samples" in md
     rows = list(csv.reader(io.StringIO(to_csv(t))))
     assert rows[0][:4] == ["method", "display", "perception", "n"] and len(rows) == 3
 

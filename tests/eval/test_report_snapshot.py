@@ -70,3 +70,29 @@ def test_mixing_benchmarks_is_warned(tmp_path, monkeypatch):
     assert "**Warning:**" in (tmp_path / "rep" / "report.md").read_text()
     r = CliRunner().invoke(app, ["report", *runs, "--json"])
     assert "different benchmarks" in json.loads(r.stdout)["warning"]
+
+
+def test_rows_apart_by_perception_fit_100_columns_without_repeating_it(tmp_path, monkeypatch):
+    """Two perceptions of one method: a perception column, names wrapped between words only."""
+    monkeypatch.chdir(tmp_path)
+    runs = []
+    for k, p in enumerate(["oracle/vlm", "oracle/none"]):
+        d = tmp_path / f"runs/mcg-{k}"
+        with ResultStore(d / "results.sqlite") as s:
+            for i in range(4):
+                s.put({"sample_id": f"s{i}", "method": "mcg", "perception": p, "config_hash": f"h{k}",
+                       "status": "ok", "iou": 0.3 * k + 0.1 * i, "unique_target": i < 2, "relation": "closest",
+                       "actions": 20, "trans_s": 10.0, "rot_s": 5.0, "total_s": 15.0, "pred_box": [0, 0, 0, 1, 1, 1],
+                       "scene_id": "x", "current_scan": "x", "target_status": "static", "anchor_status": "static"})
+        (d / "config.json").write_text(json.dumps({"config_hash": f"h{k}", "method": "mcg", "bench": "/b",
+                                                   "bench_hash": "0123456789ab"}))
+        runs.append(str(d))
+    r = CliRunner().invoke(app, ["report", *runs, "--no-plots", "--out", "rep"], env={"COLUMNS": "100"})
+    assert r.exit_code == 0, r.output
+    lines = [line.rstrip() for line in r.stdout.splitlines()]
+    assert max(len(line) for line in lines) <= 100
+    acc = lines[: next(i for i, line in enumerate(lines) if line.startswith("Exploration cost"))]
+    rows = [line for line in acc if line.startswith(" Mem-ChangingGrounder")]
+    assert len(rows) == 2 and all("oracle/" in row for row in rows), acc
+    assert not any("[oracle/" in line for line in acc), acc  # the perception column says it once
+    assert "ChangingGr" not in " ".join(line for line in acc if not line.startswith(" Mem-"))

@@ -27,7 +27,7 @@ ACC_LEGEND = [
     ("method", "full name (short name as given to `cgb run --method`); [...] = the options, perception or "
                "config that tell rows of one method apart"),
     ("n / failed", "samples scored / of them failed or missing (they count as IoU 0)"),
-    ("Acc@0.25, Acc@0.5", "% of samples whose predicted 3D box has IoU >= 0.25 / 0.5 with the ground truth: "
+    ("@0.25, @0.5", "Acc@0.25, Acc@0.5: % of samples whose predicted 3D box has IoU >= 0.25 / 0.5 with the ground truth: "
                           "all samples, uni(que) = the target's class occurs once in the scan, mul(tiple)"),
     (BEST, "best in its column"),
 ]
@@ -63,16 +63,27 @@ def _mark_best(rows: list[list[str]], values: list[list[float | None]], *, lowes
                 rows[r][c] += BEST
 
 
+def _label(r: dict[str, Any], perception: bool) -> str:
+    """The method's display name; beside a perception column, without the tag that repeats it."""
+    label = r["display"]
+    if perception and r.get("perception"):
+        p = str(r["perception"])
+        for tag in (p, p.split(",")[0].removeprefix("vlm=")):
+            if label.endswith(f" [{tag}]"):
+                return label[: -len(tag) - 3]
+    return label
+
+
 def _accuracy(t: Table, perception: bool) -> Table:
     rec = t.records()
-    groups = [("acc25", "Acc@0.25"), ("acc50", "Acc@0.5")]
+    groups = [("acc25", "@0.25"), ("acc50", "@0.5")]  # short headers: 11 columns fit in 100
     cols = ["method", *(["perception"] if perception else []), "n", "failed"]
     cols += [f"{name}\n{g}" for _, name in groups for g in ("all", "uni", "mul")]
     rows, values = [], []
     for r in rec:
         v = [r[f"{a}{s}"] for a, _ in groups for s in ("", "_unique", "_multiple")]
         values.append(v)
-        rows.append([r["display"], *([r["perception"]] if perception else []), str(r["n"]), str(r["failed"]),
+        rows.append([_label(r, perception), *([r["perception"]] if perception else []), str(r["n"]), str(r["failed"]),
                      *(_f(x, ".1f") for x in v)])
     lead = len(cols) - 6
     cells = [row[lead:] for row in rows]
@@ -91,7 +102,8 @@ def _cost(t: Table, perception: bool) -> Table:
         values.append([r[m] for _, m, _, _ in names])
         rows.append([f"{_f(r[m], fmt)} ({_f(r[k], '.2f')})" for _, m, k, fmt in names])
     _mark_best(rows, values, lowest=True)
-    rows = [[r["display"], *([r["perception"]] if perception else []), *cells] for r, cells in zip(rec, rows, strict=True)]
+    rows = [[_label(r, perception), *([r["perception"]] if perception else []), *cells]
+            for r, cells in zip(rec, rows, strict=True)]
     return Table("cost", "Exploration cost", cols, rows, legend=list(COST_LEGEND))
 
 
@@ -188,10 +200,12 @@ def print_table(t: Table, console: Any = None) -> None:
     console = console or Console(width=None if sys.stdout.isatty() else 100)
     rt = RichTable(title=escape(t.title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False,
                    min_width=min(len(t.title) + 2, console.width or 100))
-    for c in t.columns:
+    for i, c in enumerate(t.columns):
         left = c in ("method", "perception", "relation", "coarse type", "change", "group", "row", "module")
+        # Text columns wrap between words, not inside them (up to a word of 20 characters).
+        word = max((len(w) for r in t.rows for w in t.cell(i, r[i]).split()), default=0) if left else 0
         rt.add_column(escape(c), justify="left" if left else "right", no_wrap=not left and "\n" in c,
-                      overflow="fold")
+                      overflow="fold", min_width=min(word, 20) or None)
     for r in t.rows:
         rt.add_row(*(Text(t.cell(i, v)) for i, v in enumerate(r)))
     console.print(rt)
