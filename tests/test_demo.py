@@ -30,10 +30,10 @@ def demo(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_demo_prints_table1_for_the_four_methods(demo):
+def test_demo_prints_table1_for_the_five_methods(demo):
     out, output = demo
     assert "Accuracy (%)" in output and "Exploration cost" in output and "mean (paper)" in output
-    for m in ("mcg", "wg", "crg", "mog"):
+    for m in ("cag", "mcg", "wg", "crg", "mog"):
         assert re.search(rf"\({m}\)", output), m  # full name with the short name
         rows = ResultStore(out / "runs" / m / "results.sqlite").rows()
         assert rows and all(r["status"] == "ok" for r in rows), [r.get("error") for r in rows]
@@ -50,7 +50,7 @@ def test_second_run_reuses_everything(demo):
     out, _ = demo
     r = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
-    assert r.output.count(" 0 run,") == 4  # every method's rows were reused
+    assert r.output.count(" 0 run,") == 5  # every method's rows were reused
 
 
 @pytest.mark.slow

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import typer
 
-DEMO_METHODS = ("mcg", "wg", "crg", "mog")
+DEMO_METHODS = ("cag", "mcg", "wg", "crg", "mog")
 
 
 @dataclass(frozen=True)
