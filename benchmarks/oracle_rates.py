@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from cgb.eval.diagnostics import ABBREVIATIONS, PAPER_RATES, TABLE_ORDER, format_rate, module_table
+from cgb.eval.names import TITLES
 from cgb.eval.report import load_run
 from cgb.eval.runner import RunConfig, run
 from cgb.perception.factory import PerceptionConfig
@@ -105,7 +106,7 @@ def print_markdown(results: list[dict]) -> None:
           "| C_a, C_m (paper unit) | paper: Overall | paper: Unique | paper: Multiple | paper: C_a | paper: C_m |")
     print("|" + " --- |" * 14)
     for r in results:
-        paper = PAPER_TABLE1.get(r["method"], (r["method"], "-", "-", "-", "-", "-"))
+        paper = PAPER_TABLE1.get(r["method"], (TITLES.get(r["method"], r["method"]), "-", "-", "-", "-", "-"))
         name = f"oracle/{r['noise']}" + ("/low" if r["detail"] == "low" else "")
         print(f"| {paper[0]} ({r['method']}) | {name} | {r['samples']} | {r['acc25']:.1f} / {r['acc50']:.1f} "
               f"| {r['unique25']:.1f} / {r['unique50']:.1f} | {r['multiple25']:.1f} / {r['multiple50']:.1f} "

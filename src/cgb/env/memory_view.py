@@ -10,6 +10,7 @@ the evaluator, ``cgb.env.truth``) and exposes nothing that names a path.
 from __future__ import annotations
 
 import operator
+import threading
 import weakref
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -32,6 +33,17 @@ class _Held:
 
 
 _STORES: weakref.WeakKeyDictionary[MemoryView, _Held] = weakref.WeakKeyDictionary()
+_TOKENS: weakref.WeakKeyDictionary[Any, MemoryToken] = weakref.WeakKeyDictionary()
+_TOKEN_LOCK = threading.Lock()
+
+
+class MemoryToken:
+    """Opaque identity of one stored memory in this process; carries nothing."""
+
+    __slots__ = ("__weakref__",)
+
+    def __repr__(self) -> str:
+        return "MemoryToken()"
 
 
 def _truth_source(store: Any, i: int, frame: Frame) -> Any:
@@ -55,6 +67,23 @@ class MemoryView:
         """The scan these frames show (S_p for ``env.memory``)."""
         store = _STORES[self].store
         return str(getattr(store, "scan_id", ""))
+
+    @property
+    def token(self) -> MemoryToken:
+        """The same object for every view of one stored memory in this process (episodes on one S_p).
+
+        For caches of what a method derives from memory alone (a free-space map): a robot
+        that remembers a room computes such things once. It names nothing and opens nothing.
+        """
+        store = _STORES[self].store
+        with _TOKEN_LOCK:
+            try:
+                tok = _TOKENS.get(store)
+                if tok is None:
+                    tok = _TOKENS[store] = MemoryToken()
+            except TypeError:  # a store that cannot be weakly referenced: no sharing
+                tok = MemoryToken()
+        return tok
 
     @property
     def intrinsics(self) -> Intrinsics:

@@ -86,7 +86,7 @@ class ChangeAwareGrounder:
             return Prediction(None, trace)
         memory = [env.memory[i] for i in range(len(env.memory))]
         try:
-            space = FreeSpace.from_frames(memory)
+            space = FreeSpace.of_memory(memory)
         except ValueError:
             space = None
         cfg = self.cfg

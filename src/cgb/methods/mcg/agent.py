@@ -60,7 +60,7 @@ class MemChangingGrounder:
             return Prediction(None, trace)
         memory = self._memory(env, trace)
         try:
-            space = FreeSpace.from_frames(memory)
+            space = FreeSpace.of_memory(memory)
         except ValueError:
             space = None
         ep = Episode(

@@ -19,13 +19,21 @@ is the point of the benchmark.
 
 from __future__ import annotations
 
+import copy
+import threading
+import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from cgb.env.preview import PREVIEW_STRIDE, preview, preview_intrinsics, subsample
 from cgb.frame import Frame
 from cgb.geometry import Pose
+
+
+_MAPS: weakref.WeakKeyDictionary[Any, dict[tuple, FreeSpace]] = weakref.WeakKeyDictionary()
+_MAPS_LOCK = threading.Lock()
 
 
 @dataclass
@@ -71,6 +79,22 @@ class FreeSpace:
         return pose if self.is_free(pos[:2]) else pose.moved_to(self.make_valid(pos))
 
     @classmethod
+    def of_memory(cls, memory: Any, **params: Any) -> FreeSpace:
+        """``from_frames(memory)``, computed once per stored memory (``MemoryView.token``) and params.
+
+        Every episode on one previous scan gets the same map; the first pays for it.
+        """
+        token = getattr(memory, "token", None)
+        if token is None:
+            return cls.from_frames(list(memory), **params)
+        key = tuple(sorted(params.items()))
+        with _MAPS_LOCK:
+            maps = _MAPS.setdefault(token, {})
+        if key not in maps:  # two episodes may both compute it once; same result
+            maps[key] = cls.from_frames(memory, **params)
+        return copy.deepcopy(maps[key])  # an episode may not alter another's map
+
+    @classmethod
     def from_frames(
         cls, frames: list[Frame], *, cell: float = 0.2, wall_margin: float = 0.3,
         obstacle_low: float = 0.15, obstacle_high: float = 1.9, stride: int = 8,
@@ -85,6 +109,7 @@ class FreeSpace:
         if not pts or sum(len(p) for p in pts) < 10:
             raise ValueError("FreeSpace: memory has too few depth points to estimate the room")
         p = np.concatenate(pts)
+        del pts  # 300 frames of points: do not hold them twice
         floor = float(np.percentile(p[:, 2], 1))
         lo, hi = np.percentile(p[:, :2], [2, 98], axis=0).astype(p.dtype)  # one partition for both
         lo, hi = lo + wall_margin, hi - wall_margin
