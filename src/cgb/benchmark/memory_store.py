@@ -12,7 +12,7 @@ written by ``write_memory``) or, for folders without them, computed once from
 the full frame.
 
 Decoded images sit in one process-wide LRU bounded in bytes
-(``CGB_MEMORY_CACHE_MB``, default 384), shared by every store and thread;
+(``CGB_MEMORY_CACHE_MB``, default 256), shared by every store and thread;
 arrays handed out are read-only so that no caller can change what the next one
 sees (copy to edit). A ``MemoryFrame`` is a ``cgb.lazyframe.LazyFrame``: what it
 reads from is not in its attributes.
@@ -70,7 +70,7 @@ def subsample(a: np.ndarray, stride: int) -> np.ndarray:
     return np.ascontiguousarray(a[s // 2::s, s // 2::s][:h, :w])
 
 
-PIXELS = ByteLRU(budget_from_env("CGB_MEMORY_CACHE_MB", 384))
+PIXELS = ByteLRU(budget_from_env("CGB_MEMORY_CACHE_MB", 256))
 """The process's cache of decoded memory images."""
 
 
