@@ -119,6 +119,12 @@ def _rows_in(db: Path) -> int:
         return 0
 
 
+def _default_sigint() -> None:
+    """A shell without job control starts background jobs with SIGINT ignored (``make test &``
+    in a script); the run under test must see Ctrl-C as a terminal user's run does."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_cli_killed_mid_run_then_resumed(tmp_path, sig):
@@ -129,7 +135,7 @@ def test_cli_killed_mid_run_then_resumed(tmp_path, sig):
            "--quiet", "-O", "seconds=0.4"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=_default_sigint)
     db = out / "results.sqlite"
     deadline = time.time() + 60
     while _rows_in(db) < 3 and time.time() < deadline and p.poll() is None:
