@@ -128,7 +128,16 @@ class Intrinsics:
                 raise ValueError(f"backproject: mask shape {mask.shape} != depth {depth.shape}")
             sel &= mask
         vs, us = np.nonzero(sel)
-        z = depth[vs, us].astype(np.float32)
+        return self.backproject_pixels(us, vs, depth[vs, us], pose)
+
+    def backproject_pixels(
+        self, us: np.ndarray, vs: np.ndarray, z: np.ndarray, pose: Pose | None = None
+    ) -> np.ndarray:
+        """(N, 3) float32 points of pixels (``us``, ``vs``) at depths ``z`` (metres, > 0).
+
+        World coordinates when ``pose`` is given; what ``backproject`` computes for its pixels.
+        """
+        z = np.asarray(z).astype(np.float32)
         x = (us.astype(np.float32) - np.float32(self.cx)) / np.float32(self.fx) * z
         y = (vs.astype(np.float32) - np.float32(self.cy)) / np.float32(self.fy) * z
         pts = np.stack([x, y, z], axis=1)

@@ -154,8 +154,8 @@ class _Surface:
 
     The detector reads every memory frame's evidence but never its surfaces, so
     back-projection waits for the first ``points``. It keeps only the sampled
-    pixels (not the frame's images) and computes exactly what
-    ``Intrinsics.backproject(depth, pose, mask)`` gives for them.
+    pixels (not the frame's images) and back-projects them as
+    ``Intrinsics.backproject(depth, pose, mask)`` does.
     """
 
     def __init__(self, frame: Frame, vs: np.ndarray, us: np.ndarray, z: np.ndarray, ids: np.ndarray) -> None:
@@ -167,12 +167,7 @@ class _Surface:
 
     def _build(self) -> None:
         vs, us, z, ids = self._pix
-        k = self._intr
-        x = (us.astype(np.float32) - np.float32(k.cx)) / np.float32(k.fx) * z
-        y = (vs.astype(np.float32) - np.float32(k.cy)) / np.float32(k.fy) * z
-        pts = np.stack([x, y, z], axis=1)
-        if self._pose is not None:
-            pts = pts @ self._pose.rotation.astype(np.float32).T + self._pose.position.astype(np.float32)
+        pts = self._intr.backproject_pixels(us, vs, z, self._pose)
         self._order = np.argsort(ids, kind="stable")
         self._sorted = ids[self._order]
         self._pts, self._pix = pts, None
