@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from cgb.env.memory_view import MemoryView
 from cgb.geometry import pose_from_yaw_pitch
@@ -73,3 +74,23 @@ def test_a_memory_without_token_is_computed_directly():
     a, b = FreeSpace.of_memory(frames), FreeSpace.of_memory(frames)
     assert a is not b and np.array_equal(a.occupied, b.occupied)
     assert len(space_mod._MAPS) == before  # nothing cached without a token
+
+
+@pytest.mark.parametrize("method", ["mcg", "cag"])
+def test_episodes_on_one_memory_share_its_map_in_a_run(tiny_bench, tmp_path, monkeypatch, method):
+    """The agents hand the stored memory's view (with its token) to ``of_memory``, not a list copy."""
+    from cgb.benchmark.samples import read_samples
+    from cgb.eval.runner import RunConfig, run
+    from cgb.perception.factory import PerceptionConfig
+
+    samples = read_samples(tiny_bench / "samples.jsonl")
+    scans = {s.previous_scan for s in samples}
+    ids = [s.sample_id for s in samples][:8]
+    assert len(ids) > len({s.previous_scan for s in samples[:8]})  # some memory serves two episodes
+    calls = []
+    real = FreeSpace.from_frames.__func__
+    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(lambda cls, f, **kw: calls.append(1) or real(cls, f, **kw)))
+    cfg = RunConfig(bench=tiny_bench, out=tmp_path / method, method=method,
+                    perception=PerceptionConfig(noise="none"), workers=0, samples=ids)
+    assert run(cfg, progress=False).failed == 0
+    assert len(calls) <= len(scans)

@@ -86,7 +86,7 @@ class ChangeAwareGrounder:
             return Prediction(None, trace)
         memory = [env.memory[i] for i in range(len(env.memory))]
         try:
-            space = FreeSpace.of_memory(memory)
+            space = FreeSpace.of_memory(env.memory)  # the view carries the token that shares the map
         except ValueError:
             space = None
         cfg = self.cfg

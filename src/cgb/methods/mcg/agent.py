@@ -59,8 +59,8 @@ class MemChangingGrounder:
         if analysis is None:
             return Prediction(None, trace)
         memory = self._memory(env, trace)
-        try:
-            space = FreeSpace.of_memory(memory)
+        try:  # the stored memory's view (not the list) carries the token that shares the map
+            space = FreeSpace.of_memory(env.memory if self.cfg.use_memory else memory)
         except ValueError:
             space = None
         ep = Episode(
