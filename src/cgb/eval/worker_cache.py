@@ -22,7 +22,6 @@ from typing import Any
 
 from cgb.geometry import Intrinsics
 
-
 MAX_RENDERERS = 3
 """Most renderers one process keeps for episodes in flight (each holds a scene's mesh on the GPU)."""
 

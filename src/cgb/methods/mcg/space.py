@@ -31,7 +31,6 @@ from cgb.env.preview import PREVIEW_STRIDE, preview, preview_intrinsics, subsamp
 from cgb.frame import Frame
 from cgb.geometry import Pose
 
-
 _MAPS: weakref.WeakKeyDictionary[Any, dict[tuple, FreeSpace]] = weakref.WeakKeyDictionary()
 _MAPS_LOCK = threading.Lock()
 
