@@ -158,6 +158,16 @@ def source_of(frame: Frame) -> Any | None:
     return None if entry is None else entry[0]
 
 
+def content_key(frame: Frame) -> Hashable | None:
+    """Evaluator side: an identity of a lazy frame's pixels, equal for every frame showing the
+    same stored images (e.g. one memory frame handed to two episodes), else None.
+
+    For caches of what is computed from the pixels alone; the pose is not part of it.
+    """
+    key = getattr(source_of(frame), "key", None)
+    return None if key is None else (key, frame.scan_id, frame.intrinsics.shape)
+
+
 def truth_loader(frame: Frame) -> Callable[[], np.ndarray]:
     """Evaluator side: a function reading a lazy frame's instance image (also one handed out
     without it). It holds the source, not the frame."""

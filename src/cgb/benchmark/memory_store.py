@@ -81,6 +81,11 @@ class _Source:
     level: int
     """1: full frame; ``PREVIEW_STRIDE``: its preview."""
 
+    @property
+    def key(self) -> tuple[str, int, int]:
+        """What these pixels are: the store's files (``MemoryStore._key``), frame and level."""
+        return self.store._key, self.index, self.level
+
     def layer(self, name: str) -> np.ndarray:
         return self.store.layer(name, self.index, self.level)
 

@@ -33,12 +33,14 @@ from __future__ import annotations
 import math
 import threading
 import weakref
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
 
 from cgb.frame import Frame
+from cgb.lazyframe import content_key
 from cgb.perception.oracle.truth import require_truth
 from cgb.perception.stitching import plan_layout
 
@@ -147,30 +149,70 @@ def shown_scale(shape: tuple[int, int], n_views: int = 1, detail: str = "high") 
 
 
 _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDictionary()
+SHARED_FRAMES = 8192
+"""Evidence kept per stored image (``content_key``), most recent first: 27 memories of 300
+frames; an entry is the per-instance numbers only (a few KB), its surfaces are not kept."""
+_SHARED: OrderedDict[object, FrameEvidence] = OrderedDict()
+_SHARED_LOCK = threading.Lock()
+
+
+def _ids_of(counts: np.ndarray) -> list[int]:
+    """Instance ids with at least ``MIN_PIXELS`` pixels (0, no instance, excluded)."""
+    return [int(i) for i in np.nonzero(counts >= MIN_PIXELS)[0] if i != 0]
+
+
+def _sampled(truth: np.ndarray, counts: np.ndarray, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the pixels sampled for per-object means and surfaces: big masks on a
+    pixel grid of about ``POINT_BUDGET`` points, small ones at full resolution."""
+    h, w = truth.shape
+    stride = max(1, int(np.ceil(np.sqrt(h * w / POINT_BUDGET))))
+    keep = np.zeros(len(counts), bool)
+    keep[ids] = True
+    full = keep & (counts < 400 * stride * stride)
+    samp = full[truth]
+    samp[::stride, ::stride] |= keep[truth[::stride, ::stride]]
+    return np.nonzero(samp)
+
+
+def _truth(frame: Frame) -> np.ndarray:
+    truth = np.asarray(require_truth(frame))
+    if truth.size and truth.min() < 0:
+        raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in its instance image")
+    return truth if truth.dtype.kind in "iu" else truth.astype(np.int64)
 
 
 class _Surface:
     """A frame's sampled mask pixels, back-projected to world points on first use.
 
     The detector reads every memory frame's evidence but never its surfaces, so
-    back-projection waits for the first ``points``. It keeps only the sampled
-    pixels (not the frame's images) and back-projects them as
-    ``Intrinsics.backproject(depth, pose, mask)`` does.
+    nothing is kept for them until the first ``points``: then the frame's images
+    are read again (``_sampled``, the pixels the evidence's means used) and
+    back-projected as ``Intrinsics.backproject(depth, pose, mask)`` does. It holds
+    the frame weakly: evidence is cached per frame and must not keep it alive.
     """
 
-    def __init__(self, frame: Frame, vs: np.ndarray, us: np.ndarray, z: np.ndarray, ids: np.ndarray) -> None:
-        self._intr, self._pose = frame.intrinsics, frame.pose
-        self._pix: tuple[np.ndarray, ...] | None = (vs, us, z, ids)
+    def __init__(self, frame: Frame) -> None:
+        self._frame = weakref.ref(frame)
         self._pts: np.ndarray | None = None
         self._order = self._sorted = None
         self._lock = threading.Lock()
 
     def _build(self) -> None:
-        vs, us, z, ids = self._pix
-        pts = self._intr.backproject_pixels(us, vs, z, self._pose)
+        frame = self._frame()
+        if frame is None:
+            raise RuntimeError("oracle evidence: surfaces read after their frame was dropped")
+        truth = _truth(frame)
+        depth = np.asarray(frame.depth, np.float32)
+        if depth.shape != frame.intrinsics.shape:
+            raise ValueError(f"backproject: depth shape {depth.shape} != intrinsics {frame.intrinsics.shape}")
+        counts = np.bincount(truth.ravel())
+        vs, us = _sampled(truth, counts, _ids_of(counts))
+        z = depth[vs, us]
+        valid = z > 0
+        ids = truth[vs[valid], us[valid]]
+        self._pts = frame.intrinsics.backproject_pixels(us[valid], vs[valid], z[valid], frame.pose)
         self._order = np.argsort(ids, kind="stable")
         self._sorted = ids[self._order]
-        self._pts, self._pix = pts, None
 
     def of(self, obj_id: int) -> np.ndarray:
         with self._lock:
@@ -224,32 +266,53 @@ def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> t
 
 
 def frame_evidence(frame: Frame) -> FrameEvidence:
-    """Evidence of one frame (computed once per frame object)."""
+    """Evidence of one frame (computed once per frame object, and once per stored image).
+
+    Frames showing the same stored images (``cgb.lazyframe.content_key``: one memory
+    frame handed to many episodes) share the per-instance numbers; each gets its own
+    surfaces, from its own pose.
+    """
     cached = _CACHE.get(frame)
     if cached is not None:
         return cached
-    truth = np.asarray(require_truth(frame))
-    if truth.size and truth.min() < 0:
-        raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in its instance image")
-    if truth.dtype.kind not in "iu":
-        truth = truth.astype(np.int64)
+    key = content_key(frame)
+    if key is not None:
+        with _SHARED_LOCK:
+            shared = _SHARED.get(key)
+            if shared is not None:
+                _SHARED.move_to_end(key)
+        if shared is not None:
+            ev = _rebound(shared, frame)
+            _CACHE[frame] = ev
+            return ev
+    ev = _compute(frame)
+    _CACHE[frame] = ev
+    if key is not None:
+        with _SHARED_LOCK:
+            _SHARED[key] = ev
+            while len(_SHARED) > SHARED_FRAMES:
+                _SHARED.popitem(last=False)
+    return ev
+
+
+def _rebound(ev: FrameEvidence, frame: Frame) -> FrameEvidence:
+    """``ev`` with the surfaces of ``frame`` (same pixels, maybe another pose)."""
+    surface = _Surface(frame)
+    seen = {i: replace(s, surface=surface) for i, s in ev.seen.items()}
+    return FrameEvidence(scan_id=frame.scan_id, shape=ev.shape, seen=seen, contact=ev.contact)
+
+
+def _compute(frame: Frame) -> FrameEvidence:
+    truth = _truth(frame)
     h, w = truth.shape
     depth = np.asarray(frame.depth, np.float32)
     rgb = np.asarray(frame.rgb)
     n = int(truth.max(initial=0)) + 1
     counts = np.bincount(truth.ravel(), minlength=n)
-    ids = [int(i) for i in np.nonzero(counts >= MIN_PIXELS)[0] if i != 0]
+    ids = _ids_of(counts)
     total, border, occl, contrast, codes = _outline(truth, depth, rgb, n)
     slices = ndimage.find_objects(truth)
-    # Pixels sampled for the per-object means and the visible surface: big masks on a pixel
-    # grid of about POINT_BUDGET points, small ones at full resolution.
-    stride = max(1, int(np.ceil(np.sqrt(h * w / POINT_BUDGET))))
-    keep = np.zeros(n, bool)
-    keep[ids] = True
-    full = keep & (counts < 400 * stride * stride)
-    samp = full[truth]
-    samp[::stride, ::stride] |= keep[truth[::stride, ::stride]]
-    vs, us = np.nonzero(samp)
+    vs, us = _sampled(truth, counts, ids)
     sid = truth[vs, us]
     ns = np.bincount(sid, minlength=n)
     su = np.bincount(sid, weights=us, minlength=n)
@@ -261,7 +324,7 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     nd = np.bincount(sid[valid], minlength=n)
     if depth.shape != frame.intrinsics.shape:
         raise ValueError(f"backproject: depth shape {depth.shape} != intrinsics {frame.intrinsics.shape}")
-    surface = _Surface(frame, vs[valid], us[valid], dz[valid], sid[valid])
+    surface = _Surface(frame)
     seen: dict[int, Seen] = {}
     for i in ids:
         sv_, su_ = slices[i - 1]
@@ -281,6 +344,4 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
             a, b = divmod(code, n)
             if a in seen and b in seen:
                 contact[(a, b)] = c
-    ev = FrameEvidence(scan_id=frame.scan_id, shape=(h, w), seen=seen, contact=contact)
-    _CACHE[frame] = ev
-    return ev
+    return FrameEvidence(scan_id=frame.scan_id, shape=(h, w), seen=seen, contact=contact)
