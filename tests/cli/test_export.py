@@ -67,3 +67,23 @@ def test_bad_format_and_several_runs_without_out(run_dir):
     assert r.exit_code == 2 and "csv | jsonl | parquet" in r.stderr
     r = CliRunner().invoke(app, ["export", str(run_dir), str(run_dir)])
     assert r.exit_code == 2 and "--out is required" in r.stderr
+
+
+@pytest.mark.parametrize("fmt", ["csv", "jsonl", "parquet"])
+def test_out_in_a_folder_that_does_not_exist_yet(run_dir, tmp_path, fmt):
+    if fmt == "parquet":
+        pytest.importorskip("pyarrow")
+    target = tmp_path / "exports" / "deep" / f"r.{fmt}"
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", fmt, "--out", str(target)])
+    assert r.exit_code == 0, r.output
+    assert target.is_file() and [p.name for p in target.parent.iterdir()] == [target.name]
+
+
+def test_out_that_cannot_be_written_names_it_and_leaves_no_temp(run_dir, tmp_path):
+    (tmp_path / "afile").write_text("mine")
+    target = tmp_path / "afile" / "r.csv"  # a file where the folder should be
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--out", str(target)])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert f"--out {target}: cannot write" in lines[0] and ".tmp" not in lines[0]
+    assert (tmp_path / "afile").read_text() == "mine"

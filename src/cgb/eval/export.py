@@ -12,6 +12,7 @@ its status, error kind, where it was raised and its message. Parquet needs
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from collections.abc import Sequence
@@ -85,13 +86,21 @@ def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
             import pyarrow.parquet as pq
         except ImportError:
             raise ExportError(f"--format parquet needs pyarrow: {PARQUET_HINT}") from None
-        pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), tmp)
-    elif fmt == "jsonl":
-        tmp.write_text("".join(json.dumps(r, sort_keys=False, default=str) + "\n" for r in rows), encoding="utf-8")
-    else:
-        with tmp.open("w", newline="", encoding="utf-8") as f:
-            w = csv.DictWriter(f, fieldnames=columns)
-            w.writeheader()
-            w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # like `cgb report --out`, `cgb run -o`
+        if fmt == "parquet":
+            pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), tmp)
+        elif fmt == "jsonl":
+            tmp.write_text("".join(json.dumps(r, sort_keys=False, default=str) + "\n" for r in rows),
+                           encoding="utf-8")
+        else:
+            with tmp.open("w", newline="", encoding="utf-8") as f:
+                w = csv.DictWriter(f, fieldnames=columns)
+                w.writeheader()
+                w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+        tmp.replace(path)
+    except OSError as e:  # name the file asked for, not the temp file, and leave no temp behind
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise ExportError(f"--out {path}: cannot write ({e.strerror or e})") from None
     return path
