@@ -101,6 +101,7 @@ def test_a_method_without_a_name(bench, tmp_path):
         "    def run(self, env):\n        return None\n")
     line = one_line(_run(bench, tmp_path / "o", "-m", f"{tmp_path / 'nameless.py'}:Nameless"))
     assert "--method" in line and "name" in line
+    assert line.endswith("lacks 'name' or 'run(env)'"), line  # a message's own closing quote is kept
 
 
 def test_unknown_method_and_bad_options(bench, tmp_path):

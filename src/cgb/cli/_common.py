@@ -23,6 +23,13 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def error_text(e: BaseException) -> str:
+    """The message of an exception; a ``KeyError``'s without the quotes its ``str`` adds."""
+    if isinstance(e, KeyError) and len(e.args) == 1:
+        return str(e.args[0])
+    return str(e)
+
+
 def warn(message: str) -> None:
     """One yellow line on stderr."""
     typer.secho(f"warning: {message}", fg=typer.colors.YELLOW, err=True)

@@ -7,7 +7,15 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import at_least, choice, fail, image_side, one_of_old_new, print_json
+from cgb.cli._common import (
+    at_least,
+    choice,
+    error_text,
+    fail,
+    image_side,
+    one_of_old_new,
+    print_json,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -37,7 +45,7 @@ def register(app: typer.Typer) -> None:
         try:
             s = find_scan(root, scan)
         except (KeyError, ValueError, OSError) as e:
-            fail(str(e).strip("'\""))
+            fail(error_text(e))
         if mode == "real" and s.sequence_dir is None:
             fail(f"scan {scan} has no sequence/ folder; --memory real needs the scan's own images")
         t0 = time.perf_counter()

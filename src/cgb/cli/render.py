@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from cgb.cli._common import fail, image_side, png_path, print_json
+from cgb.cli._common import error_text, fail, image_side, png_path, print_json
 
 
 def find_scan(root: Path, scan_id: str):
@@ -94,7 +94,7 @@ def register(app: typer.Typer) -> None:
             s = find_scan(root, scan)
             p = read_pose_arg(pose) if pose is not None else pose_from_yaw_pitch((0, 0, 1.4), math.pi / 2, 0.0)
         except (KeyError, ValueError, OSError) as e:
-            fail(str(e).strip("'\""))
+            fail(error_text(e))
         k = Intrinsics.scannet().scaled(width, height)
         frame = Renderer(s, k).render(p)
         out.parent.mkdir(parents=True, exist_ok=True)

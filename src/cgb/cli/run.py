@@ -8,7 +8,15 @@ from typing import Any
 
 import typer
 
-from cgb.cli._common import at_least, check_out_dir, choice, fail, one_of_old_new, print_json
+from cgb.cli._common import (
+    at_least,
+    check_out_dir,
+    choice,
+    error_text,
+    fail,
+    one_of_old_new,
+    print_json,
+)
 
 
 def parse_option(text: str) -> tuple[str, Any]:
@@ -158,7 +166,7 @@ def register(app: typer.Typer) -> None:
                 fail(f"--sample-ids: {str(e).strip(chr(39))}")
             check_run(cfg, selected)
         except (PreflightError, FileNotFoundError, KeyError, ValueError) as e:
-            fail(str(e).strip("'\""))
+            fail(error_text(e))
         check_out_dir(out)
         watch = FailureWatch(fail_fast=fail_fast, quiet=quiet)
         try:
