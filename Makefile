@@ -11,8 +11,10 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 TEST_APT_PACKAGES := chromium
 # The chat-model client, GroundingDINO/SAM (tiny random models, never downloaded), Ray, Parquet, pandas.
 TEST_EXTRAS := test,openai,hf,ray,parquet,pandas
-# The CPU build of torch lies on these machines' disk; pinning it keeps pip from pulling a CUDA build.
+# torch's CPU build: a local wheel (pip's find-links; CI machines have one, and stay offline) when
+# there is one, else from PyTorch's CPU index, so that pip never pulls the multi-GB CUDA build.
 TORCH := torch==2.13.0
+TORCH_CPU_INDEX := https://download.pytorch.org/whl/cpu
 
 .PHONY: demo test lint system test-system venv venv-test clean
 
@@ -44,7 +46,10 @@ $(CORE_STAMP): pyproject.toml | $(PY)
 	touch $@
 
 $(TEST_STAMP): pyproject.toml $(CORE_STAMP)
-	$(PY) -m pip install -q $(TORCH)
+	@if $(PY) -m pip install -q --dry-run --ignore-installed --no-index --no-deps "$(TORCH)" >/dev/null 2>&1; \
+	then $(PY) -m pip install -q "$(TORCH)"; \
+	else echo "torch: no local wheel; from $(TORCH_CPU_INDEX)"; \
+	  $(PY) -m pip install -q "$(TORCH)" --extra-index-url $(TORCH_CPU_INDEX); fi
 	$(PY) -m pip install -q -e ".[$(TEST_EXTRAS)]"
 	touch $@
 

@@ -68,6 +68,10 @@ def test_demo_setup_is_light_and_test_setup_has_the_extras():
     assert "$(TORCH)" in full and '-e ".[$(TEST_EXTRAS)]"' in full
     extras = re.search(r"^TEST_EXTRAS := (.*)$", makefile, re.M).group(1).split(",")
     assert re.search(r"^TORCH := torch==2\.13\.0$", makefile, re.M)
+    # A local CPU wheel when pip's find-links has one (offline CI), else PyTorch's CPU index: never CUDA.
+    assert re.search(r"^TORCH_CPU_INDEX := https://download\.pytorch\.org/whl/cpu$", makefile, re.M)
+    assert "--dry-run --ignore-installed --no-index --no-deps \"$(TORCH)\"" in full
+    assert "--extra-index-url $(TORCH_CPU_INDEX)" in full
     import tomllib
 
     declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
