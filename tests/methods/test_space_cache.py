@@ -94,3 +94,32 @@ def test_episodes_on_one_memory_share_its_map_in_a_run(tiny_bench, tmp_path, mon
                     perception=PerceptionConfig(noise="none"), workers=0, samples=ids)
     assert run(cfg, progress=False).failed == 0
     assert len(calls) <= len(scans)
+
+
+def test_episodes_starting_together_compute_the_map_once(monkeypatch):
+    import threading
+    import time
+
+    store = _Store()
+    calls = []
+    real = FreeSpace.from_frames.__func__
+
+    def slow(cls, frames, **kw):
+        calls.append(1)
+        time.sleep(0.05)
+        return real(cls, frames, **kw)
+
+    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(slow))
+    start, maps = threading.Barrier(8), []
+
+    def episode():
+        start.wait()
+        maps.append(FreeSpace.of_memory(MemoryView(store)))
+
+    threads = [threading.Thread(target=episode) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and len(maps) == 8
+    assert len({id(m) for m in maps}) == 8 and all(np.array_equal(m.occupied, maps[0].occupied) for m in maps)

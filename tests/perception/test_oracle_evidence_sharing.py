@@ -118,8 +118,46 @@ def test_cached_evidence_keeps_no_frame_alive(folder, computed):
 
 
 def test_the_shared_table_is_bounded(folder, computed, monkeypatch):
-    monkeypatch.setattr(ev_mod, "SHARED_FRAMES", 3)
+    monkeypatch.setattr(ev_mod._SHARED, "size", 3)
     store = MemoryStore(folder)
     for i in range(N):
         frame_evidence(store[i])
     assert len(ev_mod._SHARED) == 3
+
+
+def test_episodes_asking_at_once_compute_an_image_once(folder, monkeypatch):
+    """Sixteen episodes starting together on one memory: each image's numbers are computed once."""
+    import threading
+    import time
+
+    ms.PIXELS.clear()
+    ev_mod._SHARED.clear()
+    calls = []
+    real = ev_mod._compute
+
+    def slow(f):
+        calls.append(f.frame_id)
+        time.sleep(0.05)  # long enough for every thread to ask while it runs
+        return real(f)
+
+    monkeypatch.setattr(ev_mod, "_compute", slow)
+    store = MemoryStore(folder)
+    got: list = []
+    start = threading.Barrier(8)
+
+    def episode():
+        view = MemoryView(store)
+        start.wait()
+        frame = preview(view[3])
+        got.append((frame, frame_evidence(frame)))
+
+    threads = [threading.Thread(target=episode) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [3] and len(got) == 8
+    assert len({_numbers(e)[0].__repr__() for _, e in got}) == 1
+    obj = next(iter(got[0][1].seen))
+    assert all(np.array_equal(e.seen[obj].points, got[0][1].seen[obj].points) for _, e in got)
+    ev_mod._SHARED.clear()

@@ -27,7 +27,8 @@ def test_relation_vocabulary_matches_the_benchmark_records():
 #: table), no benchmark (relations, descriptions, samples), no renderer, no methods.
 ALLOWED_CGB = ("cgb.frame", "cgb.geometry", "cgb.perception", "cgb.scenes.categories",
                "cgb.env.truth",  # the evaluator's channel for the instance layer of handed frames
-               "cgb.lazyframe")  # frames read on demand (imports only cgb.frame and cgb.geometry)
+               "cgb.lazyframe",  # frames read on demand (imports only cgb.frame and cgb.geometry)
+               "cgb.once")  # a cache (imports nothing of cgb)
 
 
 def _imports(tree: ast.AST) -> list[str]:

@@ -14,56 +14,16 @@ from __future__ import annotations
 import json
 import threading
 import weakref
-from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from cgb.geometry import Intrinsics
+from cgb.once import OnceLRU
 
 MAX_RENDERERS = 3
 """Most renderers one process keeps for episodes in flight (each holds a scene's mesh on the GPU)."""
-
-
-class _LRU(OrderedDict):
-    """Tiny thread-safe LRU dict; ``on_evict`` releases what falls out (renderers hold GL memory)."""
-
-    def __init__(self, size: int, on_evict: Any = None) -> None:
-        super().__init__()
-        self.size, self.on_evict = size, on_evict
-        self._lock = threading.Lock()
-        self._building: dict[Any, threading.Event] = {}
-
-    def get_or(self, key: Any, make: Any) -> Any:
-        while True:
-            with self._lock:
-                if key in self:
-                    self.move_to_end(key)
-                    return self[key]
-                ev = self._building.get(key)
-                if ev is None:  # this thread builds it; others asking meanwhile wait
-                    ev = self._building[key] = threading.Event()
-                    break
-            ev.wait()
-        try:
-            value = make()
-        except BaseException:
-            with self._lock:
-                del self._building[key]
-            ev.set()
-            raise
-        evicted = []
-        with self._lock:
-            self[key] = value
-            del self._building[key]
-            while len(self) > self.size:
-                evicted.append(self.popitem(last=False)[1])
-        ev.set()
-        if self.on_evict is not None:
-            for old in evicted:
-                self.on_evict(old)
-        return value
 
 
 def _release(renderer: Any) -> None:
@@ -77,9 +37,9 @@ class WorkerCache:
 
     def __init__(self, scenes: int = 3, renderers: int = 1, stores: int = 16) -> None:
         self.manifests: dict[str, dict[str, Any]] = {}
-        self.scenes = _LRU(scenes)
-        self.stores = _LRU(stores)
-        self.renderers = _LRU(renderers, self._retire)
+        self.scenes = OnceLRU(scenes)
+        self.stores = OnceLRU(stores)
+        self.renderers = OnceLRU(renderers, self._retire)
         self._uses: dict[int, int] = {}  # id(renderer) -> episodes holding it
         self._retired: dict[int, Any] = {}  # evicted while held: released by the last holder
         self._released: weakref.WeakSet = weakref.WeakSet()

@@ -30,8 +30,9 @@ import numpy as np
 from cgb.env.preview import PREVIEW_STRIDE, preview, preview_intrinsics, subsample
 from cgb.frame import Frame
 from cgb.geometry import Pose
+from cgb.once import OnceLRU
 
-_MAPS: weakref.WeakKeyDictionary[Any, dict[tuple, FreeSpace]] = weakref.WeakKeyDictionary()
+_MAPS: weakref.WeakKeyDictionary[Any, OnceLRU] = weakref.WeakKeyDictionary()
 _MAPS_LOCK = threading.Lock()
 
 
@@ -88,10 +89,10 @@ class FreeSpace:
             return cls.from_frames(list(memory), **params)
         key = tuple(sorted(params.items()))
         with _MAPS_LOCK:
-            maps = _MAPS.setdefault(token, {})
-        if key not in maps:  # two episodes may both compute it once; same result
-            maps[key] = cls.from_frames(memory, **params)
-        return copy.deepcopy(maps[key])  # an episode may not alter another's map
+            maps = _MAPS.setdefault(token, OnceLRU(8))
+        # Episodes starting together on one memory wait for the first to compute it.
+        shared = maps.get_or(key, lambda: cls.from_frames(memory, **params))
+        return copy.deepcopy(shared)  # an episode may not alter another's map
 
     @classmethod
     def from_frames(

@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 import threading
 import weakref
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -41,6 +40,7 @@ from scipy import ndimage
 
 from cgb.frame import Frame
 from cgb.lazyframe import content_key
+from cgb.once import OnceLRU
 from cgb.perception.oracle.truth import require_truth
 from cgb.perception.stitching import plan_layout
 
@@ -150,10 +150,10 @@ def shown_scale(shape: tuple[int, int], n_views: int = 1, detail: str = "high") 
 
 _CACHE: weakref.WeakKeyDictionary[Frame, FrameEvidence] = weakref.WeakKeyDictionary()
 SHARED_FRAMES = 8192
-"""Evidence kept per stored image (``content_key``), most recent first: 27 memories of 300
-frames; an entry is the per-instance numbers only (a few KB), its surfaces are not kept."""
-_SHARED: OrderedDict[object, FrameEvidence] = OrderedDict()
-_SHARED_LOCK = threading.Lock()
+"""Evidence kept per stored image (``content_key``), least recently used out first: 27
+memories of 300 frames; an entry is the per-instance numbers only (a few KB), its surfaces
+are not kept."""
+_SHARED = OnceLRU(SHARED_FRAMES)
 
 
 def _ids_of(counts: np.ndarray) -> list[int]:
@@ -276,22 +276,18 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     if cached is not None:
         return cached
     key = content_key(frame)
-    if key is not None:
-        with _SHARED_LOCK:
-            shared = _SHARED.get(key)
-            if shared is not None:
-                _SHARED.move_to_end(key)
-        if shared is not None:
-            ev = _rebound(shared, frame)
-            _CACHE[frame] = ev
-            return ev
-    ev = _compute(frame)
+    if key is None:
+        ev = _compute(frame)
+    else:  # episodes asking for one image at once wait for the first to compute it
+        mine: list[FrameEvidence] = []
+
+        def compute() -> FrameEvidence:
+            mine.append(_compute(frame))
+            return mine[0]
+
+        shared = _SHARED.get_or(key, compute)
+        ev = mine[0] if mine else _rebound(shared, frame)
     _CACHE[frame] = ev
-    if key is not None:
-        with _SHARED_LOCK:
-            _SHARED[key] = ev
-            while len(_SHARED) > SHARED_FRAMES:
-                _SHARED.popitem(last=False)
     return ev
 
 
