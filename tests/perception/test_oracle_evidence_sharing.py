@@ -161,3 +161,14 @@ def test_episodes_asking_at_once_compute_an_image_once(folder, monkeypatch):
     obj = next(iter(got[0][1].seen))
     assert all(np.array_equal(e.seen[obj].points, got[0][1].seen[obj].points) for _, e in got)
     ev_mod._SHARED.clear()
+
+
+def test_the_shared_table_keeps_no_points(folder, computed):
+    """Points read through one episode's frame go with that frame, not into the table."""
+    store = MemoryStore(folder)
+    for i in range(N):
+        frame = store[i]
+        for s in frame_evidence(frame).seen.values():
+            assert s.points is not None
+    for shared in ev_mod._SHARED.values():
+        assert all(s.surface._pts is None for s in shared.seen.values())

@@ -279,14 +279,9 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
     if key is None:
         ev = _compute(frame)
     else:  # episodes asking for one image at once wait for the first to compute it
-        mine: list[FrameEvidence] = []
-
-        def compute() -> FrameEvidence:
-            mine.append(_compute(frame))
-            return mine[0]
-
-        shared = _SHARED.get_or(key, compute)
-        ev = mine[0] if mine else _rebound(shared, frame)
+        # Every frame gets its own surfaces, also the one that computed the numbers: the
+        # table must not keep points that outlive their frame (0.5 MB per memory frame).
+        ev = _rebound(_SHARED.get_or(key, lambda: _compute(frame)), frame)
     _CACHE[frame] = ev
     return ev
 
