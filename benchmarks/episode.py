@@ -287,6 +287,7 @@ def main() -> None:
     ap.add_argument("--concurrency", default="1,4,16")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, help="Make the benchmark here and keep it.")
+    ap.add_argument("--parts", default="1,2", help="Which figures: 1 (non-VLM time, memory), 2 (concurrency).")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))  # the perception factories below are imported as benchmarks.episode
@@ -305,31 +306,41 @@ def main() -> None:
 
         counts = [read_index(d).count for d in sorted((bench / "memory").iterdir())]
         print(f"benchmark {bench}: memories of {min(counts)}-{max(counts)} frames")
-        print(f"\n1. one worker, one episode at a time, oracle perception, {SIZE[0]}x{SIZE[1]}")
-        print(f"{'method':<8} {'n':>3} {'non-VLM s median':>17} {'p90':>6} {'CPU s median':>13} {'p90':>6} "
-              f"{'C_a':>5} {'peak RSS MB':>12}   load")
-        for m in a.methods.split(","):
-            r = non_vlm(bench, m, a.samples)
-            print(f"{m:<8} {r['n']:>3} {r['median_wall']:>17.2f} {r['p90_wall']:>6.2f} {r['median_cpu']:>13.2f} "
-                  f"{r['p90_cpu']:>6.2f} {r['actions']:>5.1f} {r['rss_mb']:>12.0f}   {load()}"
-                  + (f"  ({r['failed']} failed)" if r["failed"] else ""), flush=True)
-        levels = [int(c) for c in a.concurrency.split(",")]
-        print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), "
-              f"{a.rate_samples} samples")
-        answers = tmp / "answers"
-        answers.mkdir(parents=True, exist_ok=True)
-        spm, done, failed = rate(bench, tmp / "record", None, answers, a.rate_samples, 1, a.workers)
-        print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
-        base = None
-        with _Server(a.latency) as server:
-            for c in levels:
-                r0 = server.requests
-                spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, a.rate_samples, c,
-                                         a.workers)
-                base = base or spm
-                print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
-                      f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)
-                server.peak = 0
+        parts = {p.strip() for p in a.parts.split(",")}
+        if "1" in parts:
+            non_vlm_table(bench, a.methods.split(","), a.samples)
+        if "2" in parts:
+            rates(bench, tmp, a)
+
+
+def non_vlm_table(bench: Path, methods: list[str], n: int) -> None:
+    print(f"\n1. one worker, one episode at a time, oracle perception, {SIZE[0]}x{SIZE[1]}")
+    print(f"{'method':<8} {'n':>3} {'non-VLM s median':>17} {'p90':>6} {'CPU s median':>13} {'p90':>6} "
+          f"{'C_a':>5} {'peak RSS MB':>12}   load")
+    for m in methods:
+        r = non_vlm(bench, m, n)
+        print(f"{m:<8} {r['n']:>3} {r['median_wall']:>17.2f} {r['p90_wall']:>6.2f} {r['median_cpu']:>13.2f} "
+              f"{r['p90_cpu']:>6.2f} {r['actions']:>5.1f} {r['rss_mb']:>12.0f}   {load()}"
+              + (f"  ({r['failed']} failed)" if r["failed"] else ""), flush=True)
+
+
+def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
+    levels = [int(c) for c in a.concurrency.split(",")]
+    print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), "
+          f"{a.rate_samples} samples")
+    answers = tmp / "answers"
+    answers.mkdir(parents=True, exist_ok=True)
+    spm, done, failed = rate(bench, tmp / "record", None, answers, a.rate_samples, 1, a.workers)
+    print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
+    base = None
+    with _Server(a.latency) as server:
+        for c in levels:
+            r0 = server.requests
+            spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, a.rate_samples, c, a.workers)
+            base = base or spm
+            print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
+                  f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)
+            server.peak = 0
 
 
 if __name__ == "__main__":
