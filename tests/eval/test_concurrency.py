@@ -99,6 +99,17 @@ def test_many_episodes_in_flight_lose_and_duplicate_nothing(bench, tmp_path):
     assert run(cfg, progress=False).done == 0
 
 
+def test_workers_share_the_episodes_in_flight_evenly(bench, tmp_path):
+    """24 samples, 2 workers, room for 16 each: 12 and 12 (the first worker took 16 before)."""
+    with FakeOpenAIServer(Slow(0.2)) as server:
+        o = run(_cfg(bench, tmp_path / "run", server.base_url, None, workers=2, concurrency=16), progress=False)
+    assert (o.done, o.failed) == (24, 0)
+    per_worker: dict[str, int] = {}
+    for r in _rows(tmp_path / "run"):
+        per_worker[r["worker"]] = per_worker.get(r["worker"], 0) + 1
+    assert sorted(per_worker.values()) == [12, 12]
+
+
 def test_failed_rows_record_the_usage_of_their_calls(bench, tmp_path):
     with FakeOpenAIServer(by_kind(REPLIES)) as server:
         cfg = _cfg(bench, tmp_path / "run", server.base_url, None, method="tests.eval.benchfix:AskTwice",

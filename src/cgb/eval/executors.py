@@ -198,8 +198,14 @@ class LocalExecutor:
         try:
             pool = [self._spawn(ctx) for _ in range(min(self.workers, len(tasks)))]
             while pending or retry or any(w.inflight for w in pool):
+                # Each worker up to its fair share of what is left, in task order: 24 tasks
+                # at --concurrency 16 on 2 workers are 12 and 12 (not 16 and 8, which left
+                # one worker idle while the other ran twice its share), and a worker's
+                # tasks stay contiguous (grouped by scene: its caches serve them).
+                left = len(pending) + len(retry) + sum(len(w.inflight) for w in pool)
+                share = -(-left // max(1, sum(w.proc.is_alive() for w in pool)))
                 for w in pool:
-                    self._fill(w, tasks, pending, retry)
+                    self._fill(w, tasks, pending, retry, min(self.concurrency, share))
                 wait([w.rows for w in pool] + [w.proc.sentinel for w in pool], timeout=1.0)
                 for k, w in enumerate(pool):
                     for _, row in self._drain(w):
@@ -225,8 +231,8 @@ class LocalExecutor:
         finally:
             _shutdown(pool)
 
-    def _fill(self, w: _Worker, tasks: Sequence[Task], pending: deque[int], retry: deque[int]) -> None:
-        while len(w.inflight) < self.concurrency and w.proc.is_alive() and not w.retrying:
+    def _fill(self, w: _Worker, tasks: Sequence[Task], pending: deque[int], retry: deque[int], cap: int) -> None:
+        while len(w.inflight) < cap and w.proc.is_alive() and not w.retrying:
             if retry:  # a retry runs alone: wait until the worker is empty
                 if w.inflight:
                     return
