@@ -325,18 +325,20 @@ def non_vlm_table(bench: Path, methods: list[str], n: int) -> None:
 
 
 def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
+    from cgb.eval.runner import read_samples
+
     levels = [int(c) for c in a.concurrency.split(",")]
-    print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), "
-          f"{a.rate_samples} samples")
+    n = min(a.rate_samples, len(read_samples(bench)))  # the benchmark may hold fewer
+    print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), {n} samples")
     answers = tmp / "answers"
     answers.mkdir(parents=True, exist_ok=True)
-    spm, done, failed = rate(bench, tmp / "record", None, answers, a.rate_samples, 1, a.workers)
+    spm, done, failed = rate(bench, tmp / "record", None, answers, n, 1, a.workers)
     print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
     base = None
     with _Server(a.latency) as server:
         for c in levels:
             r0 = server.requests
-            spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, a.rate_samples, c, a.workers)
+            spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, n, c, a.workers)
             base = base or spm
             print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
                   f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)
