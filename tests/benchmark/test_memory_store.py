@@ -73,7 +73,8 @@ def test_previews_of_every_frame_read_only_thumbnails(folder):
     small = [preview(view[i]) for i in range(len(view))]
     for p in small:
         p.depth.sum(), require_truth(p).sum()
-    assert store.reads == {"thumbs:depth": 1, "thumbs:truth": 1}
+    # Each thumbnail file opened once, each frame's thumbnail read once, no full frame decoded.
+    assert store.reads == {"thumbs:depth": 1, "thumbs:truth": 1, "thumb:depth": N, "thumb:truth": N}
     assert small[0].shape == (K.height // PREVIEW_STRIDE, K.width // PREVIEW_STRIDE)
     assert preview(view[0]) is small[0]
 
@@ -188,3 +189,33 @@ def test_rendered_observation_truth_is_kept_in_16_bits():
     f = env.observe(env.start_pose)
     source = channel._TRUTH[f]
     assert callable(source) and truth_of(f).dtype == np.int32 and (truth_of(f) > 0).any()
+
+
+def test_a_preview_reads_its_own_thumbnail_not_the_stack(folder):
+    """Two memories read in turn under a small cache: frames, not whole stacks, come and go."""
+    store = MemoryStore(folder)
+    frame = store.preview(5)
+    before = ms.PIXELS.used
+    truth = frame.truth
+    k = store.intrinsics
+    one = (k.height // PREVIEW_STRIDE) * (k.width // PREVIEW_STRIDE) * 2  # uint16 ids
+    assert ms.PIXELS.used - before == one
+    whole = np.load(folder / THUMB_FILES["truth"])
+    assert np.array_equal(truth, whole[5].astype(np.int32))
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "shape"])
+def test_damaged_thumbnails_name_the_file(folder, tmp_path, damage):
+    import shutil
+
+    d = tmp_path / "mem"
+    shutil.copytree(folder, d)
+    p = d / THUMB_FILES["depth"]
+    if damage == "truncate":
+        p.write_bytes(p.read_bytes()[:-100])
+    elif damage == "garbage":
+        p.write_bytes(b"not a numpy file at all")
+    else:
+        np.save(p, np.zeros((N, 3, 3), np.uint16))
+    with pytest.raises(ms.MemoryStoreError, match=str(p.name)):
+        _ = MemoryStore(d).preview(N - 1).depth

@@ -114,8 +114,8 @@ class MemoryFrame(LazyFrame):
 class MemoryStore:
     """Lazy reader of a memory folder: ``store[i]`` is the i-th frame (a ``MemoryFrame``).
 
-    ``reads`` counts the image files and thumbnail arrays decoded, per layer
-    (``rgb``, ``depth``, ``truth``, ``thumbs:<layer>``).
+    ``reads`` counts the image files decoded per layer (``rgb``, ``depth``, ``truth``), the
+    thumbnail files opened (``thumbs:<layer>``) and the frame thumbnails read (``thumb:<layer>``).
     """
 
     def __init__(self, folder: Path, *, cache: ByteLRU | None = None) -> None:
@@ -129,6 +129,7 @@ class MemoryStore:
         self._frames: weakref.WeakValueDictionary[int, MemoryFrame] = weakref.WeakValueDictionary()
         self._lock = threading.Lock()
         self._thumbs: bool | None = None
+        self._layouts: dict[str, tuple[Path, int, tuple[int, ...], np.dtype]] = {}
         kp = self.folder / "intrinsics.txt"
         try:
             self.intrinsics = Intrinsics.from_dict(json.loads(kp.read_text(encoding="utf-8")))
@@ -208,8 +209,10 @@ class MemoryStore:
         if level == 1:
             return self.cache.get((self._key, name, i), lambda: self._decode(name, i))
         if self.has_thumbnails():
-            stack = self.cache.get((self._key, "thumbs:" + name), lambda: self._load_thumbs(name))
-            out = _expand(name, stack[i])  # cheap at this size: not cached, the compact stack is
+            # One frame's thumbnail, read from its place in the stack file: episodes on two
+            # 300-frame memories at once would evict and reload whole stacks (165 MB each).
+            small = self.cache.get((self._key, "thumb:" + name, i), lambda: self._read_thumb(name, i))
+            out = _expand(name, small)  # cheap at this size: not cached, the compact thumbnail is
             out.setflags(write=False)
             return out
         return self.cache.get((self._key, f"preview:{name}", i), lambda: subsample(self.layer(name, i), level))
@@ -245,17 +248,45 @@ class MemoryStore:
                             "is slower. Re-run `cgb build` on the benchmark to add them.", self.folder)
         return self._thumbs
 
-    def _load_thumbs(self, name: str) -> np.ndarray:
+    def _thumb_layout(self, name: str) -> tuple[Path, int, tuple[int, ...], np.dtype]:
+        """Where frame thumbnails sit in ``name``'s stack file: (path, data offset, frame shape, dtype)."""
+        hit = self._layouts.get(name)
+        if hit is not None:
+            return hit
         p = self.folder / THUMB_FILES[name]
         try:
-            a = np.load(p, allow_pickle=False)
+            with open(p, "rb") as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+                else:
+                    raise ValueError(f"npy format version {version} not supported")
+                offset = f.tell()
+            size = p.stat().st_size
         except (OSError, ValueError) as e:
             raise MemoryStoreError(f"{p}: unreadable thumbnails ({e})") from e
         k = preview_intrinsics(self.intrinsics, PREVIEW_STRIDE)
-        if a.shape[:3] != (len(self), k.height, k.width):
-            raise MemoryStoreError(f"{p}: shape {a.shape} != ({len(self)}, {k.height}, {k.width}, ...)")
+        if tuple(shape[:3]) != (len(self), k.height, k.width) or fortran or dtype.hasobject:
+            raise MemoryStoreError(f"{p}: shape {shape} != ({len(self)}, {k.height}, {k.width}, ...)")
+        if size < offset + int(np.prod(shape)) * dtype.itemsize:
+            raise MemoryStoreError(f"{p}: truncated thumbnails ({size} bytes for shape {shape})")
         self.reads["thumbs:" + name] += 1
-        return a  # kept compact (uint8 / uint16 millimetres / uint16 ids); frames get them expanded
+        return self._layouts.setdefault(name, (p, offset, tuple(shape[1:]), dtype))
+
+    def _read_thumb(self, name: str, i: int) -> np.ndarray:
+        """Frame ``i``'s thumbnail, compact (uint8 / uint16 millimetres / uint16 ids)."""
+        p, offset, shape, dtype = self._thumb_layout(name)
+        count = int(np.prod(shape))
+        try:
+            a = np.fromfile(p, dtype=dtype, count=count, offset=offset + i * count * dtype.itemsize)
+        except (OSError, ValueError) as e:
+            raise MemoryStoreError(f"{p}: unreadable thumbnails ({e})") from e
+        if a.size != count:
+            raise MemoryStoreError(f"{p}: truncated thumbnails (frame {i})")
+        self.reads["thumb:" + name] += 1
+        return a.reshape(shape)
 
     def __repr__(self) -> str:
         return f"MemoryStore({str(self.folder)!r}, frames={len(self)})"
