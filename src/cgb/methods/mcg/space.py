@@ -20,8 +20,6 @@ is the point of the benchmark.
 from __future__ import annotations
 
 import copy
-import threading
-import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,8 +30,8 @@ from cgb.frame import Frame
 from cgb.geometry import Pose
 from cgb.once import OnceLRU
 
-_MAPS: weakref.WeakKeyDictionary[Any, OnceLRU] = weakref.WeakKeyDictionary()
-_MAPS_LOCK = threading.Lock()
+_MAPS = OnceLRU(32)
+"""Free-space maps by (memory token, parameters): a few KB each."""
 
 
 @dataclass
@@ -87,11 +85,9 @@ class FreeSpace:
         token = getattr(memory, "token", None)
         if token is None:
             return cls.from_frames(list(memory), **params)
-        key = tuple(sorted(params.items()))
-        with _MAPS_LOCK:
-            maps = _MAPS.setdefault(token, OnceLRU(8))
         # Episodes starting together on one memory wait for the first to compute it.
-        shared = maps.get_or(key, lambda: cls.from_frames(memory, **params))
+        key = (token, tuple(sorted(params.items())))
+        shared = _MAPS.get_or(key, lambda: cls.from_frames(memory, **params))
         return copy.deepcopy(shared)  # an episode may not alter another's map
 
     @classmethod
