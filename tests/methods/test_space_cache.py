@@ -31,6 +31,24 @@ class _Store:
         return self.frames[i]
 
 
+_REAL = FreeSpace.from_frames.__func__
+
+
+def _count_builds(monkeypatch, delay: float = 0.0) -> list[int]:
+    """Count ``FreeSpace.from_frames`` calls (each taking ``delay`` s more); returns the list."""
+    import time
+
+    calls: list[int] = []
+
+    def counting(cls, frames, **kw):
+        calls.append(1)
+        time.sleep(delay)
+        return _REAL(cls, frames, **kw)
+
+    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(counting))
+    return calls
+
+
 def test_views_of_one_store_share_a_token_others_do_not():
     a, b = _Store(), _Store()
     assert MemoryView(a).token is MemoryView(a).token
@@ -40,18 +58,11 @@ def test_views_of_one_store_share_a_token_others_do_not():
 
 def test_map_is_computed_once_per_memory_and_equals_the_direct_one(monkeypatch):
     store = _Store()
-    calls = []
-    real = FreeSpace.from_frames.__func__
-
-    def counting(cls, frames, **kw):
-        calls.append(1)
-        return real(cls, frames, **kw)
-
-    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(counting))
+    calls = _count_builds(monkeypatch)
     first = FreeSpace.of_memory(MemoryView(store))
     second = FreeSpace.of_memory(MemoryView(store))
     assert len(calls) == 1
-    direct = real(FreeSpace, list(MemoryView(store)))
+    direct = _REAL(FreeSpace, list(MemoryView(store)))
     for m in (first, second):
         assert np.array_equal(m.lo, direct.lo) and np.array_equal(m.hi, direct.hi)
         assert np.array_equal(m.occupied, direct.occupied) and m.floor_z == direct.floor_z
@@ -87,9 +98,7 @@ def test_episodes_on_one_memory_share_its_map_in_a_run(tiny_bench, tmp_path, mon
     scans = {s.previous_scan for s in samples}
     ids = [s.sample_id for s in samples][:8]
     assert len(ids) > len({s.previous_scan for s in samples[:8]})  # some memory serves two episodes
-    calls = []
-    real = FreeSpace.from_frames.__func__
-    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(lambda cls, f, **kw: calls.append(1) or real(cls, f, **kw)))
+    calls = _count_builds(monkeypatch)
     cfg = RunConfig(bench=tiny_bench, out=tmp_path / method, method=method,
                     perception=PerceptionConfig(noise="none"), workers=0, samples=ids)
     assert run(cfg, progress=False).failed == 0
@@ -98,18 +107,9 @@ def test_episodes_on_one_memory_share_its_map_in_a_run(tiny_bench, tmp_path, mon
 
 def test_episodes_starting_together_compute_the_map_once(monkeypatch):
     import threading
-    import time
 
     store = _Store()
-    calls = []
-    real = FreeSpace.from_frames.__func__
-
-    def slow(cls, frames, **kw):
-        calls.append(1)
-        time.sleep(0.05)
-        return real(cls, frames, **kw)
-
-    monkeypatch.setattr(FreeSpace, "from_frames", classmethod(slow))
+    calls = _count_builds(monkeypatch, delay=0.05)  # every thread asks while it runs
     start, maps = threading.Barrier(8), []
 
     def episode():
