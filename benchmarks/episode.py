@@ -259,8 +259,14 @@ def latency_oracle(cfg: Any, *, labels: Any, seed: int) -> Any:
     return p
 
 
+def _cpu(who: int) -> float:
+    r = resource.getrusage(who)
+    return r.ru_utime + r.ru_stime
+
+
 def rate(bench: Path, out: Path, url: str | None, answers: Path, n: int, concurrency: int,
-         workers: int) -> tuple[float, int, int]:
+         workers: int) -> tuple[float, int, int, float, float]:
+    """Samples per minute, done, failed, and CPU seconds per sample of the workers and of this process."""
     import shutil
 
     from cgb.eval.runner import RunConfig, read_samples, run
@@ -270,9 +276,11 @@ def rate(bench: Path, out: Path, url: str | None, answers: Path, n: int, concurr
     cfg = RunConfig(bench=bench, out=out, method="mcg", perception={"url": url, "answers": str(answers)},
                     workers=workers, perception_factory="benchmarks.episode:latency_oracle", samples=ids,
                     concurrency=concurrency)
-    t0 = time.perf_counter()
-    o = run(cfg, progress=False)
-    return 60.0 * o.done / (time.perf_counter() - t0), o.done, o.failed
+    t0, kids, me = time.perf_counter(), _cpu(resource.RUSAGE_CHILDREN), _cpu(resource.RUSAGE_SELF)
+    o = run(cfg, progress=False)  # its workers have exited (and been waited for) when it returns
+    per = 1.0 / max(o.done, 1)
+    return (60.0 * o.done / (time.perf_counter() - t0), o.done, o.failed,
+            (_cpu(resource.RUSAGE_CHILDREN) - kids) * per, (_cpu(resource.RUSAGE_SELF) - me) * per)
 
 
 def main() -> None:
@@ -332,16 +340,25 @@ def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
     print(f"\n2. mcg, --workers {a.workers}, a VLM of {a.latency:g} s latency (local server), {n} samples")
     answers = tmp / "answers"
     answers.mkdir(parents=True, exist_ok=True)
-    spm, done, failed = rate(bench, tmp / "record", None, answers, n, 1, a.workers)
-    print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
+    # With --keep, a later run on the same benchmark replays the answers recorded before.
+    mark = answers / "recorded.json"
+    ids = [s.sample_id for s in read_samples(bench)[:n]]
+    if mark.is_file() and json.loads(mark.read_text()) == {"bench": str(bench), "samples": ids}:
+        print(f"recording pass: reusing the answers in {answers}")
+    else:
+        spm, done, failed, _, _ = rate(bench, tmp / "record", None, answers, n, 1, a.workers)
+        print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
+        if not failed:
+            mark.write_text(json.dumps({"bench": str(bench), "samples": ids}))
     base = None
     with _Server(a.latency) as server:
         for c in levels:
             r0 = server.requests
-            spm, done, failed = rate(bench, tmp / f"rate-c{c}", server.url, answers, n, c, a.workers)
+            spm, done, failed, cpu, parent = rate(bench, tmp / f"rate-c{c}", server.url, answers, n, c, a.workers)
             base = base or spm
             print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
-                  f"{server.requests - r0} calls, peak {server.peak} in flight   {load()}", flush=True)
+                  f"{server.requests - r0} calls, peak {server.peak} in flight; CPU s/sample: workers {cpu:.2f}, "
+                  f"runner and server {parent:.2f}   {load()}", flush=True)
             server.peak = 0
 
 

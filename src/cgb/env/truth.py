@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from cgb.frame import Frame
+from cgb.lazyframe import LazyFrame, source_of
 
 TruthSource = np.ndarray | Callable[[], np.ndarray]
 """(H, W) int objectId image, or a zero-argument function returning it."""
@@ -81,11 +83,28 @@ def truth_of(frame: Frame) -> np.ndarray | None:
     return source
 
 
+class _WithTruth:
+    """A lazy frame's source with its instance image added (colour and depth still read lazily)."""
+
+    def __init__(self, source: Any, truth: np.ndarray) -> None:
+        self.source, self.truth = source, truth
+
+    def layer(self, name: str) -> np.ndarray:
+        return self.truth if name == "truth" else self.source.layer(name)
+
+
 def with_truth(frame: Frame | None) -> Frame | None:
-    """Evaluator side: a copy of a method-facing frame that carries its instance image."""
+    """Evaluator side: a copy of a method-facing frame that carries its instance image.
+
+    A lazy frame's copy stays lazy: scoring a trace reads instance images only, and
+    reading colour and depth would draw again every view whose pixels were dropped.
+    """
     if frame is None or frame.truth is not None:
         return frame
     truth = truth_of(frame)
     if truth is None:
         return frame
+    source = source_of(frame)
+    if source is not None:
+        return LazyFrame(_WithTruth(source, truth), frame.pose, frame.intrinsics, frame.frame_id, frame.scan_id)
     return Frame(frame.rgb, frame.depth, frame.pose, frame.intrinsics, truth, frame.frame_id, frame.scan_id)

@@ -8,6 +8,13 @@ kept view puts its pixels in one byte-bounded cache per process
 again from its pose when next looked at. The renderer is deterministic, so the
 pixels are bit-identical; a redraw costs one render and needs the renderer
 alive (an episode holds a lease on it, ``cgb.eval.worker_cache``).
+
+The instance image is not cached with the pixels: each view keeps it run-length
+coded (tens of kB at 1296x968, an image of a few dozen flat regions), so the
+evaluator's reads at the end of an episode (diagnostics, long after sixteen
+episodes in flight pushed the view's pixels out) decode it in under a
+millisecond instead of drawing the view again. An image that codes no smaller
+than 16-bit pixels is cached with them instead.
 """
 
 from __future__ import annotations
@@ -34,15 +41,44 @@ class RenderedFrame(LazyFrame):
     """A rendered view whose pixels live in ``DRAWN`` and are drawn again when dropped."""
 
 
+class Runs:
+    """A 2-D integer image as runs along its rows (row-major): where each run starts, its value."""
+
+    def __init__(self, image: np.ndarray) -> None:
+        flat = image.ravel()
+        starts = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+        self.shape, self.dtype = image.shape, image.dtype
+        head = [0] if flat.size else []
+        self.starts = np.concatenate([head, starts]).astype(np.int32 if flat.size < 2**31 else np.int64)
+        self.values = flat[self.starts]
+        if self.values.size and 0 <= int(self.values.min()) and int(self.values.max()) < 2**16:
+            self.values = self.values.astype(np.uint16)
+
+    @property
+    def nbytes(self) -> int:
+        return self.starts.nbytes + self.values.nbytes
+
+    def decode(self) -> np.ndarray:
+        lengths = np.diff(self.starts, append=int(np.prod(self.shape)))
+        return np.repeat(self.values.astype(self.dtype), lengths).reshape(self.shape)
+
+
 class _Drawn:
-    """One view: its renderer and pose, and where its pixels sit in the cache."""
+    """One view: its renderer and pose, where its pixels sit in the cache, its instance image coded."""
 
     def __init__(self, renderer: Renderer, pose: Pose) -> None:
         self.renderer, self.pose, self.token = renderer, pose, next(_TOKENS)
+        self.runs: Runs | None = None
 
     def keep(self, frame: Frame) -> None:
         truth = frame.truth
-        if truth is not None and truth.size and 0 <= int(truth.min()) and int(truth.max()) < 2**16:
+        if truth is not None and self.runs is None:
+            runs = Runs(truth)
+            if runs.nbytes < truth.size * 2:
+                self.runs = runs
+        if self.runs is not None:
+            truth = None  # decoded from the runs, never drawn again for it
+        elif truth is not None and truth.size and 0 <= int(truth.min()) and int(truth.max()) < 2**16:
             truth = truth.astype(np.uint16)
         for name, a in (("rgb", frame.rgb), ("depth", frame.depth), ("truth", truth)):
             if a is not None:
@@ -58,6 +94,8 @@ class _Drawn:
         return hit
 
     def layer(self, name: str) -> np.ndarray:
+        if name == "truth" and self.runs is not None:
+            return self.runs.decode()
         a = DRAWN.get((self.token, name), lambda: self._redraw(name))
         return a.astype(np.int32) if name == "truth" and a.dtype != np.int32 else a
 
