@@ -36,7 +36,6 @@ import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import ndimage
 
 from cgb.frame import Frame
 from cgb.lazyframe import content_key
@@ -178,7 +177,7 @@ def _truth(frame: Frame) -> np.ndarray:
     truth = np.asarray(require_truth(frame))
     if truth.size and truth.min() < 0:
         raise ValueError(f"oracle perception: frame {frame.frame_id}: negative ids in its instance image")
-    return truth if truth.dtype.kind in "iu" else truth.astype(np.int64)
+    return np.ascontiguousarray(truth if truth.dtype.kind in "iu" else truth.astype(np.int64))
 
 
 class _Surface:
@@ -230,8 +229,21 @@ def _luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb.astype(np.float32) @ _LUMA
 
 
+def _neighbours(flat: np.ndarray, w: int, axis: int) -> np.ndarray:
+    """Flat indices ``a`` of the pixels whose next pixel along ``axis`` (``a + w`` below, ``a + 1``
+    to the right) has another id, in row-major order."""
+    if axis == 0:
+        return np.flatnonzero(flat[:-w] != flat[w:])
+    d = flat[:-1] != flat[1:]
+    d[w - 1::w] = False  # a row's last pixel and the next row's first are not neighbours
+    return np.flatnonzero(d)
+
+
 def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """Per id: outline edges (total, border, occluded), luminance steps, and contact pairs."""
+    """Per id: outline edges (total, border, occluded), luminance steps, and contact pairs;
+    and the flat indices of the horizontal id changes (``_boxes`` reads its runs from them)."""
+    h, w = truth.shape
+    flat, dflat, cflat = truth.ravel(), depth.ravel(), rgb.reshape(-1, 3)
     total = np.zeros(n, np.int64)
     border = np.zeros(n, np.int64)
     occl = np.zeros(n, np.int64)
@@ -241,16 +253,18 @@ def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> t
     for edge in (truth[0], truth[-1], truth[:, 0], truth[:, -1]):
         border += np.bincount(edge, minlength=n)
     total += border
+    changes = np.zeros(0, np.int64)
     for axis in (0, 1):
-        sl_a = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
-        sl_b = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
-        ta, tb = truth[sl_a], truth[sl_b]
-        diff = ta != tb
-        if not diff.any():
+        # Only the pixels on an outline are gathered (a few percent of the image).
+        a = _neighbours(flat, w, axis)
+        if axis == 1:
+            changes = a
+        if not len(a):
             continue
-        ia, ib = ta[diff], tb[diff]
-        da, db = depth[sl_a][diff], depth[sl_b][diff]
-        la, lb = _luminance(rgb[sl_a][diff]), _luminance(rgb[sl_b][diff])
+        b = a + (w if axis == 0 else 1)
+        ia, ib = flat[a], flat[b]
+        da, db = dflat[a], dflat[b]
+        la, lb = _luminance(cflat[a]), _luminance(cflat[b])
         for me, other, dm, do, lm, lo in ((ia, ib, da, db, la, lb), (ib, ia, db, da, lb, la)):
             total += np.bincount(me, minlength=n)
             hidden = (do > 0) & (dm > 0) & (do < dm - OCCLUSION_DEPTH_M)
@@ -262,7 +276,26 @@ def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> t
             pairs.append(me[touch].astype(np.int64) * n + other[touch])
     contrast = np.divide(step, own, out=np.zeros(n), where=own > 0)
     codes = np.concatenate(pairs) if pairs else np.zeros(0, np.int64)
-    return total, border, occl, contrast, codes
+    return total, border, occl, contrast, codes, changes
+
+
+def _boxes(flat: np.ndarray, w: int, changes: np.ndarray, ids: list[int]) -> dict[int, tuple[int, int, int, int]]:
+    """Mask box (u0, v0, u1, v1), inclusive, of each of ``ids``, from the image's horizontal runs
+    (a run starts at each row and after each change of id along it, ``changes``)."""
+    size = flat.size
+    starts = np.sort(np.concatenate([np.arange(0, size, w), changes + 1]))
+    ends = np.append(starts[1:], size) - 1
+    rid = flat[starts]
+    order = np.argsort(rid, kind="stable")  # runs by id, in row-major order within an id
+    rid, starts, ends = rid[order], starts[order], ends[order]
+    rows = starts // w
+    group, first = np.unique(rid, return_index=True)
+    last = np.append(first[1:], len(rid)) - 1
+    umin = np.minimum.reduceat(starts - rows * w, first)
+    umax = np.maximum.reduceat(ends - rows * w, first)
+    at = np.searchsorted(group, ids)
+    return {i: (int(umin[g]), int(rows[first[g]]), int(umax[g]), int(rows[last[g]]))
+            for i, g in zip(ids, at.tolist(), strict=True)}
 
 
 def frame_evidence(frame: Frame) -> FrameEvidence:
@@ -301,8 +334,8 @@ def _compute(frame: Frame) -> FrameEvidence:
     n = int(truth.max(initial=0)) + 1
     counts = np.bincount(truth.ravel(), minlength=n)
     ids = _ids_of(counts)
-    total, border, occl, contrast, codes = _outline(truth, depth, rgb, n)
-    slices = ndimage.find_objects(truth)
+    total, border, occl, contrast, codes, changes = _outline(truth, depth, rgb, n)
+    boxes = _boxes(truth.ravel(), w, changes, ids)
     vs, us = _sampled(truth, counts, ids)
     sid = truth[vs, us]
     ns = np.bincount(sid, minlength=n)
@@ -318,11 +351,10 @@ def _compute(frame: Frame) -> FrameEvidence:
     surface = _Surface(frame)
     seen: dict[int, Seen] = {}
     for i in ids:
-        sv_, su_ = slices[i - 1]
         t = max(1, int(total[i]))
         m = max(1, int(ns[i]))
         seen[i] = Seen(
-            obj_id=i, pixels=int(counts[i]), bbox=(su_.start, sv_.start, su_.stop - 1, sv_.stop - 1),
+            obj_id=i, pixels=int(counts[i]), bbox=boxes[i],
             centre=(float(su[i] / m), float(sv[i] / m)),
             depth=float(sd[i] / nd[i]) if nd[i] else 0.0,
             truncation=float(border[i] / t), occlusion=float(occl[i] / t),
