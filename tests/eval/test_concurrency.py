@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cgb.eval.executors import InlineExecutor, LocalExecutor
-from cgb.eval.runner import RunAborted, RunConfig, run
+from cgb.eval.runner import RunAborted, RunConfig, make_tasks, read_samples, run
 from cgb.eval.store import ResultStore
 from cgb.perception.cache import ResponseCache
 from tests.eval.benchfix import SIZE, make_bench
@@ -104,10 +104,28 @@ def test_workers_share_the_episodes_in_flight_evenly(bench, tmp_path):
     with FakeOpenAIServer(Slow(0.2)) as server:
         o = run(_cfg(bench, tmp_path / "run", server.base_url, None, workers=2, concurrency=16), progress=False)
     assert (o.done, o.failed) == (24, 0)
-    per_worker: dict[str, int] = {}
+    per_worker: dict[str, list[str]] = {}
     for r in _rows(tmp_path / "run"):
-        per_worker[r["worker"]] = per_worker.get(r["worker"], 0) + 1
-    assert sorted(per_worker.values()) == [12, 12]
+        per_worker.setdefault(r["worker"], []).append(r["sample_id"])
+    assert sorted(len(v) for v in per_worker.values()) == [12, 12]
+    # Each worker ran one contiguous half of the task order (grouped by scene), not every
+    # other sample: its scenes, renderers and memories are loaded by it alone.
+    order = [t.sample["sample_id"] for t in make_tasks(_cfg(bench, tmp_path / "x", "", None),
+                                                        read_samples(bench))]
+    assert sorted(sorted(v) for v in per_worker.values()) == sorted([sorted(order[:12]), sorted(order[12:])])
+
+
+def test_each_worker_starts_on_its_own_half_of_the_tasks(bench, tmp_path):
+    """With room for 2 each, worker A runs tasks 0 and 1, worker B 12 and 13 (before: 2 and 3)."""
+    with FakeOpenAIServer(Slow(0.05)) as server:
+        o = run(_cfg(bench, tmp_path / "run", server.base_url, None, workers=2, concurrency=2), progress=False)
+    assert (o.done, o.failed) == (24, 0)
+    worker = {r["sample_id"]: r["worker"] for r in _rows(tmp_path / "run")}
+    order = [t.sample["sample_id"] for t in make_tasks(_cfg(bench, tmp_path / "x", "", None),
+                                                        read_samples(bench))]
+    assert worker[order[0]] == worker[order[1]] != worker[order[12]] == worker[order[13]]
+    mine = sum(worker[i] == worker[order[0]] for i in order[:12])
+    assert mine >= 8  # the first half stays mostly with its worker (the other may take a few from its back)
 
 
 def test_failed_rows_record_the_usage_of_their_calls(bench, tmp_path):

@@ -144,6 +144,36 @@ def row_task(row: dict[str, Any]) -> Task:
                 config_hash=str(row.get("config_hash", "")))
 
 
+class _Lanes:
+    """Pending task indices as one contiguous block per worker, taken from its front.
+
+    Tasks come grouped by scene, so each worker meets few scenes and memories: their
+    first use (scene mesh, renderer, free-space map, the oracle's memory evidence)
+    is paid once per run, not once per worker, and a worker's renderers are not
+    evicted by episodes of other scenes. A worker whose block is used up takes from
+    the back of the longest other block, where its owner would arrive last.
+    """
+
+    def __init__(self, n: int, lanes: int) -> None:
+        size = -(-n // max(1, lanes))
+        self._lanes = [deque(range(k * size, min(n, (k + 1) * size))) for k in range(max(1, lanes))]
+
+    def __len__(self) -> int:
+        return sum(len(lane) for lane in self._lanes)
+
+    def take(self, k: int) -> int | None:
+        """The next task for worker ``k`` (None when nothing is left)."""
+        own = self._lanes[k % len(self._lanes)]
+        if own:
+            return own.popleft()
+        longest = max(self._lanes, key=len)
+        return longest.pop() if longest else None
+
+    def put_back(self, k: int, i: int) -> None:
+        """Task ``i`` goes first again, in worker ``k``'s block."""
+        self._lanes[k % len(self._lanes)].appendleft(i)
+
+
 @dataclass
 class _Worker:
     proc: Any
@@ -190,7 +220,7 @@ class LocalExecutor:
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
         ctx = mp.get_context(self.start_method)
-        pending: deque[int] = deque(range(len(tasks)))
+        pending = _Lanes(len(tasks), min(self.workers, len(tasks)))
         retry: deque[int] = deque()
         losses = [0] * len(tasks)
         idle_deaths = 0
@@ -198,14 +228,13 @@ class LocalExecutor:
         try:
             pool = [self._spawn(ctx) for _ in range(min(self.workers, len(tasks)))]
             while pending or retry or any(w.inflight for w in pool):
-                # Each worker up to its fair share of what is left, in task order: 24 tasks
-                # at --concurrency 16 on 2 workers are 12 and 12 (not 16 and 8, which left
-                # one worker idle while the other ran twice its share), and a worker's
-                # tasks stay contiguous (grouped by scene: its caches serve them).
+                # Each worker up to its fair share of what is left: 24 tasks at
+                # --concurrency 16 on 2 workers are 12 and 12 (not 16 and 8, which left
+                # one worker idle while the other ran twice its share).
                 left = len(pending) + len(retry) + sum(len(w.inflight) for w in pool)
                 share = -(-left // max(1, sum(w.proc.is_alive() for w in pool)))
-                for w in pool:
-                    self._fill(w, tasks, pending, retry, min(self.concurrency, share))
+                for k, w in enumerate(pool):
+                    self._fill(w, k, tasks, pending, retry, min(self.concurrency, share))
                 wait([w.rows for w in pool] + [w.proc.sentinel for w in pool], timeout=1.0)
                 for k, w in enumerate(pool):
                     for _, row in self._drain(w):
@@ -231,16 +260,18 @@ class LocalExecutor:
         finally:
             _shutdown(pool)
 
-    def _fill(self, w: _Worker, tasks: Sequence[Task], pending: deque[int], retry: deque[int], cap: int) -> None:
+    def _fill(self, w: _Worker, k: int, tasks: Sequence[Task], pending: _Lanes, retry: deque[int],
+              cap: int) -> None:
         while len(w.inflight) < cap and w.proc.is_alive() and not w.retrying:
             if retry:  # a retry runs alone: wait until the worker is empty
                 if w.inflight:
                     return
                 i, is_retry = retry.popleft(), True
-            elif pending:
-                i, is_retry = pending.popleft(), False
             else:
-                return
+                nxt = pending.take(k)
+                if nxt is None:
+                    return
+                i, is_retry = nxt, False
             try:
                 w.tasks.send((i, tasks[i]))
             except (BrokenPipeError, OSError):  # died meanwhile: the sample counts as lost with it
@@ -350,7 +381,7 @@ class RayExecutor:
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
         ray = self._ray
         actors = [self._actor.remote(self.concurrency, self.grace) for _ in range(max(1, self.workers))]
-        pending = deque(range(len(tasks)))
+        pending = _Lanes(len(tasks), len(actors))
         retried: set[int] = set()
         refs: dict[Any, tuple[int, int]] = {}  # ref -> (task index, actor)
         load = [0] * len(actors)
@@ -358,7 +389,8 @@ class RayExecutor:
             while pending or refs:
                 while pending and min(load) < self.concurrency:
                     a = load.index(min(load))
-                    i = pending.popleft()
+                    i = pending.take(a)
+                    assert i is not None
                     refs[actors[a].run.remote(i, tasks[i])] = (i, a)
                     load[a] += 1
                 ready, _ = ray.wait(list(refs), num_returns=1)
@@ -370,7 +402,7 @@ class RayExecutor:
                     except Exception as e:  # a lost actor or node: retried once (Ray restarts the actor)
                         if i not in retried:
                             retried.add(i)
-                            pending.appendleft(i)
+                            pending.put_back(a, i)
                         else:
                             yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
         finally:
