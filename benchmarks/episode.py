@@ -1,7 +1,7 @@
 """Episodes at the paper's resolution: non-VLM seconds per sample, worker memory, VLM concurrency.
 
 Run: PYTHONPATH=src .venv/bin/python benchmarks/episode.py [--bench DIR] [--samples 40]
-     [--methods mcg,wg] [--frames 300] [--latency 2.0] [--rate-samples 24] [--keep DIR]
+     [--methods mcg,wg] [--frames 300] [--latency 2.0] [--rate-samples 96] [--keep DIR]
 
 Without ``--bench`` a synthetic benchmark is made (``cgb synth`` rooms, ``cgb build``
 at 1296x968); ``--frames N`` then re-renders every previous scan's memory along a denser
@@ -16,7 +16,9 @@ scanning path, so that memories hold about N frames (a real 3RScan sequence is l
    the oracle gave to the same call of the same sample in a recording pass run first (a
    real VLM computes nothing on this machine, the oracle does: replaying keeps its CPU out
    of the comparison), so the episodes' own work, rendering and the runner are all real.
-   Ratios are printed side by side.
+   Ratios are printed side by side, with the CPU seconds per sample the workers spent.
+   With ``--keep DIR`` the recorded answers are kept and a later run on the same benchmark
+   and samples replays them without recording again.
 
 The machine's load (``os.getloadavg``) is printed with every figure: on a shared machine
 compare ratios, not absolute seconds.
@@ -291,7 +293,9 @@ def main() -> None:
     ap.add_argument("--methods", default="mcg,wg")
     ap.add_argument("--frames", type=int, default=300, help="Frames per memory (0: as built).")
     ap.add_argument("--latency", type=float, default=2.0, help="Seconds the test server takes per call.")
-    ap.add_argument("--rate-samples", type=int, default=24, help="Samples per concurrency level.")
+    ap.add_argument("--rate-samples", type=int, default=96,
+                    help="Samples per concurrency level (fewer measure the ramp-up and the tail of the "
+                         "last episodes in flight more than the rate).")
     ap.add_argument("--concurrency", default="1,4,16")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, help="Make the benchmark here and keep it.")
@@ -307,8 +311,8 @@ def main() -> None:
         bench = a.bench
         if bench is None:
             t0 = time.perf_counter()
-            print(f"making a benchmark: {a.scenes} scenes, {a.samples} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
-            bench = make_bench(tmp, a.scenes, a.samples, a.frames or None)
+            print(f"making a benchmark: {a.scenes} scenes, {max(a.samples, a.rate_samples)} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
+            bench = make_bench(tmp, a.scenes, max(a.samples, a.rate_samples), a.frames or None)
             print(f"  done in {time.perf_counter() - t0:.0f} s")
         from cgb.benchmark.memory import read_index
 

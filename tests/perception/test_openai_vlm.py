@@ -351,3 +351,20 @@ def test_concurrent_asks_share_one_instance(tmp_path: Path) -> None:
         again = [vlm.ask(q) for q in questions]
         assert all(a.usage.cached for a in again) and len(server.requests) == 12
     assert len(ResponseCache(tmp_path / "vlm.sqlite")) == 12
+
+
+def test_episodes_share_one_client_per_endpoint_key_and_timeout(monkeypatch) -> None:
+    """A client per episode loaded the CA bundle and opened a TLS connection each time."""
+    with FakeOpenAIServer(scripted(*['{"verifiable": true}'] * 6)) as server:
+        a, b = make_vlm(server), make_vlm(server)
+        for v in (a, b):
+            v.ask(example("query_classification"))
+        assert a._client is b._client and len(server.requests) == 2
+        other_timeout = make_vlm(server, timeout=5.0)
+        other_timeout.ask(example("query_classification"))
+        assert other_timeout._client is not a._client
+        monkeypatch.setenv("OPENAI_API_KEY", "sk-another-key")
+        other_key = make_vlm(server)
+        other_key.ask(example("query_classification"))
+        assert other_key._client is not a._client
+        assert server.requests[-1].headers["authorization"] == "Bearer sk-another-key"

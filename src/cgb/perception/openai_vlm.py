@@ -26,6 +26,7 @@ result.
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
 import json
 import logging
@@ -38,6 +39,7 @@ from typing import Any, Literal
 
 from PIL import Image
 
+from cgb.once import OnceLRU
 from cgb.perception import limits
 from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, image_hash
 from cgb.perception.parsing import parse_answer
@@ -108,6 +110,23 @@ def _retry_after(exc: Any) -> float:
         return max(0.0, float(value)) if value is not None else 0.0
     except (AttributeError, TypeError, ValueError):
         return 0.0
+
+
+_CLIENTS = OnceLRU(8)
+
+
+def _shared_client(openai: Any, key: str, base_url: str, timeout: float) -> Any:
+    """One ``openai.OpenAI`` client per (endpoint, key, timeout) in this process.
+
+    Episodes in flight and one after another share it and its connection pool (the
+    client is thread-safe): a client of its own per episode cost ~25 ms of CPU to load
+    the CA bundle and a new TLS connection per episode. The key is hashed in the lookup.
+    """
+    lookup = (openai.OpenAI, base_url, hashlib.sha256(key.encode()).hexdigest(), float(timeout))
+    return _CLIENTS.get_or(lookup, lambda: openai.OpenAI(
+        api_key=key, base_url=base_url, timeout=timeout, max_retries=0,
+        http_client=deadline_client(openai, timeout),
+    ))
 
 
 class OpenAIVLM:
@@ -279,10 +298,7 @@ class OpenAIVLM:
                     )
                 key = "not-needed"  # local OpenAI-compatible servers often take any key
             self._key = key
-            self._client = openai.OpenAI(
-                api_key=key, base_url=self.base_url or OPENAI_URL, timeout=self.timeout, max_retries=0,
-                http_client=deadline_client(openai, self.timeout),
-            )
+            self._client = _shared_client(openai, key, self.base_url or OPENAI_URL, self.timeout)
         return self._client
 
     def _complete(self, messages: list[dict[str, Any]]) -> tuple[str, int, int]:
