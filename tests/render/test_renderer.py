@@ -95,6 +95,18 @@ def test_background_colour_is_configurable():
     assert np.all(f.rgb[sky] == (10, 20, 30))
 
 
+def test_every_render_starts_from_cleared_targets():
+    """Sky after a view full of walls: depth and ids there are 0 again (the id target is integer)."""
+    scan = box_room()
+    r = Renderer(scan, K_SMALL)
+    walls = r.render(_poses()[0])
+    assert (walls.truth > 0).mean() > 0.5
+    up = r.render(pose_from_yaw_pitch((0, 0, 1.4), math.pi / 2, math.radians(80)))
+    sky = up.depth == 0
+    assert sky.mean() > 0.3 and np.all(up.truth[sky] == 0)
+    assert np.array_equal(r.render(_poses()[0]).truth, walls.truth)
+
+
 def test_max_depth_clips_far_surfaces():
     scan = box_room()
     f = Renderer(scan, K_SMALL, max_depth=1.0).render(_poses()[0])

@@ -15,8 +15,10 @@ vertices as a ``flat`` attribute: a per-fragment lookup of the id in a face
 texture (``gl_PrimitiveID``) made llvmpipe about five times slower. Faces are
 grouped into 1 m chunks at upload and chunks outside the view frustum are not
 drawn, which roughly halves the geometry work of a room seen from inside.
-Depth and ids share one RG32F target (ids are exact as floats up to 2**24),
-read back in one call.
+Depth goes to an R32F target and ids to an R32I one (they ride on the
+vertices as floats, exact up to 2**24): each is read straight into the array
+the frame keeps, with no copy or conversion after (a shared RG32F target cost
+two whole-image passes per render to split and convert).
 """
 
 from __future__ import annotations
@@ -80,7 +82,8 @@ in vec2 v_uv;
 in vec3 v_color;
 #endif
 layout(location = 0) out vec4 out_color;
-layout(location = 1) out vec2 out_depth_id;
+layout(location = 1) out float out_depth;
+layout(location = 2) out int out_id;
 void main() {
 #ifdef TEXTURED
     out_color = vec4(texture(tex, vec2(v_uv.x, 1.0 - v_uv.y)).rgb, 1.0);  // OBJ: v up
@@ -91,7 +94,8 @@ void main() {
     float oid = v_id;
     // Nearer than the sensor's minimum range: the colour camera still sees it, depth does not.
     bool blind = z < min_depth;
-    out_depth_id = blind ? vec2(0.0) : vec2(z, oid);
+    out_depth = blind ? 0.0 : z;
+    out_id = blind ? 0 : int(oid);
 }
 """
 
@@ -216,9 +220,10 @@ class Renderer:
         k, ctx = self.intrinsics, self.ctx
         size = (k.width, k.height)
         self._color = self._keep(ctx.renderbuffer(size, 4))
-        self._depth = self._keep(ctx.renderbuffer(size, 2, dtype="f4"))
+        self._depth = self._keep(ctx.renderbuffer(size, 1, dtype="f4"))
+        self._ids = self._keep(ctx.renderbuffer(size, 1, dtype="i4"))  # cleared as integers by moderngl
         self._zbuf = self._keep(ctx.depth_renderbuffer(size))
-        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth], self._zbuf))
+        self.fbo = self._keep(ctx.framebuffer([self._color, self._depth, self._ids], self._zbuf))
         # A colour-only framebuffer over the same attachment, so that colour can
         # be cleared to the background while depth/id clear to 0 (one glClear
         # colour applies to all targets).
@@ -260,10 +265,10 @@ class Renderer:
         # Read into fresh arrays: the frame owns them.
         rgb = np.empty((h, w, 3), np.uint8)
         self.fbo.read_into(rgb, components=3, attachment=0)
-        both = np.empty((h, w, 2), np.float32)
-        self.fbo.read_into(both, components=2, attachment=1, dtype="f4")
-        depth = np.ascontiguousarray(both[..., 0])
-        truth = both[..., 1].astype(np.int32)
+        depth = np.empty((h, w), np.float32)
+        self.fbo.read_into(depth, components=1, attachment=1, dtype="f4")
+        truth = np.empty((h, w), np.int32)
+        self.fbo.read_into(truth, components=1, attachment=2, dtype="i4")
         return Frame(rgb, depth, pose, k, truth, frame_id, self.scan.id)
 
     def _visible_ranges(self, pose: Pose) -> list[tuple[int, int]]:
