@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -322,8 +322,17 @@ def frame_evidence(frame: Frame) -> FrameEvidence:
 def _rebound(ev: FrameEvidence, frame: Frame) -> FrameEvidence:
     """``ev`` with the surfaces of ``frame`` (same pixels, maybe another pose)."""
     surface = _Surface(frame)
-    seen = {i: replace(s, surface=surface) for i, s in ev.seen.items()}
+    seen = {i: _with_surface(s, surface) for i, s in ev.seen.items()}
     return FrameEvidence(scan_id=frame.scan_id, shape=ev.shape, seen=seen, contact=ev.contact)
+
+
+def _with_surface(s: Seen, surface: _Surface) -> Seen:
+    """``replace(s, surface=surface)`` without the dataclass machinery: every episode rebinds
+    the instances of every memory frame it reads (~3000 a sample), and ``replace`` took 15 us each."""
+    out = object.__new__(Seen)
+    out.__dict__.update(s.__dict__)
+    out.__dict__["surface"] = surface
+    return out
 
 
 def _compute(frame: Frame) -> FrameEvidence:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -206,3 +207,17 @@ def question_rng(seed: int, *parts: object) -> np.random.Generator:
         h.update(str(p).encode())
         h.update(b"\x1f")
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, int.from_bytes(h.digest()[:8], "little")])
+
+
+class LazyRng:
+    """A generator made by ``make()`` on its first draw: a detector asked about ~300 memory
+    views per episode draws nothing when no rate applies (hashing and seeding took 90 us)."""
+
+    def __init__(self, make: Callable[[], np.random.Generator]) -> None:
+        self._make = make
+        self._rng: np.random.Generator | None = None
+
+    def __getattr__(self, name: str) -> object:
+        if self._rng is None:
+            self._rng = self._make()
+        return getattr(self._rng, name)

@@ -29,6 +29,7 @@ from cgb.perception.detections import Detections2D, box_iou_2d
 from cgb.perception.oracle.evidence import Seen, frame_evidence
 from cgb.perception.oracle.noise import (
     Difficulty,
+    LazyRng,
     NoiseModel,
     frame_key,
     question_rng,
@@ -114,7 +115,7 @@ class OracleDetector:
                 f"OracleDetector: no labels for scan {frame.scan_id!r} (frame {frame.frame_id})"
             )
         scan_labels = self.labels[frame.scan_id]
-        rng = question_rng(self.seed, "detect", frame_key(frame), list(phrases))
+        rng = LazyRng(lambda: question_rng(self.seed, "detect", frame_key(frame), list(phrases)))
         nz = self.noise
         h, w = frame.shape
         boxes: list[list[float]] = []
