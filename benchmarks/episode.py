@@ -311,8 +311,9 @@ def main() -> None:
         bench = a.bench
         if bench is None:
             t0 = time.perf_counter()
-            print(f"making a benchmark: {a.scenes} scenes, {max(a.samples, a.rate_samples)} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
-            bench = make_bench(tmp, a.scenes, max(a.samples, a.rate_samples), a.frames or None)
+            size = max(a.samples, a.rate_samples)  # enough for both parts
+            print(f"making a benchmark: {a.scenes} scenes, {size} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
+            bench = make_bench(tmp, a.scenes, size, a.frames or None)
             print(f"  done in {time.perf_counter() - t0:.0f} s")
         from cgb.benchmark.memory import read_index
 

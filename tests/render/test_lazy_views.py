@@ -125,3 +125,24 @@ def test_the_evaluators_copy_with_truth_does_not_read_colour_or_depth(small_cach
         assert c.pose == p and np.array_equal(c.truth, real(p).truth)
     monkeypatch.setattr(r, "render", real)
     assert np.array_equal(copies[0].depth, real(poses[0]).depth)  # colour and depth when asked for
+
+
+def test_an_image_that_does_not_code_small_is_not_coded_again_on_each_redraw(small_cache, monkeypatch):
+    r = Renderer(box_room(), K)
+    real = r.render
+
+    def noisy(pose, frame_id=-1):
+        f = real(pose, frame_id)
+        f.truth = np.arange(f.truth.size, dtype=np.int32).reshape(f.truth.shape) % 60000
+        return f
+
+    monkeypatch.setattr(r, "render", noisy)
+    env = GroundingEnv("the box", memory=lambda: None, renderer=r, intrinsics=K)
+    views = [env.observe(env.start_pose.yawed(math.radians(40 * i))) for i in range(4)]
+    coded = []
+    real_runs = lazy.Runs
+    monkeypatch.setattr(lazy, "Runs", lambda image: coded.append(1) or real_runs(image))
+    small_cache.clear()
+    for v in views:
+        _ = v.depth  # drawn again
+    assert coded == []

@@ -51,8 +51,6 @@ class Runs:
         head = [0] if flat.size else []
         self.starts = np.concatenate([head, starts]).astype(np.int32 if flat.size < 2**31 else np.int64)
         self.values = flat[self.starts]
-        if self.values.size and 0 <= int(self.values.min()) and int(self.values.max()) < 2**16:
-            self.values = self.values.astype(np.uint16)
 
     @property
     def nbytes(self) -> int:
@@ -60,7 +58,7 @@ class Runs:
 
     def decode(self) -> np.ndarray:
         lengths = np.diff(self.starts, append=int(np.prod(self.shape)))
-        return np.repeat(self.values.astype(self.dtype), lengths).reshape(self.shape)
+        return np.repeat(self.values, lengths).reshape(self.shape)
 
 
 class _Drawn:
@@ -69,10 +67,12 @@ class _Drawn:
     def __init__(self, renderer: Renderer, pose: Pose) -> None:
         self.renderer, self.pose, self.token = renderer, pose, next(_TOKENS)
         self.runs: Runs | None = None
+        self._coded = False  # coding was tried (a redraw gives the same image: not again)
 
     def keep(self, frame: Frame) -> None:
         truth = frame.truth
-        if truth is not None and self.runs is None:
+        if truth is not None and not self._coded:
+            self._coded = True
             runs = Runs(truth)
             if runs.nbytes < truth.size * 2:
                 self.runs = runs

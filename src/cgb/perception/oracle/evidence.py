@@ -242,7 +242,7 @@ def _neighbours(flat: np.ndarray, w: int, axis: int) -> np.ndarray:
 def _outline(truth: np.ndarray, depth: np.ndarray, rgb: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
     """Per id: outline edges (total, border, occluded), luminance steps, and contact pairs;
     and the flat indices of the horizontal id changes (``_boxes`` reads its runs from them)."""
-    h, w = truth.shape
+    w = truth.shape[1]
     flat, dflat, cflat = truth.ravel(), depth.ravel(), rgb.reshape(-1, 3)
     total = np.zeros(n, np.int64)
     border = np.zeros(n, np.int64)
