@@ -1,6 +1,7 @@
 """The description generator's utterances against ReferIt3D's own Sr3D templates.
 
-``SR3D`` below is transcribed from referit3d/referit3d,
+``SR3D_TEMPLATES`` and ``SR3D_RELATIONS`` (``tests/sr3d_templates.py``) are
+transcribed from referit3d/referit3d,
 ``referit3d/data/language/sr3d/references_to_human_language.json`` (template
 sets per coarse type with their conditions, and the relation words). The
 generator must produce every sentence of every set that applies, and nothing
@@ -15,76 +16,17 @@ import itertools
 import re
 
 import pytest
+from tests.sr3d_templates import SR3D_COARSE, SR3D_RELATIONS, SR3D_TEMPLATES
 
 from cgb.benchmark.record import RELATION_PHRASES, RELATIONS
 from cgb.benchmark.utterances import ALL_WORDS, all_forms, make_utterance, tokens
 from cgb.scenes.categories import categories
 
-# --- Sr3D's templates, as written in referit3d ---------------------------------------------
-SR3D_SETS = {
-    "support": [
-        ([], ["the %target% that %target_verb% %relation% the %anchor%",
-              "find the %target% that %target_verb% %relation% the %anchor%",
-              "choose the %target% that %target_verb% %relation% the %anchor%",
-              "select the %target% that %target_verb%  %relation% the %anchor%"]),
-        (["SUPPORTING_RELATION"], [
-            "the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-            "find the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-            "choose the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-            "select the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-            "the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-            "find the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-            "select the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-            "choose the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-            "the %target% with %anchor_article% %anchor% on top",
-            "find the %target% with %anchor_article% %anchor% on top",
-            "select the %target% with %anchor_article% %anchor% on top",
-            "choose the %target% with %anchor_article% %anchor% on top"]),
-    ],
-    "vertical": [
-        ([], ["the %target% that %target_verb% %relation% the %anchor%",
-              "find the %target% that %target_verb% %relation% the %anchor%",
-              "choose the %target% that %target_verb% %relation% the %anchor%",
-              "select the %target% that %target_verb% %relation% the %anchor%"]),
-    ],
-    "horizontal": [
-        (["NOT_NEXT_TO"], ["the %target% that %target_verb% %relation% the %anchor%",
-                           "find the %target% that %target_verb% %relation% the %anchor%",
-                           "choose the %target% that %target_verb% %relation% the %anchor%",
-                           "select the %target% that %target_verb% %relation% the %anchor%"]),
-        (["NEXT_TO"], ["the %target% that %target_verb% next to the %anchor%",
-                       "find the %target% that %target_verb% next to the %anchor%",
-                       "choose the %target% that %target_verb% next to the %anchor%",
-                       "the %target% that %target_verb% beside the %anchor%",
-                       "choose the %target% that %target_verb% beside the %anchor%",
-                       "find the %target% that %target_verb% beside the %anchor%"]),
-    ],
-    "between": [
-        (["NOT_IN_CENTER"], ["the %target% that %target_verb% between the %anchor% and the %anchor_2%",
-                             "choose the %target% that %target_verb% between the %anchor% and the %anchor_2%",
-                             "find the %target% that %target_verb% between the %anchor% and the %anchor_2%"]),
-        (["IN_CENTER"], [
-            "the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%",
-            "choose the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%",
-            "find the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%"]),
-        (["IN_CENTER"], [
-            "the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%",
-            "choose the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%",
-            "select the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%"]),
-    ],
-}
-SR3D_RELATIONS = {
-    "supported-by": "on top of/on/lying on", "supporting": "supporting", "above": "above/over",
-    "below": "below/under/beneath/underneath", "farthest": "farthest from/far from/far away from",
-    "closest": "closer to/close to/near",
-}
+# --- Sr3D's templates: SR3D_TEMPLATES, SR3D_RELATIONS (tests/sr3d_templates.py) --------------
 SR3D_VERBS = ("the", "find the", "choose the", "select the")
 # --- the paper's extensions ----------------------------------------------------------------
 EXTRA = {"verbs": ("pick the",), "words": {"closest": ("closest to", "nearest to"),
                                            "supported-by": ("placed on",)}}
-
-COARSE = {"closest": "horizontal", "farthest": "horizontal", "above": "vertical", "below": "vertical",
-          "supported_by": "support", "supporting": "support", "between": "between"}
 
 
 def _sr3d_name(relation: str) -> str:
@@ -117,7 +59,7 @@ def sr3d_forms(relation: str, target: str, anchors: list[str], *, next_to=False,
     if extended:
         words += list(EXTRA["words"].get(name, ()))
     out = set()
-    for conds, sentences in SR3D_SETS[COARSE[relation]]:
+    for conds, sentences in SR3D_TEMPLATES[SR3D_COARSE[name]]:
         if not _holds(conds, relation, next_to, in_center):
             continue
         for sent in sentences:

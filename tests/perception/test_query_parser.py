@@ -1,7 +1,7 @@
 """The query parser against ReferIt3D's Sr3D phrasings (not against our own description generator).
 
-The templates, relation words and class names below are transcribed from
-ReferIt3D's Sr3D generator (referit3d/referit3d,
+The templates and relation words (``tests/sr3d_templates.py``) and the class
+names below are transcribed from ReferIt3D's Sr3D generator (referit3d/referit3d,
 ``referit3d/data/language/sr3d/references_to_human_language.json`` and
 ``referit3d/data_generation/sr3d/reference.py``): sentence frames with
 ``%target%``, ``%target_verb%`` (is/are by the class's number),
@@ -19,71 +19,20 @@ import pytest
 import cgb.perception as perception
 from cgb.perception import parse_query, same_category
 from cgb.perception.query import RELATIONS, normalize_category
+from tests.sr3d_templates import SR3D_COARSE, SR3D_RELATIONS, sr3d_sentences
 
-# Sr3D template sets: coarse type -> sentence frames (verbatim, double space included).
-SR3D_TEMPLATES = {
-    "support": [
-        "the %target% that %target_verb% %relation% the %anchor%",
-        "find the %target% that %target_verb% %relation% the %anchor%",
-        "choose the %target% that %target_verb% %relation% the %anchor%",
-        "select the %target% that %target_verb%  %relation% the %anchor%",
-    ],
-    "supporting_with": [
-        "the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-        "find the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-        "choose the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-        "select the %target% with %anchor_article% %anchor% on top of %target_object_pronoun%",
-        "the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-        "find the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-        "select the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-        "choose the %target% with %anchor_article% %anchor% on %target_possessive_pronoun% top",
-        "the %target% with %anchor_article% %anchor% on top",
-        "find the %target% with %anchor_article% %anchor% on top",
-        "select the %target% with %anchor_article% %anchor% on top",
-        "choose the %target% with %anchor_article% %anchor% on top",
-    ],
-    "vertical": [
-        "the %target% that %target_verb% %relation% the %anchor%",
-        "find the %target% that %target_verb% %relation% the %anchor%",
-        "choose the %target% that %target_verb% %relation% the %anchor%",
-        "select the %target% that %target_verb% %relation% the %anchor%",
-    ],
-    "horizontal": [
-        "the %target% that %target_verb% %relation% the %anchor%",
-        "find the %target% that %target_verb% %relation% the %anchor%",
-        "choose the %target% that %target_verb% %relation% the %anchor%",
-        "select the %target% that %target_verb% %relation% the %anchor%",
-    ],
-    "next_to": [
-        "the %target% that %target_verb% next to the %anchor%",
-        "find the %target% that %target_verb% next to the %anchor%",
-        "choose the %target% that %target_verb% next to the %anchor%",
-        "the %target% that %target_verb% beside the %anchor%",
-        "choose the %target% that %target_verb% beside the %anchor%",
-        "find the %target% that %target_verb% beside the %anchor%",
-    ],
-    "between": [
-        "the %target% that %target_verb% between the %anchor% and the %anchor_2%",
-        "choose the %target% that %target_verb% between the %anchor% and the %anchor_2%",
-        "find the %target% that %target_verb% between the %anchor% and the %anchor_2%",
-        "the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%",
-        "choose the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%",
-        "find the %target% that %target_verb% in the middle of the %anchor% and the %anchor_2%",
-        "the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%",
-        "choose the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%",
-        "select the %target% that %target_verb% in the center of the %anchor% and the %anchor_2%",
-    ],
+# Sr3D's sentence frames by the sets this test draws from (transcribed once, in tests/sr3d_templates.py).
+FRAMES = {
+    "support": sr3d_sentences("support", []),
+    "supporting_with": sr3d_sentences("support", ["SUPPORTING_RELATION"]),
+    "vertical": sr3d_sentences("vertical", []),
+    "horizontal": sr3d_sentences("horizontal", ["NOT_NEXT_TO"]),
+    "next_to": sr3d_sentences("horizontal", ["NEXT_TO"]),
+    "between": sr3d_sentences("between"),
 }
 
-# Sr3D's relation words (fine type -> "a/b/c"), and which template set each uses.
-SR3D_RELATIONS = {
-    "supported_by": ("support", "on top of/on/lying on"),
-    "supporting": ("support", "supporting"),
-    "above": ("vertical", "above/over"),
-    "below": ("vertical", "below/under/beneath/underneath"),
-    "farthest": ("horizontal", "farthest from/far from/far away from"),
-    "closest": ("horizontal", "closer to/close to/near"),
-}
+# Our relation name -> (the template set of FRAMES it uses, Sr3D's words "a/b/c"), in Sr3D's order.
+RELATION_WORDS = {sr3d.replace("-", "_"): (SR3D_COARSE[sr3d], words) for sr3d, words in SR3D_RELATIONS.items()}
 
 # Sr3D class names (its verb_index: 0 = singular "is", 1 = plural "are"), multi-word ones included.
 SR3D_CLASSES = {
@@ -125,18 +74,18 @@ def _sr3d_rows() -> list[tuple[str, str, list[str], str]]:
                                      strict=True)
     )
     rows = []
-    for relation, (tset, words) in SR3D_RELATIONS.items():
+    for relation, (tset, words) in RELATION_WORDS.items():
         for word in words.split("/"):
-            for frame in SR3D_TEMPLATES[tset]:
+            for frame in FRAMES[tset]:
                 t, a, _ = next(pairs)
                 rows.append((_fill(frame, t, [a], word), t, [a], relation))
-    for frame in SR3D_TEMPLATES["supporting_with"]:
+    for frame in FRAMES["supporting_with"]:
         t, a, _ = next(pairs)
         rows.append((_fill(frame, t, [a]), t, [a], "supporting"))
-    for frame in SR3D_TEMPLATES["next_to"]:
+    for frame in FRAMES["next_to"]:
         t, a, _ = next(pairs)
         rows.append((_fill(frame, t, [a]), t, [a], "closest"))
-    for frame in SR3D_TEMPLATES["between"]:
+    for frame in FRAMES["between"]:
         for _ in range(3):
             t, a, b = next(pairs)
             rows.append((_fill(frame, t, [a, b]), t, [a, b], "between"))
