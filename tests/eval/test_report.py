@@ -135,3 +135,46 @@ def test_ablation_runs_are_labelled_by_their_method_options(tmp_path):
         (d / "config.json").write_text(json.dumps({"config_hash": name, "method_options": opts}))
     labels = [it.label for it in summaries([load_run(tmp_path / "full"), load_run(tmp_path / "nofb")])]
     assert labels == ["mcg", "mcg [use_fallback=False]"]
+
+
+def _disk_fills_while_a_png_is_written(monkeypatch) -> None:
+    """Every PNG write gets part way, then fails as ``write()`` on a full disk does (no file name)."""
+    import errno
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    def print_png(self, f, *args, **kwargs):
+        f.write(b"\x89PNG\r\n\x1a\n partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(FigureCanvasAgg, "print_png", print_png)
+
+
+def test_a_plot_that_cannot_be_written_names_its_file_and_leaves_nothing(run_dir, tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from cgb.eval.plots import plot_accuracy_vs_cost, plot_relation_bars
+
+    items = summaries([load_run(run_dir)])
+    (tmp_path / "afile").write_text("mine")
+    target = tmp_path / "afile" / "relations.png"  # a file where the folder should be
+    with pytest.raises(OSError) as e:
+        plot_relation_bars(items, target)
+    assert e.value.filename == str(target) and "\n" not in str(e.value)
+    assert (tmp_path / "afile").read_text() == "mine"
+    _disk_fills_while_a_png_is_written(monkeypatch)
+    out = tmp_path / "plots"
+    out.mkdir()
+    with pytest.raises(OSError) as e:
+        plot_accuracy_vs_cost(items, out / "accuracy_vs_cost.png")
+    assert e.value.filename == str(out / "accuracy_vs_cost.png") and "No space left on device" in str(e.value)
+    assert list(out.iterdir()) == []  # no partial PNG, no temp file
+    assert plt.get_fignums() == []  # the figure is closed all the same
+
+
+def test_report_on_a_full_disk_names_the_plot(run_dir, tmp_path, monkeypatch):
+    _disk_fills_while_a_png_is_written(monkeypatch)
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(app, ["report", str(run_dir), "--out", str(out), "--maps", "0"])
+    assert r.exit_code == 2, (r.output, r.exception)
+    assert r.stderr == f"error: {out / 'accuracy_vs_cost.png'}: No space left on device\n", r.stderr

@@ -73,3 +73,12 @@ def test_synthetic_root_files_follow_the_umask(tmp_path, umask, history):
     files = [p for p in (tmp_path / "root").rglob("*") if p.is_file()]
     assert len(files) >= 8
     assert {p.name: _mode(p) for p in files if _mode(p) != 0o664} == {}
+
+
+def test_a_file_where_the_folder_should_be_is_named_by_the_file_meant(tmp_path):
+    (tmp_path / "afile").write_text("mine")
+    for target in (tmp_path / "afile" / "x.json", tmp_path / "afile" / "sub" / "x.json"):
+        with pytest.raises(NotADirectoryError) as e:
+            atomic_write(target, "new")
+        assert e.value.filename == str(target)
+    assert (tmp_path / "afile").read_text() == "mine"

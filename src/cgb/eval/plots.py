@@ -26,6 +26,24 @@ def _plt() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: Path) -> None:
+    """Write ``fig`` to ``path`` (format by its suffix, else PNG) atomically, and close it either way.
+
+    Written through ``atomic_open``, as every other writer of the package: a
+    failed write (disk full, no permission, a file where the folder should
+    be) is an ``OSError`` naming ``path`` (one line, through the CLI's
+    ``one_line_os_errors``), and leaves neither a partial file nor a temp file.
+    """
+    from cgb.scenes.errors import atomic_open
+
+    path = Path(path)
+    try:
+        with atomic_open(path, "wb") as f:
+            fig.savefig(f, format=path.suffix[1:].lower() or None)
+    finally:
+        plt.close(fig)
+
+
 def plot_accuracy_vs_cost(items: Sequence[RunSummary], path: Path) -> Path:
     """Acc@0.25 against mean C_m per sample (seconds), one point per method/perception."""
     plt = _plt()
@@ -40,8 +58,7 @@ def plot_accuracy_vs_cost(items: Sequence[RunSummary], path: Path) -> Path:
     ax.set_title("Accuracy vs exploration cost")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
     return path
 
 
@@ -80,8 +97,7 @@ def plot_relation_bars(items: Sequence[RunSummary], path: Path) -> Path:
     if items:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
     return path
 
 
@@ -202,8 +218,7 @@ def plot_topdown(scan: Scan, row: dict[str, Any], path: Path, *, hfov_deg: float
     ax.set_ylabel("y (m)")
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
     return path
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import secrets
 from collections.abc import Iterator
@@ -29,13 +30,19 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs: Any) -> Iterator[I
     created like ``open()`` creates files, mode 0666 minus the umask, so a
     shared root stays readable by the group or others when the umask allows
     (``tempfile.mkstemp`` would make it 0600). On an error it is removed and
-    ``path`` is left as it was. ``mode`` is ``"wb"`` or ``"w"`` (then pass
-    ``encoding``, ``newline`` as for ``open``).
+    ``path`` is left as it was; an ``OSError`` names ``path`` (not the temp
+    file, nor a folder on the way that could not be made). ``mode`` is
+    ``"wb"`` or ``"w"`` (then pass ``encoding``, ``newline`` as for ``open``).
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open: mode must be 'w' or 'wb', not {mode!r}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a file where the folder should be: what open() says, naming the file meant
+        raise OSError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(path)) from None
+    except OSError as e:
+        raise _naming(e, path) from e
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
     while True:
         tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
