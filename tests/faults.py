@@ -8,6 +8,10 @@ refusal is emulated at the OS-call boundary with an audit hook
 SQLite connection under the folder fails with the errno a real one gives.
 The code under test runs its real error paths either way (in this process:
 use ``--workers 1`` / ``-j 0``).
+
+``png_writes_fill_the_disk(monkeypatch)``: every matplotlib PNG write gets
+part way, then fails as ``write()`` on a full disk does (an ``OSError``
+naming no file), wherever the file is.
 """
 
 from __future__ import annotations
@@ -115,3 +119,14 @@ def full_dir(path: Path, free_kb: int = 8, *, emulate: bool = False) -> Iterator
         return
     with _emulated(path, errno.ENOSPC):
         yield path, "emulated"
+
+
+def png_writes_fill_the_disk(monkeypatch) -> None:
+    """Every PNG matplotlib writes fails part way with ENOSPC, naming no file (as ``write()`` does)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    def print_png(self, f, *args, **kwargs):
+        f.write(b"\x89PNG\r\n\x1a\n partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(FigureCanvasAgg, "print_png", print_png)

@@ -7,11 +7,12 @@ import itertools
 import pytest
 
 from cgb.eval.html import write_html
-from cgb.eval.plots import place_labels, plot_topdown, wilson
+from cgb.eval.plots import place_labels, plot_maps, plot_topdown, wilson
 from cgb.eval.report import build_tables, load_run, summaries
 from cgb.eval.runner import RunConfig, run
 from cgb.scenes import load_root
 from tests.eval.benchfix import FACTORY, SIZE, make_bench
+from tests.faults import png_writes_fill_the_disk
 
 
 def _overlap(a, b) -> bool:
@@ -74,3 +75,15 @@ def test_gallery_shows_each_sample_for_every_method(two_runs, tmp_path):
     assert "lookaround" in side and "walker" in side
     assert "target now (green), in S_p (dashed green)" in side
     assert "Provenance" in page and "best in its column" in page
+
+
+def test_a_map_that_cannot_be_written_is_an_error_naming_it_not_an_unreadable_scene(two_runs, tmp_path,
+                                                                                   monkeypatch):
+    _, outs = two_runs
+    png_writes_fill_the_disk(monkeypatch)
+    data = load_run(outs[0])
+    name = f"{data.rows[0]['method']}_{data.rows[0]['sample_id']}.png".replace("/", "_").replace(":", "_")
+    with pytest.raises(OSError) as e:
+        plot_maps(data, tmp_path / "maps", count=1)
+    assert e.value.filename == str(tmp_path / "maps" / name) and "No space left" in str(e.value)
+    assert list((tmp_path / "maps").iterdir()) == []

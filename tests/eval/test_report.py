@@ -22,6 +22,7 @@ from cgb.eval.report import (
 from cgb.eval.runner import RunConfig, run
 from cgb.eval.store import ResultStore
 from tests.eval.benchfix import FACTORY, SIZE, make_bench
+from tests.faults import png_writes_fill_the_disk
 
 
 def _put(store, sid, method, iou, unique, relation, actions, trans, rot, status="ok"):
@@ -137,19 +138,6 @@ def test_ablation_runs_are_labelled_by_their_method_options(tmp_path):
     assert labels == ["mcg", "mcg [use_fallback=False]"]
 
 
-def _disk_fills_while_a_png_is_written(monkeypatch) -> None:
-    """Every PNG write gets part way, then fails as ``write()`` on a full disk does (no file name)."""
-    import errno
-
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    def print_png(self, f, *args, **kwargs):
-        f.write(b"\x89PNG\r\n\x1a\n partial")
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(FigureCanvasAgg, "print_png", print_png)
-
-
 def test_a_plot_that_cannot_be_written_names_its_file_and_leaves_nothing(run_dir, tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
 
@@ -162,7 +150,7 @@ def test_a_plot_that_cannot_be_written_names_its_file_and_leaves_nothing(run_dir
         plot_relation_bars(items, target)
     assert e.value.filename == str(target) and "\n" not in str(e.value)
     assert (tmp_path / "afile").read_text() == "mine"
-    _disk_fills_while_a_png_is_written(monkeypatch)
+    png_writes_fill_the_disk(monkeypatch)
     out = tmp_path / "plots"
     out.mkdir()
     with pytest.raises(OSError) as e:
@@ -173,7 +161,7 @@ def test_a_plot_that_cannot_be_written_names_its_file_and_leaves_nothing(run_dir
 
 
 def test_report_on_a_full_disk_names_the_plot(run_dir, tmp_path, monkeypatch):
-    _disk_fills_while_a_png_is_written(monkeypatch)
+    png_writes_fill_the_disk(monkeypatch)
     out = tmp_path / "rep"
     r = CliRunner().invoke(app, ["report", str(run_dir), "--out", str(out), "--maps", "0"])
     assert r.exit_code == 2, (r.output, r.exception)

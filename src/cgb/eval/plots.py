@@ -267,5 +267,7 @@ def plot_maps(run: RunData, out: Path, *, count: int = 3,
         try:
             files.append(episode_map(cache, bench, r, out / name, samples))
         except Exception as e:  # the benchmark may not be readable where the report is made
+            if isinstance(e, OSError) and e.filename == str(out / name):
+                raise  # the map itself cannot be written (disk full, ...): not the scene's fault
             warnings.warn(f"map of {r['sample_id']}: cannot read its scene ({e})", stacklevel=2)
     return files
