@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import sys
 
@@ -87,3 +88,29 @@ def test_out_that_cannot_be_written_names_it_and_leaves_no_temp(run_dir, tmp_pat
     assert r.exit_code == 2 and len(lines) == 1, r.output
     assert f"--out {target}: cannot write" in lines[0] and ".tmp" not in lines[0]
     assert (tmp_path / "afile").read_text() == "mine"
+
+
+@pytest.mark.parametrize("fmt", ["csv", "jsonl"])
+def test_out_dash_writes_to_stdout(run_dir, tmp_path, monkeypatch, fmt):
+    """``--out -`` is stdout (the Unix convention), not a file named ``-``; the status line goes to stderr."""
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", fmt, "--out", "-"])
+    assert r.exit_code == 0, r.output
+    assert not (tmp_path / "-").exists() and list(tmp_path.iterdir()) == []
+    assert r.stderr == "6 rows -> stdout\n"
+    f = CliRunner().invoke(app, ["export", str(run_dir), "--format", fmt, "--out", str(tmp_path / f"r.{fmt}")])
+    assert f.exit_code == 0, f.output
+    assert r.stdout_bytes == (tmp_path / f"r.{fmt}").read_bytes()  # the same bytes as the file
+    rows = list(csv.DictReader(io.StringIO(r.stdout))) if fmt == "csv" else \
+        [json.loads(line) for line in r.stdout.splitlines()]
+    assert len(rows) == 6
+    q = CliRunner().invoke(app, ["export", str(run_dir), "--format", fmt, "-o", "-", "--quiet", "--failed"])
+    assert q.exit_code == 0 and q.stderr == "" and q.stdout.count("\n") == 4 + (fmt == "csv")
+
+
+def test_out_dash_for_parquet_is_an_error(run_dir, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", "parquet", "--out", "-"])
+    assert r.exit_code == 2 and r.stdout == "", r.output
+    assert r.stderr.startswith("error: --out -: stdout cannot take parquet") and r.stderr.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []

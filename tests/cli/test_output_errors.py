@@ -206,3 +206,20 @@ def test_os_errors_of_any_command_are_one_line_and_a_closed_pipe_is_quiet():
     what["error"] = BrokenPipeError(errno.EPIPE, "Broken pipe")
     r = CliRunner().invoke(app_, [])
     assert r.exit_code == 141 and r.stderr == ""
+
+
+def test_out_dash_is_refused_where_stdout_cannot_take_the_output(tmp_path, scene_root, bench, run_dir, monkeypatch):
+    """``--out -`` is stdout (``cgb export``); a folder or an image cannot go there: one line, no folder ``-``."""
+    monkeypatch.chdir(tmp_path)
+    scan = make_history().reference.id
+    for args, what in [
+        (["build", scene_root, "--out", "-", "-q"], "a folder"),
+        (["run", bench, "-o", "-", *RUN], "a folder"),
+        (["report", run_dir, "--out", "-"], "a folder"),
+        (["synth", "--out", "-", "--scenes", "1"], "a folder"),
+        (["memory", scene_root, scan, "--out", "-", "-q"], "a folder"),
+        (["demo", "--out", "-", "--quick"], "a folder"),
+        (["render", scene_root, scan, "--out", "-", "-q"], "a PNG image"),
+    ]:
+        one_line_error(invoke(*args), "--out -: stdout cannot take " + what)
+    assert list(tmp_path.iterdir()) == []

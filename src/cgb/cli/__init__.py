@@ -36,7 +36,8 @@ def _root(
 ) -> None:
     """ChangingGrounding benchmark tools.
 
-    Conventions of every command: inputs are positional, outputs are --out,
+    Conventions of every command: inputs are positional, outputs are --out
+    (--out - is stdout where the output is one text file, as in cgb export),
     counts are --samples N / --limit N, sample ids are --sample-ids, --quiet
     turns off progress bars and status lines. A user error prints one line on
     stderr and exits 2; a run with failed samples exits 1.

@@ -85,14 +85,32 @@ def os_error_line(e: OSError) -> str:
     return f"{e.filename}: {what}" if e.filename else what
 
 
+STDOUT = "-"
+"""``--out -``: standard output (the Unix convention), where the output is one text file (``cgb export``)."""
+
+
+def is_stdout(path: Path | str | None) -> bool:
+    """``path`` is ``-``: write to standard output."""
+    return path is not None and str(path) == STDOUT
+
+
+def not_stdout(flag: str, path: Path | str | None, what: str, instead: str) -> None:
+    """Fail (one line, exit 2) when ``-`` is given for an output stdout cannot take (a folder, an image)."""
+    if is_stdout(path):
+        fail(f"{flag} -: stdout cannot take {what}; give {instead}")
+
+
 def check_out_dir(path: Path, flag: str = "--out", hint: str = "", *, create: bool = True) -> None:
     """Fail (one line, exit 2) unless ``path`` is, or can be made, a folder we may write in.
 
-    Catches an existing file, a parent that cannot be created, and a read-only
-    or foreign folder before any work is done; a disk that fills up later is
-    reported by ``one_line_os_errors``. ``create=False``: a missing folder is
-    left alone (the command reports it).
+    Catches ``-`` (``--out -`` is stdout elsewhere), an existing file, a parent
+    that cannot be created, and a read-only or foreign folder before any work
+    is done; a disk that fills up later is reported by ``one_line_os_errors``.
+    ``create=False`` (a folder given as input, such as ``cgb stats ROOT``): a
+    missing folder is left alone (the command reports it), and ``-`` is a name.
     """
+    if create:
+        not_stdout(flag, path, "a folder", "a folder name")
     path = Path(path)
     if path.exists() and not path.is_dir():
         fail(f"{flag} {path}: exists and is not a folder")

@@ -114,8 +114,9 @@ def register(app: typer.Typer) -> None:
         no_progress: bool = typer.Option(False, "--no-progress", hidden=True, help="Old spelling of --quiet."),
     ) -> None:
         """Generate rooms, build the benchmark, run WG/CRG/MOG/MCG, print Table 1, write the report."""
-        from cgb.cli._common import at_least, one_of_old_new
+        from cgb.cli._common import at_least, not_stdout, one_of_old_new
 
+        not_stdout("--out", out, "a folder", "a folder name")
         quiet = bool(one_of_old_new("--no-progress", no_progress, "--quiet", quiet))
         at_least("--workers", workers, 1)
         run_demo(out, QUICK if quick else FULL, workers=workers, progress=not quiet)

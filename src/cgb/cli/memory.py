@@ -13,6 +13,7 @@ from cgb.cli._common import (
     error_text,
     fail,
     image_side,
+    not_stdout,
     one_of_old_new,
     print_json,
 )
@@ -37,6 +38,7 @@ def register(app: typer.Typer) -> None:
         from cgb.cli.render import find_scan
         from cgb.geometry import Intrinsics
 
+        not_stdout("--out", out, "a folder", "a folder name")
         mode = one_of_old_new("--mode", mode_old, "--memory", memory) or "rendered"
         choice("--memory", mode, list(MODES))
         at_least("--seed", seed, 0)

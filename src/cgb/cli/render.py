@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from cgb.cli._common import error_text, fail, image_side, png_path, print_json
+from cgb.cli._common import error_text, fail, image_side, not_stdout, png_path, print_json
 
 
 def find_scan(root: Path, scan_id: str):
@@ -83,6 +83,7 @@ def register(app: typer.Typer) -> None:
         from cgb.geometry import Intrinsics, pose_from_yaw_pitch
         from cgb.render import Renderer
 
+        not_stdout("--out", out, "a PNG image", "a file name ending in .png")
         png_path("--out", out)
         image_side("--width", width)
         image_side("--height", height)

@@ -7,7 +7,8 @@ size in metres, one column each), IoU and hits, the costs (actions and
 seconds, per sample), VLM usage, one ``module_<name>`` column per module
 outcome of the diagnostics (true / false / empty), and for a failed sample
 its status, error kind, where it was raised and its message. Parquet needs
-``pyarrow`` (``pip install -e .[parquet]``).
+``pyarrow`` (``pip install -e .[parquet]``). ``write`` writes a file;
+``write_stream`` CSV or JSON Lines to an open stream (``cgb export --out -``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import csv
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from cgb.eval.types import RunData
 
@@ -73,13 +74,29 @@ def _cell(v: Any) -> Any:
     return json.dumps(v) if isinstance(v, (list, dict)) else ("" if v is None else v)
 
 
+TEXT_FORMATS = ("csv", "jsonl")
+"""The formats ``write_stream`` writes to an open text stream (``cgb export --out -``: stdout)."""
+
+
+def write_stream(rows: list[dict[str, Any]], f: IO[str], fmt: str) -> None:
+    """Write ``rows`` as CSV or JSON Lines to the text stream ``f`` (open with ``newline=""``)."""
+    if fmt == "jsonl":
+        for r in rows:
+            f.write(json.dumps(r, sort_keys=False, default=str) + "\n")
+    elif fmt == "csv":
+        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["sample_id"])
+        w.writeheader()
+        w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+    else:
+        raise ExportError(f"--format {fmt} is not text; a stream takes {' | '.join(TEXT_FORMATS)}")
+
+
 def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
     """Write ``rows`` to ``path`` in ``fmt`` (atomically: a temp file renamed into place)."""
     if fmt not in FORMATS:
         raise ExportError(f"--format must be one of {' | '.join(FORMATS)}, got {fmt!r}")
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    columns = list(rows[0]) if rows else ["sample_id"]
     if fmt == "parquet":
         try:
             import pyarrow as pa
@@ -90,14 +107,9 @@ def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)  # like `cgb report --out`, `cgb run -o`
         if fmt == "parquet":
             pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), tmp)
-        elif fmt == "jsonl":
-            tmp.write_text("".join(json.dumps(r, sort_keys=False, default=str) + "\n" for r in rows),
-                           encoding="utf-8")
         else:
             with tmp.open("w", newline="", encoding="utf-8") as f:
-                w = csv.DictWriter(f, fieldnames=columns)
-                w.writeheader()
-                w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+                write_stream(rows, f, fmt)
         tmp.replace(path)
     except OSError as e:  # name the file asked for, not the temp file, and leave no temp behind
         with contextlib.suppress(OSError):
