@@ -1,7 +1,7 @@
 """Episodes at the paper's resolution: non-VLM seconds per sample, worker memory, VLM concurrency.
 
 Run: PYTHONPATH=src .venv/bin/python benchmarks/episode.py [--bench DIR] [--samples 40]
-     [--methods mcg,wg] [--frames 300] [--latency 2.0] [--rate-samples 96] [--keep DIR]
+     [--methods mcg,wg] [--frames 300] [--latency 2.0] [--rate-samples 250] [--keep DIR]
 
 Without ``--bench`` a synthetic benchmark is made (``cgb synth`` rooms, ``cgb build``
 at 1296x968); ``--frames N`` then re-renders every previous scan's memory along a denser
@@ -16,7 +16,10 @@ scanning path, so that memories hold about N frames (a real 3RScan sequence is l
    the oracle gave to the same call of the same sample in a recording pass run first (a
    real VLM computes nothing on this machine, the oracle does: replaying keeps its CPU out
    of the comparison), so the episodes' own work, rendering and the runner are all real.
-   Ratios are printed side by side, with the CPU seconds per sample the workers spent.
+   Ratios are printed side by side, with the CPU seconds per sample the workers spent and
+   how the rows came in: the first after some seconds, then at a steady rate while the
+   episodes in flight keep the cores busy (the rate between the 10% and the 90% row), then
+   a drain once the last sample has started. 250 samples (the paper's test set) by default.
    With ``--keep DIR`` the recorded answers are kept and a later run on the same benchmark
    and samples replays them without recording again.
 
@@ -267,35 +270,53 @@ def _cpu(who: int) -> float:
 
 
 def rate(bench: Path, out: Path, url: str | None, answers: Path, n: int, concurrency: int,
-         workers: int) -> tuple[float, int, int, float, float]:
-    """Samples per minute, done, failed, and CPU seconds per sample of the workers and of this process."""
+         workers: int) -> dict[str, Any]:
+    """One run of ``n`` samples: its rate, counts, CPU per sample, and how the rows came in over time."""
     import shutil
 
     from cgb.eval.runner import RunConfig, read_samples, run
+    from cgb.eval.store import ResultStore
 
     shutil.rmtree(out, ignore_errors=True)
     ids = [s.sample_id for s in read_samples(bench)[:n]]
     cfg = RunConfig(bench=bench, out=out, method="mcg", perception={"url": url, "answers": str(answers)},
                     workers=workers, perception_factory="benchmarks.episode:latency_oracle", samples=ids,
                     concurrency=concurrency)
-    t0, kids, me = time.perf_counter(), _cpu(resource.RUSAGE_CHILDREN), _cpu(resource.RUSAGE_SELF)
+    t0, w0 = time.perf_counter(), time.time()
+    kids, me = _cpu(resource.RUSAGE_CHILDREN), _cpu(resource.RUSAGE_SELF)
     o = run(cfg, progress=False)  # its workers have exited (and been waited for) when it returns
+    wall = time.perf_counter() - t0
     per = 1.0 / max(o.done, 1)
-    return (60.0 * o.done / (time.perf_counter() - t0), o.done, o.failed,
-            (_cpu(resource.RUSAGE_CHILDREN) - kids) * per, (_cpu(resource.RUSAGE_SELF) - me) * per)
+    with ResultStore(out / "results.sqlite", readonly=True) as store:
+        times = [(r["started"], r["finished"]) for r in store if r["status"] == "ok"]
+    return {"spm": 60.0 * o.done / wall, "done": o.done, "failed": o.failed,
+            "cpu": (_cpu(resource.RUSAGE_CHILDREN) - kids) * per, "parent": (_cpu(resource.RUSAGE_SELF) - me) * per,
+            **phases(times, w0, wall)}
+
+
+def phases(times: list[tuple[float, float]], t0: float, wall: float) -> dict[str, float]:
+    """How a run's rows came in: seconds to the first, samples/min between the 10% and the
+    90% of them (the pipeline full), and the seconds after the last sample started."""
+    ends = sorted(f - t0 for _, f in times)
+    if len(ends) < 10:
+        return {"first_s": ends[0] if ends else wall, "steady": float("nan"), "drain_s": float("nan")}
+    a, b = len(ends) // 10, (9 * len(ends)) // 10
+    steady = 60.0 * (b - a) / max(ends[b] - ends[a], 1e-9)
+    return {"first_s": ends[0], "steady": steady, "drain_s": wall - (max(s for s, _ in times) - t0)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bench", type=Path, help="An existing benchmark at 1296x968 (default: make one).")
-    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--scenes", type=int, default=12, help="Synthetic scenes (about 21 samples each).")
     ap.add_argument("--samples", type=int, default=40, help="Samples per method for the non-VLM figures.")
     ap.add_argument("--methods", default="mcg,wg")
     ap.add_argument("--frames", type=int, default=300, help="Frames per memory (0: as built).")
     ap.add_argument("--latency", type=float, default=2.0, help="Seconds the test server takes per call.")
-    ap.add_argument("--rate-samples", type=int, default=96,
-                    help="Samples per concurrency level (fewer measure the ramp-up and the tail of the "
-                         "last episodes in flight more than the rate).")
+    ap.add_argument("--rate-samples", type=int, default=250,
+                    help="Samples per concurrency level; 250 is the paper's test set. Every run spends its "
+                         "first and last ~20 s filling and draining the episodes in flight, so fewer "
+                         "samples measure that more than the rate.")
     ap.add_argument("--concurrency", default="1,4,16")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, help="Make the benchmark here and keep it.")
@@ -351,21 +372,24 @@ def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
     if mark.is_file() and json.loads(mark.read_text()) == {"bench": str(bench), "samples": ids}:
         print(f"recording pass: reusing the answers in {answers}")
     else:
-        spm, done, failed, _, _ = rate(bench, tmp / "record", None, answers, n, 1, a.workers)
-        print(f"recording pass (oracle, no latency): {spm:6.2f} samples/min, {done} done, {failed} failed")
-        if not failed:
+        r = rate(bench, tmp / "record", None, answers, n, 1, a.workers)
+        print(f"recording pass (oracle, no latency): {r['spm']:6.2f} samples/min, {r['done']} done, "
+              f"{r['failed']} failed")
+        if not r["failed"]:
             mark.write_text(json.dumps({"bench": str(bench), "samples": ids}))
     base = None
     with _Server(a.latency) as server:
         for c in levels:
             r0 = server.requests
-            spm, done, failed, cpu, parent = rate(bench, tmp / f"rate-c{c}", server.url, answers, n, c, a.workers)
-            base = base or spm
-            print(f"--concurrency {c:>2}: {spm:6.2f} samples/min ({spm / base:5.2f}x)  {done} done, {failed} failed, "
-                  f"{server.requests - r0} calls, peak {server.peak} in flight; CPU s/sample: workers {cpu:.2f}, "
-                  f"runner and server {parent:.2f}   {load()}", flush=True)
+            r = rate(bench, tmp / f"rate-c{c}", server.url, answers, n, c, a.workers)
+            base = base or r
+            print(f"--concurrency {c:>2}: {r['spm']:6.2f} samples/min ({r['spm'] / base['spm']:5.2f}x)  "
+                  f"{r['done']} done, {r['failed']} failed, {server.requests - r0} calls, peak {server.peak} "
+                  f"in flight   {load()}", flush=True)
+            print(f"    CPU s/sample: workers {r['cpu']:.2f}, runner and server {r['parent']:.2f}; first row "
+                  f"after {r['first_s']:.0f} s, {r['steady']:.2f} samples/min from the 10% to the 90% row "
+                  f"({r['steady'] / base['steady']:.2f}x), {r['drain_s']:.0f} s after the last start", flush=True)
             server.peak = 0
-
 
 if __name__ == "__main__":
     main()
