@@ -14,8 +14,9 @@ def register(app: typer.Typer) -> None:
     @app.command("export")
     def export_cmd(
         runs: list[Path] = typer.Argument(..., help="Run folders (each with results.sqlite)."),
+        # "\\[" keeps the brackets: rich reads "[parquet]" in a help text as a style tag and drops it.
         fmt: str = typer.Option("csv", "--format", "-f", help="csv | jsonl | parquet (parquet needs pyarrow: "
-                                "pip install -e .[parquet])."),
+                                "pip install -e .\\[parquet])."),
         out: Path = typer.Option(None, "--out", "-o", help="File to write, or - for stdout (csv, jsonl) "
                                  "(default: RUN/results.FORMAT for one run; required for several)."),
         failed_only: bool = typer.Option(False, "--failed", help="Only the failed samples."),
