@@ -90,6 +90,21 @@ def test_out_that_cannot_be_written_names_it_and_leaves_no_temp(run_dir, tmp_pat
     assert (tmp_path / "afile").read_text() == "mine"
 
 
+@pytest.mark.parametrize("fmt", ["csv", "jsonl", "parquet"])
+def test_another_writers_temp_file_is_left_alone(run_dir, tmp_path, fmt):
+    """Two exports to one file at once: each writes its own temp file (a fixed ``r.csv.tmp``
+    was truncated by the second and renamed away under the first)."""
+    if fmt == "parquet":
+        pytest.importorskip("pyarrow")
+    target = tmp_path / f"r.{fmt}"
+    other = tmp_path / f"r.{fmt}.tmp"
+    other.write_text("the other export, half written")
+    r = CliRunner().invoke(app, ["export", str(run_dir), "--format", fmt, "--out", str(target)])
+    assert r.exit_code == 0, r.output
+    assert other.read_text() == "the other export, half written"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, other.name])
+
+
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
 def test_out_dash_writes_to_stdout(run_dir, tmp_path, monkeypatch, fmt):
     """``--out -`` is stdout (the Unix convention), not a file named ``-``; the status line goes to stderr."""

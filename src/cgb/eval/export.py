@@ -13,7 +13,6 @@ its status, error kind, where it was raised and its message. Parquet needs
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from cgb.eval.types import RunData
+from cgb.scenes.errors import atomic_open
 
 FORMATS = ("csv", "jsonl", "parquet")
 PARQUET_HINT = "pip install -e .[parquet]  (or: pip install pyarrow)"
@@ -92,27 +92,24 @@ def write_stream(rows: list[dict[str, Any]], f: IO[str], fmt: str) -> None:
 
 
 def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
-    """Write ``rows`` to ``path`` in ``fmt`` (atomically: a temp file renamed into place)."""
+    """Write ``rows`` to ``path`` in ``fmt`` (atomically: ``atomic_open``'s temp file of its own,
+    renamed into place, so two exports to one file at once do not write into each other's)."""
     if fmt not in FORMATS:
         raise ExportError(f"--format must be one of {' | '.join(FORMATS)}, got {fmt!r}")
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     if fmt == "parquet":
         try:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
             raise ExportError(f"--format parquet needs pyarrow: {PARQUET_HINT}") from None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)  # like `cgb report --out`, `cgb run -o`
+    try:  # atomic_open makes the folder (like `cgb report --out`) and leaves no temp file on an error
         if fmt == "parquet":
-            pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), tmp)
+            with atomic_open(path, "wb") as f:
+                pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), f)
         else:
-            with tmp.open("w", newline="", encoding="utf-8") as f:
+            with atomic_open(path, "w", newline="", encoding="utf-8") as f:
                 write_stream(rows, f, fmt)
-        tmp.replace(path)
-    except OSError as e:  # name the file asked for, not the temp file, and leave no temp behind
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+    except OSError as e:
         raise ExportError(f"--out {path}: cannot write ({e.strerror or e})") from None
     return path
