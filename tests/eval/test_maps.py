@@ -87,3 +87,16 @@ def test_a_map_that_cannot_be_written_is_an_error_naming_it_not_an_unreadable_sc
         plot_maps(data, tmp_path / "maps", count=1)
     assert e.value.filename == str(tmp_path / "maps" / name) and "No space left" in str(e.value)
     assert list((tmp_path / "maps").iterdir()) == []
+
+
+def test_a_gallery_map_that_cannot_be_written_fails_the_page_naming_it(two_runs, tmp_path, monkeypatch):
+    # An unreadable scene gives "(no map: ...)" on the page; a full disk is not the scene's fault.
+    _, outs = two_runs
+    data = [load_run(o) for o in outs]
+    items = summaries(data)
+    png_writes_fill_the_disk(monkeypatch)
+    with pytest.raises(OSError) as e:
+        write_html(items, data, tmp_path / "rep", build_tables(items), episodes=1)
+    assert "No space left" in str(e.value)
+    assert e.value.filename.startswith(str(tmp_path / "rep")) and e.value.filename.endswith(".png")
+    assert not (tmp_path / "rep" / "index.html").exists()

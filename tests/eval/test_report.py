@@ -166,3 +166,42 @@ def test_report_on_a_full_disk_names_the_plot(run_dir, tmp_path, monkeypatch):
     r = CliRunner().invoke(app, ["report", str(run_dir), "--out", str(out), "--maps", "0"])
     assert r.exit_code == 2, (r.output, r.exception)
     assert r.stderr == f"error: {out / 'accuracy_vs_cost.png'}: No space left on device\n", r.stderr
+
+
+def _fill(folder: Path) -> None:
+    """Use up what is left of the device under ``folder``."""
+    import contextlib
+    import errno
+
+    with contextlib.suppress(OSError), open(folder / ".filler", "wb", buffering=0) as f:
+        while True:
+            f.write(b"\0" * 4096)
+    try:
+        (folder / ".probe").write_bytes(b"\0" * 4096)
+    except OSError as e:
+        assert e.errno == errno.ENOSPC
+    else:
+        raise AssertionError("the device did not fill up")
+
+
+def test_report_on_a_disk_that_fills_keeps_the_last_report_whole(run_dir, tmp_path):
+    from tests.faults import full_dir
+
+    with full_dir(tmp_path / "disk", free_kb=128) as (disk, how):
+        if how != "tmpfs":
+            pytest.skip("needs a real full device (root with mount rights)")
+        out = disk / "rep"
+        r = CliRunner().invoke(app, ["report", str(run_dir), "--out", str(out), "--no-plots", "--maps", "0"])
+        assert r.exit_code == 0, r.output
+        assert {"report.md", "summary.json"} <= {p.name for p in out.iterdir()}
+        for p in out.iterdir():  # an older, shorter report: the new one needs room the disk lacks
+            p.write_text(f"previous {p.name}\n")
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+        _fill(disk)
+        r = CliRunner().invoke(app, ["report", str(run_dir), "--out", str(out), "--no-plots", "--maps", "0"])
+        assert r.exit_code == 2, (r.output, r.exception)
+        line = r.stderr.strip()
+        assert "\n" not in line and line.startswith(f"error: {out}/") and "No space left on device" in line
+        assert ".tmp" not in line
+        # every file of the last report is as it was: none truncated by a write that could not finish
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cgb.eval.types import RunData, RunSummary, Table
+from cgb.scenes.errors import atomic_write
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222}
@@ -98,21 +99,22 @@ def method_html(row: dict[str, Any], bench: Path, workdir: Path, label: str, cac
                 samples: dict[str, dict[str, Any]]) -> str:
     """One method's episode of a sample: IoU and cost, change-aware map, final view, observations."""
     from cgb.eval import gallery
-    from cgb.eval.plots import episode_map
+    from cgb.eval.plots import episode_map, writing
 
     ep = gallery.episode(row, bench, cache=cache)
     verdict = "ok" if ep.iou >= 0.25 else "bad"
     parts = [f'<div class="method"><h4>{html.escape(label)} · <span class="{verdict}">IoU {ep.iou:.2f}</span>'
              f" · C_a {ep.n_observations}</h4>"]
+    name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_").replace(":", "_")
+    path = workdir / "maps" / name
     try:
-        maps = workdir / "maps"
-        maps.mkdir(parents=True, exist_ok=True)
-        name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_").replace(":", "_")
-        path = maps / name if (maps / name).is_file() else episode_map(cache, str(bench), row, maps / name, samples)
+        path = path if path.is_file() else episode_map(cache, str(bench), row, path, samples)
         parts.append(f"<figure>{img_tag(path.read_bytes(), 'top-down map', 360)}<figcaption>target now (green), "
                      "in S_p (dashed green), anchors (purple), distractors (red), prediction (red dashed)"
                      "</figcaption></figure>")
-    except Exception as e:  # a map is a nicety; say why it is missing
+    except Exception as e:  # a map is a nicety; say why it is missing (its scene is not readable here)
+        if writing(e, path):
+            raise  # but a map that cannot be written (disk full) is the report's failure, named
         parts.append(f"<p>(no map: {html.escape(str(e))})</p>")
     if ep.final_view is not None:
         parts.append(f"<figure>{img_tag(gallery.png_bytes(ep.final_view), 'final view', 360)}"
@@ -135,6 +137,10 @@ def sample_html(sample_id: str, entries: list[tuple[str, dict[str, Any], Path]],
         try:
             cols.append(method_html(row, bench, workdir, label, cache, samples.setdefault(bench, _samples(bench))))
         except Exception as e:
+            from cgb.eval.plots import writing
+
+            if writing(e, workdir):
+                raise  # the report's own files cannot be written: the report fails, naming the file
             warnings.warn(f"episode {sample_id} of {label}: {e}", stacklevel=2)
             cols.append(f"<div class='method'><h4>{html.escape(label)}</h4><p>(could not be drawn: "
                         f"{html.escape(str(e))})</p></div>")
@@ -175,9 +181,7 @@ def write_html(
     page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body>{''.join(body)}<script>{CHECK_JS}</script></body></html>")
     path = out / "index.html"
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(page)
-    tmp.replace(path)
+    atomic_write(path, page)
     return path
 
 

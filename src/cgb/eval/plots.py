@@ -238,6 +238,15 @@ def sample_records(bench: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def writing(e: BaseException, path: Path) -> bool:
+    """True when ``e`` is the failure to write ``path`` or a file in the folder ``path``
+    (``atomic_open`` names the file meant), not a failure to read what goes into it."""
+    if not isinstance(e, OSError) or not isinstance(e.filename, str | Path):
+        return False
+    f, path = Path(e.filename), Path(path)
+    return f == path or path in f.parents
+
+
 def episode_map(cache: Any, bench: str, row: dict[str, Any], path: Path,
                 samples: dict[str, dict[str, Any]] | None = None) -> Path:
     """The change-aware map of one result row (its scene read through ``cache``)."""
@@ -267,7 +276,7 @@ def plot_maps(run: RunData, out: Path, *, count: int = 3,
         try:
             files.append(episode_map(cache, bench, r, out / name, samples))
         except Exception as e:  # the benchmark may not be readable where the report is made
-            if isinstance(e, OSError) and e.filename == str(out / name):
+            if writing(e, out / name):
                 raise  # the map itself cannot be written (disk full, ...): not the scene's fault
             warnings.warn(f"map of {r['sample_id']}: cannot read its scene ({e})", stacklevel=2)
     return files

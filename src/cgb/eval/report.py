@@ -20,6 +20,7 @@ from cgb.eval.display import compact, display, print_table, print_tables, to_mar
 from cgb.eval.metrics import Summary, summarize
 from cgb.eval.store import ResultStore
 from cgb.eval.types import RunData, RunSummary, Table
+from cgb.scenes.errors import atomic_write
 
 
 def load_run(path: str | Path) -> RunData:
@@ -235,14 +236,14 @@ def write_report(items: Sequence[RunSummary], out: str | Path, tables: Sequence[
     warning = mixed_benchmarks(runs)
     if warning:
         head = [f"**Warning:** {warning}", "", *head]
-    md.write_text("\n".join([*head, *parts]))
+    atomic_write(md, "\n".join([*head, *parts]))  # a full disk names the file and leaves the old one
     files.append(md)
     for t in tables:
         p = out / f"{t.name}.csv"
-        p.write_text(to_csv(t))
+        atomic_write(p, to_csv(t))
         files.append(p)
     j = out / "summary.json"
-    j.write_text(json.dumps(report_json(items, runs), indent=2, sort_keys=True))
+    atomic_write(j, json.dumps(report_json(items, runs), indent=2, sort_keys=True))
     files.append(j)
     if plots:
         from cgb.eval import plots as P
