@@ -7,7 +7,8 @@ Without ``--bench`` a synthetic benchmark is made (``cgb synth`` rooms, ``cgb bu
 at 1296x968); ``--frames N`` then re-renders every previous scan's memory along a denser
 scanning path, so that memories hold about N frames (a real 3RScan sequence is long).
 
-1. Per method, ``--samples`` samples run one after another in a fresh worker process
+1. Per method, the first ``--samples`` samples of a run (tasks come grouped by scene) run
+   one after another in a fresh worker process
    (oracle perception, one episode at a time): the median and p90 of the seconds each
    sample spends outside VLM calls (wall and CPU), and the process's peak RSS.
 2. Against a local chat-completions server answering after ``--latency`` seconds, MCG with
@@ -135,7 +136,9 @@ def child(bench: Path, method: str, n: int) -> None:
     cfg = RunConfig(bench=bench, out=bench / "unused", method=method,
                     perception_factory="benchmarks.episode:timed_oracle")
 
-    for task in make_tasks(cfg, read_samples(bench)[:n]):
+    # The first n samples in the order a run takes them (by scene): each scene's loading is
+    # shared by its samples as in a run; the file's first n can be one relation over every scene.
+    for task in make_tasks(cfg, read_samples(bench))[:n]:
         timed.wall = timed.cpu = 0.0
         w, c = time.perf_counter(), time.process_time()
         row = run_one(task)
