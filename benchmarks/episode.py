@@ -394,5 +394,6 @@ def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
                   f"({r['steady'] / base['steady']:.2f}x), {r['drain_s']:.0f} s after the last start", flush=True)
             server.peak = 0
 
+
 if __name__ == "__main__":
     main()

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cgb.eval.plots import episode_map, map_name, writing
 from cgb.eval.types import RunData, RunSummary, Table
 from cgb.scenes.errors import atomic_write
 
@@ -99,14 +100,12 @@ def method_html(row: dict[str, Any], bench: Path, workdir: Path, label: str, cac
                 samples: dict[str, dict[str, Any]]) -> str:
     """One method's episode of a sample: IoU and cost, change-aware map, final view, observations."""
     from cgb.eval import gallery
-    from cgb.eval.plots import episode_map, writing
 
     ep = gallery.episode(row, bench, cache=cache)
     verdict = "ok" if ep.iou >= 0.25 else "bad"
     parts = [f'<div class="method"><h4>{html.escape(label)} · <span class="{verdict}">IoU {ep.iou:.2f}</span>'
              f" · C_a {ep.n_observations}</h4>"]
-    name = f"{row['method']}_{row['sample_id']}.png".replace("/", "_").replace(":", "_")
-    path = workdir / "maps" / name
+    path = workdir / "maps" / map_name(row)
     try:
         path = path if path.is_file() else episode_map(cache, str(bench), row, path, samples)
         parts.append(f"<figure>{img_tag(path.read_bytes(), 'top-down map', 360)}<figcaption>target now (green), "
@@ -137,8 +136,6 @@ def sample_html(sample_id: str, entries: list[tuple[str, dict[str, Any], Path]],
         try:
             cols.append(method_html(row, bench, workdir, label, cache, samples.setdefault(bench, _samples(bench))))
         except Exception as e:
-            from cgb.eval.plots import writing
-
             if writing(e, workdir):
                 raise  # the report's own files cannot be written: the report fails, naming the file
             warnings.warn(f"episode {sample_id} of {label}: {e}", stacklevel=2)

@@ -247,6 +247,11 @@ def writing(e: BaseException, path: Path) -> bool:
     return f == path or path in f.parents
 
 
+def map_name(row: dict[str, Any]) -> str:
+    """File name of a result row's map (a method given as ``module:Class`` or a path is flattened)."""
+    return f"{row['method']}_{row['sample_id']}.png".replace("/", "_").replace(":", "_")
+
+
 def episode_map(cache: Any, bench: str, row: dict[str, Any], path: Path,
                 samples: dict[str, dict[str, Any]] | None = None) -> Path:
     """The change-aware map of one result row (its scene read through ``cache``)."""
@@ -272,7 +277,7 @@ def plot_maps(run: RunData, out: Path, *, count: int = 3,
     files = []
     samples = sample_records(bench)
     for r in rows:
-        name = f"{r['method']}_{r['sample_id']}.png".replace("/", "_").replace(":", "_")
+        name = map_name(r)
         try:
             files.append(episode_map(cache, bench, r, out / name, samples))
         except Exception as e:  # the benchmark may not be readable where the report is made
