@@ -62,7 +62,8 @@ from cgb.benchmark.utterances import STYLES
 from cgb.geometry import Intrinsics
 from cgb.scenes.categories import UNKNOWN, CategoryTable, default_table, recategorize
 from cgb.scenes.errors import atomic_write
-from cgb.scenes.model import Scan, SceneHistory
+from cgb.scenes.model import STATUS_SOURCES, ChangeStatus, Scan, SceneHistory
+from cgb.scenes.synthetic.realism import root_realism
 
 MANIFEST = "manifest.json"
 CATEGORIES_FILE = "categories.tsv"
@@ -84,6 +85,9 @@ class Manifest:
     memory: dict[str, Any]
     problems: dict[str, Any] = field(default_factory=dict)
     seconds: float = 0.0
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    """What the build measured but did not act on: per rescan, where the annotated change
+    status and box geometry disagree (``status_disagreements``)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -293,7 +297,7 @@ def _without(scenes: list[SceneHistory], excluded: set[str]) -> list[SceneHistor
         if sc.reference.id in excluded:
             continue
         keep = [r for r in sc.rescans if r.id not in excluded]
-        out.append(sc if len(keep) == len(sc.rescans) else SceneHistory(sc.reference, keep, sc.annotated))
+        out.append(sc if len(keep) == len(sc.rescans) else SceneHistory(sc.reference, keep, sc.annotated, sc.motions, sc.truth))
     return out
 
 
@@ -303,6 +307,26 @@ def _roles(samples) -> dict[str, list[str]]:
         roles.setdefault(s.previous_scan, set()).add("previous")
         roles.setdefault(s.current_scan, set()).add("current")
     return {k: sorted(v) for k, v in sorted(roles.items())}
+
+
+def status_disagreements(scenes: list[SceneHistory]) -> dict[str, dict[str, Any]]:
+    """Per rescan with annotations: objects annotated static that geometry calls moved, and the reverse.
+
+    Two reconstructions of a static object never have the same box, so the first
+    kind is expected on real data; the second means a small annotated move.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for sc in scenes:
+        for r in sc.rescans:
+            pairs = sc.status_disagreements(sc.reference.id, r.id)
+            if not pairs:
+                continue
+            out[r.id] = {
+                "static_but_geometry_moved": sorted(o for o, a, g in pairs if a == ChangeStatus.STATIC),
+                "moved_but_geometry_static": sorted(o for o, a, g in pairs if a == ChangeStatus.MOVED),
+                "other": sorted(o for o, a, g in pairs if a not in (ChangeStatus.STATIC, ChangeStatus.MOVED)),
+            }
+    return dict(sorted(out.items()))
 
 
 def build_benchmark(
@@ -325,6 +349,7 @@ def build_benchmark(
     templates: str = DEFAULT_STYLE,
     queries: str | Path | None = None,
     previous_scans: str | Path | None = None,
+    change_status: str = "annotated",
 ) -> Manifest:
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
@@ -339,7 +364,11 @@ def build_benchmark(
     utterance style (``cgb.benchmark.utterances.STYLES``). ``queries`` (and
     ``previous_scans``) build the samples from a given query list instead of
     sampling (``cgb.benchmark.queries``); rows that do not fit the root are
-    skipped and listed in ``problems.bad_queries``.
+    skipped and listed in ``problems.bad_queries``. ``change_status`` says what decides
+    whether an object changed (``annotated``: the dataset's 3RScan.json lists, as the
+    authors' sampler; ``geometric``: box geometry); target classes, descriptions'
+    status and samples follow it, and ``diagnostics.status_disagreements`` counts,
+    per rescan, the objects where the two disagree.
     """
     import cgb
     from cgb.benchmark.scene_loading import load_scenes
@@ -348,6 +377,8 @@ def build_benchmark(
     root, out = Path(root), Path(out)
     if memory not in MEMORY_MODES:
         raise ValueError(f"memory must be one of {MEMORY_MODES}, not {memory!r}")
+    if change_status not in STATUS_SOURCES:
+        raise ValueError(f"change_status must be one of {STATUS_SOURCES}, not {change_status!r}")
     if templates not in STYLES:
         raise ValueError(f"templates must be one of {STYLES}, not {templates!r}")
     intrinsics = intrinsics or Intrinsics.scannet()
@@ -355,7 +386,7 @@ def build_benchmark(
     requested = {"n_samples": n_samples, "per_relation": per_relation, "min_scenes_per_class": min_scenes_per_class,
                  "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance,
                  "templates": templates, "queries": _file_hash(queries),
-                 "previous_scans": _file_hash(previous_scans)}
+                 "previous_scans": _file_hash(previous_scans), "change_status": change_status}
     settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=table.version,
                               root=os.path.relpath(root.resolve(), out.resolve()), config=requested,
                               mode=memory, intrinsics=intrinsics)
@@ -375,13 +406,13 @@ def build_benchmark(
     if categories is not None:
         recategorize(scenes, table)
     # A query list is read (and every row checked) before anything is written.
-    imported, bad_queries = (import_queries(scenes, queries, previous_scans, seed=seed)
+    imported, bad_queries = (import_queries(scenes, queries, previous_scans, seed=seed, status_source=change_status)
                              if queries is not None else ([], []))
     start_build(out, settings, diffs)
     if categories is not None:
         atomic_write(out / CATEGORIES_FILE, Path(categories).read_bytes())
 
-    classes = class_sets(scenes, min_scenes)
+    classes = class_sets(scenes, min_scenes, change_status)
     descs, empty, no_objects = _describe_all(scenes, classes, max_distractors, seed, templates, workers,
                                              progress)
     write_descriptions_csv(out / "descriptions.csv", descs)
@@ -396,7 +427,8 @@ def build_benchmark(
             plan = imported_composition(samples)
         else:
             samples, plan = select_samples(_without(scenes, set(failed)), descs, per_relation=per_relation,
-                                           total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed)
+                                           total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed,
+                                           status_source=change_status)
         roles = _roles(samples)
         jobs = [by_id[k] for k in roles if k not in frames]
         if memory == "real":
@@ -425,7 +457,8 @@ def build_benchmark(
                 "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,
                 "max_anchor_distance": max_anchor_distance, "templates": templates,
                 "queries": str(queries) if queries is not None else None,
-                "previous_scans": str(previous_scans) if previous_scans is not None else None},
+                "previous_scans": str(previous_scans) if previous_scans is not None else None,
+                "change_status": change_status, "realism": root_realism(root)},
         counts={
             "scenes": len(scenes), "scans": len(by_id), "descriptions": len(descs),
             "descriptions_by_relation": {r: sum(d.relation == r for d in descs) for r in RELATIONS},
@@ -440,6 +473,7 @@ def build_benchmark(
                   "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items())),
                   "bad_queries": bad_queries},
         seconds=round(time.perf_counter() - t0, 3),
+        diagnostics={"status_disagreements": status_disagreements(scenes)},
     )
     manifest.write(out / MANIFEST)
     return manifest

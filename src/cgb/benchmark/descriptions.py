@@ -103,10 +103,15 @@ class Classes:
 
     targets: frozenset[str]
     anchors: frozenset[str]
+    status_source: str = "annotated"
+    """Where change status came from (``SceneHistory.status``'s ``source``); descriptions use the same."""
 
 
-def class_sets(scenes: list[SceneHistory], min_scenes_per_class: int = 4) -> Classes:
-    """Target classes (frequent or changing) and anchor classes (targets + large ones)."""
+def class_sets(scenes: list[SceneHistory], min_scenes_per_class: int = 4, status_source: str = "annotated") -> Classes:
+    """Target classes (frequent or changing) and anchor classes (targets + large ones).
+
+    "Changing" follows ``status_source``: the annotations by default, or box geometry.
+    """
     scenes_with: dict[str, set[str]] = defaultdict(set)
     changing: set[str] = set()
     for scene in scenes:
@@ -116,16 +121,16 @@ def class_sets(scenes: list[SceneHistory], min_scenes_per_class: int = 4) -> Cla
         for other in scene.rescans:
             cats = {**{i: o.category for i, o in scene.reference.non_structure().items()},
                     **{i: o.category for i, o in other.non_structure().items()}}
-            for oid, st in scene.status(other.id, scene.reference.id).items():
+            for oid, st in scene.status(other.id, scene.reference.id, status_source).items():
                 if st != ChangeStatus.STATIC:
                     changing.add(cats[oid])
     targets = {c for c, s in scenes_with.items() if len(s) >= min_scenes_per_class} | changing
     targets = frozenset(c for c in targets if referable(c))
     anchors = frozenset(c for c in targets | EXTRA_ANCHORS if referable(c))
-    return Classes(targets, anchors)
+    return Classes(targets, anchors, status_source)
 
 
-def scan_change_status(scene: SceneHistory, scan_id: str) -> dict[int, str]:
+def scan_change_status(scene: SceneHistory, scan_id: str, source: str = "annotated") -> dict[int, str]:
     """Per object of a scan: ``moved`` if it moved w.r.t. any other scan of the
     scene, else ``added`` if some other scan lacks it, else ``static``."""
     scan = scene.scan(scan_id)
@@ -133,7 +138,7 @@ def scan_change_status(scene: SceneHistory, scan_id: str) -> dict[int, str]:
     for other in scene.scans:
         if other.id == scan_id:
             continue
-        for oid, st in scene.status(other.id, scan_id).items():
+        for oid, st in scene.status(other.id, scan_id, source).items():
             if oid not in out or st == ChangeStatus.STATIC:
                 continue
             if st == ChangeStatus.MOVED or out[oid] == ChangeStatus.STATIC.value:
@@ -200,7 +205,7 @@ def scan_descriptions(
     for oid in sorted(objs):
         by_cat[objs[oid].category].append(objs[oid])
     anchors = sorted((c for c, v in by_cat.items() if len(v) == 1 and c in classes.anchors))
-    status = scan_change_status(scene, scan.id)
+    status = scan_change_status(scene, scan.id, classes.status_source)
     found: list[tuple[str, ObjectInstance, list[ObjectInstance]]] = []
     for cat in sorted(c for c in by_cat if c in classes.targets):
         targets = by_cat[cat]

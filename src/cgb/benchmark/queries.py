@@ -134,7 +134,7 @@ def _previous(scene: SceneHistory, current: Scan, given: str, seed: int) -> str:
 
 
 def sample_of_row(row: dict[str, str], scans: dict[str, tuple[SceneHistory, Scan]], previous: str,
-                  seed: int) -> Sample:
+                  seed: int, status_source: str = "annotated") -> Sample:
     """The sample of one query row; ``RowError`` when it does not fit the root."""
     sid = row["scan_id"]
     if sid not in scans:
@@ -163,7 +163,7 @@ def sample_of_row(row: dict[str, str], scans: dict[str, tuple[SceneHistory, Scan
         raise RowError(f"distractors {sorted(given_d)} differ from the scan's {target.category}s "
                        f"other than the target: {distractors}")
     prev = _previous(scene, cur, previous, seed)
-    status = scene.status(prev, cur.id)
+    status = scene.status(prev, cur.id, status_source)
     return Sample(
         sample_id="", scene_id=scene.id, current_scan=cur.id, previous_scan=prev, utterance=row["utterance"],
         target_id=tid, target_label=target.category, anchor_ids=anchors,
@@ -175,7 +175,7 @@ def sample_of_row(row: dict[str, str], scans: dict[str, tuple[SceneHistory, Scan
 
 
 def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_scans: str | Path | None = None,
-                   *, seed: int = 0) -> tuple[list[Sample], list[str]]:
+                   *, seed: int = 0, status_source: str = "annotated") -> tuple[list[Sample], list[str]]:
     """Samples of every valid row, in file order, and one ``FILE: line N: reason`` per skipped row."""
     rows = read_rows(queries)
     prev_rows = read_rows(previous_scans) if previous_scans is not None else None
@@ -194,7 +194,7 @@ def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_sca
                 if prow["target_id"] != row["target_id"]:
                     raise RowError(f"paired row {previous_scans}: line {pline} has target {prow['target_id']!r}, "
                                    f"not {row['target_id']!r}")
-            s = sample_of_row(row, scans, previous, seed)
+            s = sample_of_row(row, scans, previous, seed, status_source)
         except RowError as e:
             problems.append(f"{queries}: line {line}: {e}")
             continue

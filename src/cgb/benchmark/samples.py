@@ -60,9 +60,13 @@ def _changed(status: str) -> bool:
 
 
 def candidates(
-    scenes: list[SceneHistory], descriptions: list[Description], *, max_anchor_distance: float = 1.5, seed: int = 0
+    scenes: list[SceneHistory], descriptions: list[Description], *, max_anchor_distance: float = 1.5, seed: int = 0,
+    status_source: str = "annotated",
 ) -> list[Sample]:
-    """Every admissible sample (all relations), in a deterministic order, ids unset."""
+    """Every admissible sample (all relations), in a deterministic order, ids unset.
+
+    Target and anchor status (S_p -> S_c) come from ``status_source`` (``SceneHistory.status``).
+    """
     by_scan: dict[str, list[Description]] = defaultdict(list)
     for d in descriptions:
         by_scan[d.scan_id].append(d)
@@ -72,7 +76,7 @@ def candidates(
         if prev is None:
             continue
         cur = scene.reference
-        status = scene.status(prev, cur.id)
+        status = scene.status(prev, cur.id, status_source)
         for d in sorted(by_scan.get(cur.id, []), key=lambda d: d.key):
             target = cur.objects.get(d.target_id)
             anchors = [cur.objects.get(a) for a in d.anchor_ids]
@@ -169,6 +173,7 @@ def select_samples(
     total: int = 250,
     max_anchor_distance: float = 1.5,
     seed: int = 0,
+    status_source: str = "annotated",
 ) -> tuple[list[Sample], dict]:
     """Test samples and their composition plan (``plan_composition``); deterministic.
 
@@ -176,7 +181,8 @@ def select_samples(
     random draw: target and anchor are static or changed as they come.
     """
     pools: dict[tuple[str, str], list[Sample]] = defaultdict(list)
-    for s in candidates(scenes, descriptions, max_anchor_distance=max_anchor_distance, seed=seed):
+    for s in candidates(scenes, descriptions, max_anchor_distance=max_anchor_distance, seed=seed,
+                        status_source=status_source):
         pools[(s.relation, "unique" if s.unique else "multiple")].append(s)
     avail = {r: {k: len(pools[(r, k)]) for k in KINDS} for r in RELATIONS}
     plan = plan_composition(avail, total, per_relation)

@@ -33,7 +33,8 @@ def lean_scan(scan: Scan) -> Scan:
 
 
 def lean_scene(scene: SceneHistory) -> SceneHistory:
-    return SceneHistory(lean_scan(scene.reference), [lean_scan(s) for s in scene.rescans], scene.annotated)
+    return SceneHistory(lean_scan(scene.reference), [lean_scan(s) for s in scene.rescans], scene.annotated,
+                        scene.motions, scene.truth)
 
 
 def is_lean(scan: Scan) -> bool:

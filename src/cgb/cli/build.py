@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cgb.cli._common import at_least, check_out_dir, fail, one_of_old_new, print_json
+from cgb.cli._common import at_least, check_out_dir, choice, fail, one_of_old_new, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -39,6 +39,10 @@ def register(app: typer.Typer) -> None:
                                           "authors' 'today' file) instead of sampling."),
         previous_scans: Path = typer.Option(None, "--previous-scans",
                                             help="With --queries: the paired 'yesterday' file naming S_p per row."),
+        change_status: str = typer.Option("annotated", "--change-status",
+                                          help="What says an object changed: annotated (3RScan.json's rigid / "
+                                               "nonrigid / removed lists, as the authors sample; the default) or "
+                                               "geometric (its box moved or resized by more than 5 cm)."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
@@ -53,6 +57,7 @@ def register(app: typer.Typer) -> None:
         from cgb.benchmark.utterances import STYLES
         from cgb.geometry import Intrinsics
         from cgb.scenes.errors import DatasetError
+        from cgb.scenes.model import STATUS_SOURCES
 
         out = one_of_old_new("positional OUT", out_old, "--out OUT", out)
         if out is None:
@@ -68,6 +73,7 @@ def register(app: typer.Typer) -> None:
             fail("--previous-scans needs --queries")
         if templates not in STYLES:
             fail(f"--templates must be one of {', '.join(STYLES)}, not {templates!r}")
+        choice("--change-status", change_status, STATUS_SOURCES)
         intr = Intrinsics.scannet()
         if memory_size:
             try:
@@ -86,7 +92,8 @@ def register(app: typer.Typer) -> None:
             m = build_benchmark(root, out, n_samples=samples, per_relation=quota, workers=workers, seed=seed,
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
                                 progress=not quiet, overwrite=overwrite, categories=categories,
-                                templates=templates, queries=queries, previous_scans=previous_scans)
+                                templates=templates, queries=queries, previous_scans=previous_scans,
+                                change_status=change_status)
         except (DatasetError, ValueError) as e:
             fail(str(e))
         bad_rows = m.problems.get("bad_queries") or []
@@ -102,7 +109,15 @@ def register(app: typer.Typer) -> None:
                    f"at {m.memory['width']}x{m.memory['height']} ({m.seconds:.1f} s)")
         typer.echo("by relation: " + ", ".join(f"{k} {v}" for k, v in c["descriptions_by_relation"].items()))
         mix = c["sample_mix"]
-        typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']}")
+        typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']} "
+                   f"(change status {m.config.get('change_status')}, root realism {m.config.get('realism')})")
+        dis = (m.diagnostics or {}).get("status_disagreements") or {}
+        if dis:
+            n_sm = sum(len(v["static_but_geometry_moved"]) for v in dis.values())
+            n_ms = sum(len(v["moved_but_geometry_static"]) for v in dis.values())
+            typer.echo(f"geometry disagrees with the annotations in {len(dis)} rescans: {n_sm} static objects "
+                       f"whose boxes moved > 5 cm, {n_ms} moved objects whose boxes did not "
+                       "(manifest.json diagnostics.status_disagreements)")
         want = c["composition"]["want"]
         typer.echo("per relation (unique/multiple): "
                    + ", ".join(f"{r} {v['unique']}/{v['multiple']}" for r, v in want.items()))

@@ -10,6 +10,7 @@ poses) can be brought into T_s.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -174,8 +175,16 @@ class Scan:
         return self.mesh.bounds
 
 
-#: Centre shift (metres) above which an object present in two scans counts as moved.
+#: Centre shift (metres) above which an object present in two scans counts as moved by geometry.
 MOVE_TOLERANCE = 0.05
+#: Where a scene's change status comes from: the dataset's annotations, or box geometry.
+STATUS_SOURCES = ("annotated", "geometric")
+_SAME_POSE = (0.01, math.radians(1.0))  # an annotated motion below 1 cm and 1 degree is no motion
+
+
+def _is_identity(m: np.ndarray) -> bool:
+    c = (np.trace(m[:3, :3]) - 1.0) / 2.0
+    return bool(np.linalg.norm(m[:3, 3]) < _SAME_POSE[0] and math.acos(float(np.clip(c, -1, 1))) < _SAME_POSE[1])
 
 
 @dataclass(eq=False)
@@ -186,7 +195,14 @@ class SceneHistory:
     rescans: list[Scan]
     annotated: dict[str, dict[int, ChangeStatus]] = field(default_factory=dict)
     """Per rescan id: change status of objects relative to the reference as the
-    dataset annotates it (3RScan's rigid / removed lists); may be empty."""
+    dataset annotates it (3RScan's rigid / nonrigid / removed lists); may be empty."""
+    motions: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    """Per rescan id: objectId -> (4, 4) float64 transform in T_s taking the object from
+    the reference to the rescan, as annotated (3RScan's rigid transforms); may be empty."""
+    truth: dict = field(default_factory=dict)
+    """What only a generator knows (synthetic scenes): per rescan id, its registration
+    error and the objects nudged without an annotation. For diagnostics and tests; never
+    for methods. Empty for real data."""
 
     @property
     def id(self) -> str:
@@ -202,25 +218,55 @@ class SceneHistory:
                 return s
         raise KeyError(f"scene {self.id}: no scan {scan_id!r}")
 
-    def status(self, previous: str, current: str) -> dict[int, ChangeStatus]:
-        """Change status of every object from scan ``previous`` to scan ``current``.
+    def has_annotations(self, previous: str, current: str) -> bool:
+        """True when every rescan of the pair has its annotated changes."""
+        return all(s == self.id or s in self.annotated for s in (previous, current))
 
-        Present only in ``previous``: removed; only in ``current``: added; in
-        both: moved when the box centre moved by more than ``MOVE_TOLERANCE``
-        metres or its size changed by more than that (a rotation in place), else
-        static. Geometry decides, so annotations and geometry cannot disagree.
+    def status(self, previous: str, current: str, source: str = "annotated") -> dict[int, ChangeStatus]:
+        """Change status of every non-structure object from scan ``previous`` to scan ``current``.
+
+        Present only in ``previous``: removed; only in ``current``: added. For
+        objects in both, ``source`` decides: ``annotated`` (the default, as the
+        authors' sampler reads 3RScan) takes the dataset's annotations, since
+        two reconstructions of a static object never have the same box; a pair
+        without annotations (a hand-made scene) falls back to geometry.
+        ``geometric``: moved when the box centre moved by more than
+        ``MOVE_TOLERANCE`` metres or its size changed by more than that.
         """
+        if source not in STATUS_SOURCES:
+            raise ValueError(f"unknown change-status source {source!r}; expected one of {STATUS_SOURCES}")
         a, b = self.scan(previous).non_structure(), self.scan(current).non_structure()
+        annotated = source == "annotated" and self.has_annotations(previous, current)
         out: dict[int, ChangeStatus] = {}
         for oid in a.keys() | b.keys():
             if oid not in b:
                 out[oid] = ChangeStatus.REMOVED
             elif oid not in a:
                 out[oid] = ChangeStatus.ADDED
+            elif annotated:
+                out[oid] = ChangeStatus.MOVED if self._annotated_move(previous, current, oid) else ChangeStatus.STATIC
             else:
                 ba, bb = a[oid].box, b[oid].box
                 shift = float(np.linalg.norm(ba.center - bb.center))
                 resize = float(np.abs(ba.size - bb.size).max())
                 moved = shift > MOVE_TOLERANCE or resize > MOVE_TOLERANCE
                 out[oid] = ChangeStatus.MOVED if moved else ChangeStatus.STATIC
-        return out
+        return dict(sorted(out.items()))
+
+    def _moved_from_reference(self, scan_id: str, oid: int) -> bool:
+        return scan_id != self.id and self.annotated.get(scan_id, {}).get(oid) == ChangeStatus.MOVED
+
+    def _annotated_move(self, previous: str, current: str, oid: int) -> bool:
+        mp, mc = self._moved_from_reference(previous, oid), self._moved_from_reference(current, oid)
+        if previous == self.id or current == self.id or not (mp and mc):
+            return mp or mc
+        # Moved in both rescans: the same annotated motion means it stayed between them.
+        tp, tc = self.motions.get(previous, {}).get(oid), self.motions.get(current, {}).get(oid)
+        return tp is None or tc is None or not _is_identity(tc @ np.linalg.inv(tp))
+
+    def status_disagreements(self, previous: str, current: str) -> list[tuple[int, ChangeStatus, ChangeStatus]]:
+        """(objectId, annotated, geometric) for every object whose two statuses differ."""
+        if not self.has_annotations(previous, current):
+            return []
+        ann, geo = self.status(previous, current), self.status(previous, current, "geometric")
+        return [(oid, ann[oid], geo[oid]) for oid in ann if ann[oid] != geo[oid]]

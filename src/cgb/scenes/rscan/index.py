@@ -186,3 +186,21 @@ def annotated_changes(entry: dict, reference: Scan, rescan: Scan, path: Path, fi
         else:
             out[oid] = ChangeStatus.MOVED if oid in moved else ChangeStatus.STATIC
     return out
+
+
+def annotated_motions(entry: dict, reference_to_standard: np.ndarray, path: Path, field: str) -> dict[int, np.ndarray]:
+    """objectId -> (4, 4) T_s motion of every ``rigid`` entry with a transform that is not the identity.
+
+    3RScan's transforms are in the reference's native frame; ``reference_to_standard``
+    brings them into T_s (``S T S^-1``).
+    """
+    s = np.asarray(reference_to_standard, np.float64)
+    s_inv = np.linalg.inv(s)
+    out: dict[int, np.ndarray] = {}
+    for j, r in enumerate(entry.get("rigid") or []):
+        if not isinstance(r, dict) or "transform" not in r:
+            continue
+        t = parse_transform(r["transform"], path, f"{field}.rigid[{j}].transform")
+        if not is_identity(t):
+            out[int(r["instance_reference"])] = s @ t @ s_inv
+    return out

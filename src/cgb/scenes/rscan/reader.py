@@ -58,6 +58,7 @@ from cgb.scenes.rscan.index import (
     STATIC_TRANSLATION,
     SceneEntry,
     annotated_changes,
+    annotated_motions,
     is_identity,
     load_json,
     parse_index,
@@ -294,7 +295,7 @@ def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
         native = _read_native(root / ref_id)
         t_std = standardizing_transform(native.obj_vertices, native.faces)
         reference = _build_scan(ref_id, ref_id, root / ref_id, native, t_std, meta.get(ref_id, {}))
-    rescans, annotated = [], {}
+    rescans, annotated, motions = [], {}, {}
     for j, s in enumerate(entry.rescans):
         field = entry.field(j)
         try:
@@ -306,13 +307,14 @@ def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
                 scan = _build_scan(sid, ref_id, root / sid, _read_native(root / sid), t_std @ t,
                                    meta.get(sid, {}), f"{field}.transform")
                 annotated[sid] = annotated_changes(s, reference, scan, index, field)
+                motions[sid] = annotated_motions(s, t_std, index, field)
         except DatasetError as e:
             if not skip_bad:
                 raise
             _report(e, report)
             continue
         rescans.append(scan)
-    return SceneHistory(reference, rescans, annotated)
+    return SceneHistory(reference, rescans, annotated, motions)
 
 
 def _report(e: DatasetError, report: list | None) -> None:

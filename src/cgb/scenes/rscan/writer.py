@@ -3,13 +3,13 @@
 ``write_root`` writes what ``cgb.scenes.rscan.load_root`` reads. Each scan is
 written in its NATIVE coordinates (``inverse(scan.to_standard)`` applied to
 its T_s vertices); the rescan transform in ``3RScan.json`` is
-``inv(reference.to_standard) @ rescan.to_standard`` (column-major). Per
-rescan, ``rigid`` lists the objects present in both scans that moved, with
-the Kabsch transform (object points in the reference -> in the rescan, both
-in the reference's native frame) when their vertex counts match, else the
-box-centre translation; objects that did not move are left out (static).
-``removed`` = non-structure objects of the reference missing from the rescan;
-added objects simply appear in the rescan. ``objects.json`` carries
+``inv(reference.to_standard) @ rescan.to_standard`` (column-major; for a
+synthetic rescan that includes its registration error). Per rescan, ``rigid``
+lists the objects annotated as moved with their motion (object in the
+reference -> in the rescan, in the reference's native frame), ``removed`` the
+annotated removals; objects that did not move are left out (static), and
+added objects simply appear in the rescan. A scene without annotations gets
+them from geometry (``_geometric_rigid``). ``objects.json`` carries
 ``front_yaw`` (radians, in the scan's native frame) and ``attributes`` as
 3RScan's ``{key: [str, ...]}`` (values that are not lists become one-item
 lists of ``str``). Every file is written atomically.
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cgb.scenes.errors import atomic_write
-from cgb.scenes.model import Scan, SceneHistory
+from cgb.scenes.model import ChangeStatus, Scan, SceneHistory
 from cgb.scenes.rscan.objio import write_obj
 from cgb.scenes.rscan.plyio import write_ply
 from cgb.scenes.rscan.reader import (
@@ -38,8 +38,10 @@ from cgb.scenes.rscan.reader import (
     validate_scan_id,
 )
 from cgb.scenes.rscan.standardize import z_yaw
+from cgb.scenes.synthetic.realism import SYNTHETIC_FILE
 
 MTL_FILE = "mesh.refined.mtl"
+
 TEXTURE_FILE = "mesh.refined_0.png"
 
 
@@ -153,23 +155,56 @@ def _objects_entry(scan: Scan) -> dict:
     return {"scan": scan.id, "objects": objs}
 
 
-def _rescan_entry(reference: Scan, rescan: Scan, transform: np.ndarray) -> dict:
-    ref_native = np.linalg.inv(reference.to_standard)
+def _geometric_rigid(reference: Scan, rescan: Scan) -> list[tuple[int, np.ndarray]]:
+    """(objectId, T_s motion) of objects whose geometry moved, for scenes without annotations.
+
+    Kabsch on the vertices when their counts match (an exact copy that moved), else the
+    box-centre translation.
+    """
     a, b = reference.objects, rescan.objects
-    rigid = []
+    out = []
     for oid in sorted(a.keys() & b.keys()):
         oa, ob = a[oid], b[oid]
         if len(oa.vertices) == len(ob.vertices) and len(oa.vertices) >= 3:
-            m = kabsch(_apply(ref_native, oa.vertices), _apply(ref_native, ob.vertices))
+            m = kabsch(oa.vertices, ob.vertices)
         else:
             m = np.eye(4)
-            m[:3, 3] = _apply(ref_native, ob.box.center[None])[0] - _apply(ref_native, oa.box.center[None])[0]
+            m[:3, 3] = ob.box.center - oa.box.center
         if not is_identity(m):
-            rigid.append({"instance_reference": int(oid), "instance_rescan": int(oid), "symmetry": 0,
-                          "transform": column_major(m)})
-    removed = [int(i) for i in sorted(reference.non_structure().keys() - b.keys())]
+            out.append((oid, m))
+    return out
+
+
+def _rescan_entry(scene: SceneHistory, rescan: Scan, transform: np.ndarray) -> dict:
+    """The rescan's entry of ``3RScan.json``: what the dataset's annotators would write.
+
+    With annotations (``scene.annotated``, as the generator records them), ``rigid``
+    lists exactly the annotated moved objects with their annotated motion
+    (``scene.motions``, T_s, written in the reference's native frame), and
+    ``removed`` the annotated removals: objects that only look different in this
+    reconstruction, or were nudged unnoticed, are not listed. Without
+    annotations (a hand-made scene), geometry decides.
+    """
+    reference = scene.reference
+    ref_std, ref_native = reference.to_standard, np.linalg.inv(reference.to_standard)
+    status = scene.annotated.get(rescan.id)
+    if status is None:
+        moves = _geometric_rigid(reference, rescan)
+        removed = sorted(reference.non_structure().keys() - rescan.objects.keys())
+    else:
+        motions = scene.motions.get(rescan.id, {})
+        moves = []
+        for oid in sorted(i for i, st in status.items() if st == ChangeStatus.MOVED):
+            m = motions.get(oid)
+            if m is None:
+                m = np.eye(4)
+                m[:3, 3] = rescan.objects[oid].box.center - reference.objects[oid].box.center
+            moves.append((oid, np.asarray(m, np.float64)))
+        removed = sorted(i for i, st in status.items() if st == ChangeStatus.REMOVED)
+    rigid = [{"instance_reference": int(oid), "instance_rescan": int(oid), "symmetry": 0,
+              "transform": column_major(ref_native @ m @ ref_std)} for oid, m in moves]
     return {"reference": rescan.id, "transform": column_major(transform), "rigid": rigid,
-            "removed": removed, "nonrigid": [], "ambiguity": []}
+            "removed": [int(i) for i in removed], "nonrigid": [], "ambiguity": []}
 
 
 def write_root(root: Path, scenes: list[SceneHistory], *, splits: dict[str, str] | None = None) -> None:
@@ -193,8 +228,15 @@ def write_root(root: Path, scenes: list[SceneHistory], *, splits: dict[str, str]
             _write_scan(root / rescan.id, rescan)
             objects.append(_objects_entry(rescan))
             t = np.linalg.inv(ref.to_standard) @ rescan.to_standard
-            entries.append(_rescan_entry(ref, rescan, t))
+            entries.append(_rescan_entry(scene, rescan, t))
         index.append({"reference": ref.id, "type": splits.get(ref.id, "train"), "scans": entries,
                       "ambiguity": []})
+    truths = {scene.id: scene.truth for scene in scenes if scene.truth}
+    if truths:
+        # Not part of 3RScan: what only the generator knows, for ``cgb inspect`` and provenance.
+        realism = sorted({json.dumps(t.get("realism"), sort_keys=True) for t in truths.values()})
+        doc = {"realism": json.loads(realism[0]) if len(realism) == 1 else [json.loads(r) for r in realism],
+               "scenes": {sid: t.get("rescans", {}) for sid, t in truths.items()}}
+        atomic_write(root / SYNTHETIC_FILE, json.dumps(doc, indent=1))
     atomic_write(root / INDEX_FILE, json.dumps(index, indent=1))
     atomic_write(root / OBJECTS_FILE, json.dumps({"scans": objects}, indent=1))

@@ -179,3 +179,45 @@ def make_rescan(reference: Layout, rng: np.random.Generator, next_id: int,
         raise RuntimeError("rescan: no object could be removed or added")
     ch.removed.sort()
     return lay, ch, f.next_id
+
+
+def nudge_statics(lay: Layout, reference: Layout, ch: Changes, rng: np.random.Generator,
+                  share: tuple[float, float], shift: tuple[float, float], yaw_deg: float) -> list[int]:
+    """Shift some static movable objects of a rescan by a few centimetres; nobody annotates these.
+
+    A share (drawn from ``share``) of the movable objects that stayed is moved
+    horizontally by a distance in ``shift`` (metres) and turned by up to
+    ``yaw_deg``; what rests on them goes along. Every nudged box centre moves by
+    less than ``MOVE_TOLERANCE`` - 1 cm, so the change stays below what counts
+    as moved. Returns the nudged ids (what rests on a nudged object included).
+    """
+    hi_share = share[1]
+    if hi_share <= 0 or shift[1] <= 0:
+        return []
+    changed = set(ch.moved) | set(ch.added)
+    cands = [o.id for o in lay.objects.values() if o.id in reference.objects and o.id not in changed
+             and move_weight(o.category) > 0 and o.mount in ("floor", "on")
+             and not any(k.id in changed for k in lay.children(o.id))]
+    n = int(round(float(rng.uniform(*share)) * len(cands)))
+    nudged: list[int] = []
+    for oid in sorted(rng.choice(cands, size=n, replace=False).tolist()) if n else []:
+        if oid in nudged:
+            continue
+        obj = lay.objects[oid]
+        kids = lay.children(oid)
+        group = {oid} | {k.id for k in kids}
+        for _ in range(4):
+            d, a = float(rng.uniform(*shift)), float(rng.uniform(0, 2 * math.pi))
+            turn = math.radians(float(rng.uniform(-yaw_deg, yaw_deg)))
+            cand = replace(obj, x=obj.x + d * math.cos(a), y=obj.y + d * math.sin(a), yaw=obj.yaw + turn)
+            new_kids = [_follow(obj, cand, k) for k in kids]
+            pairs = [(obj, cand), *zip(kids, new_kids, strict=True)]
+            if not lay.fits(cand, ignore=group) or not all(lay.fits(k, ignore=group) for k in new_kids):
+                continue
+            if any(np.linalg.norm(_centre(a_) - _centre(b_)) >= MOVE_TOLERANCE - 0.01 for a_, b_ in pairs):
+                continue
+            for _, b_ in pairs:
+                lay.objects[b_.id] = b_
+            nudged.extend(b_.id for _, b_ in pairs)
+            break
+    return sorted(nudged)

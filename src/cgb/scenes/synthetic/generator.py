@@ -26,13 +26,15 @@ import numpy as np
 from cgb.geometry import OrientedBox
 from cgb.scenes.categories import category_of
 from cgb.scenes.model import ChangeStatus, Mesh, ObjectInstance, Scan, SceneHistory
-from cgb.scenes.synthetic.changes import Changes, make_rescan
+from cgb.scenes.synthetic.changes import Changes, make_rescan, nudge_statics
 from cgb.scenes.synthetic.layout import Layout, Placed
+from cgb.scenes.synthetic.realism import ScanModel, scan_model
+from cgb.scenes.synthetic.reconstruct import misaligned, reconstruct, registration_error
 from cgb.scenes.synthetic.rooms import KINDS, furnish
 from cgb.scenes.synthetic.shapes import MeshBuilder, shade
 
 #: Bumped whenever the generator's output changes for a given seed.
-GENERATOR_VERSION = "cgb-synth-3"
+GENERATOR_VERSION = "cgb-synth-4"
 FLOOR_ID, CEILING_ID = 1, 6
 WALL_IDS = (2, 3, 4, 5)
 FIRST_OBJECT_ID = 7
@@ -142,14 +144,19 @@ def _status(ch: Changes, reference: Layout, rescan: Layout) -> dict[int, ChangeS
 
 
 def generate_scene(seed: int, kind: str | None = None, *, detail: int = 1, n_rescans: int | None = None,
-                   name: str | None = None) -> SceneHistory:
+                   name: str | None = None, realism: str | ScanModel = "scan") -> SceneHistory:
     """One synthetic scene: a furnished room of ``kind`` (random when None) and its rescans.
 
     ``detail`` (>= 1) multiplies the facets of round parts and the
     subdivision of floor and walls (~20k triangles per room at 1). Scan ids
     are ``<name>-ref`` and ``<name>-r1`` ... (``name`` defaults to
-    ``synth-<seed>``); ``annotated`` records the changes the generator made.
+    ``synth-<seed>``); ``annotated`` records the changes the generator made
+    and ``motions`` the moved objects' transforms. ``realism`` (a level of
+    ``cgb.scenes.synthetic.realism`` or a ``ScanModel``) makes every scan its
+    own reconstruction; ``clean`` gives exact copies of unchanged objects. The
+    room, its changes and the scans' native frames do not depend on it.
     """
+    model = scan_model(realism)
     if int(seed) < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     if not isinstance(detail, int) or detail < 1:
@@ -180,13 +187,47 @@ def generate_scene(seed: int, kind: str | None = None, *, detail: int = 1, n_res
         v, f, c, nrm = b.arrays()
         structure.append((oid, label, (v, f, shade(c, nrm))))
     ref_id = f"{name}-ref"
-    ref = build_scan(reference, ref_id, ref_id, structure, native_transform(rng))
-    scans, annotated = [], {}
+
+    def own_rng(k: int, part: int) -> np.random.Generator:  # apart from ``rng``: clean stays as it was
+        return np.random.default_rng(np.random.SeedSequence([int(seed), 1000 + k, part]))
+
+    ref = reconstruct(build_scan(reference, ref_id, ref_id, structure, native_transform(rng)), model, own_rng(0, 0))
+    scans, annotated, motions, truth = [], {}, {}, {}
     for k, (lay, ch) in enumerate(rescans, start=1):
         sid = f"{name}-r{k}"
-        scans.append(build_scan(lay, sid, ref_id, structure, native_transform(rng)))
+        nudged = nudge_statics(lay, reference, ch, own_rng(k, 1), model.nudge_share, model.nudge_shift,
+                               model.nudge_yaw_deg)
+        scan = reconstruct(build_scan(lay, sid, ref_id, structure, native_transform(rng)), model, own_rng(k, 0))
+        error = registration_error(model, own_rng(k, 2))
+        scans.append(misaligned(scan, error))
         annotated[sid] = _status(ch, reference, lay)
-    return SceneHistory(ref, scans, annotated)
+        motions[sid] = {oid: lay.objects[oid].matrix() @ np.linalg.inv(reference.objects[oid].matrix())
+                        for oid in ch.moved}
+        truth[sid] = {"registration_error": error, "nudged": nudged}
+    if not model.is_clean:
+        ref, scans, motions, truth = _restandardize(ref, scans, motions, truth)
+    for t in truth.values():
+        t["registration_error"] = np.asarray(t["registration_error"]).tolist()
+    return SceneHistory(ref, scans, annotated, motions, {"realism": model.to_dict(), "rescans": truth})
+
+
+def _restandardize(ref: Scan, scans: list[Scan], motions: dict, truth: dict) -> tuple:
+    """Everything re-expressed in the frame the reader derives from the reconstructed reference.
+
+    A reconstruction's floor and bounding box are not exactly the room's, so the
+    standardized frame T_s of a noisy reference differs from the generator's by
+    millimetres; moving to it now makes the scene in memory equal to the one read
+    back from disk. Registration errors and motions are conjugated into it.
+    """
+    from cgb.scenes.rscan.standardize import standardizing_transform
+
+    native = ref.mesh.transformed(np.linalg.inv(ref.to_standard))
+    c = standardizing_transform(native.vertices, native.faces) @ np.linalg.inv(ref.to_standard)
+    c_inv = np.linalg.inv(c)
+    motions = {sid: {oid: c @ m @ c_inv for oid, m in ms.items()} for sid, ms in motions.items()}
+    truth = {sid: {**t, "registration_error": c @ np.asarray(t["registration_error"]) @ c_inv}
+             for sid, t in truth.items()}
+    return misaligned(ref, c), [misaligned(s, c) for s in scans], motions, truth
 
 
 def scene_seed(seed: int, index: int) -> int:
@@ -195,13 +236,13 @@ def scene_seed(seed: int, index: int) -> int:
 
 
 def generate_scenes(n_scenes: int, seed: int, *, detail: int = 1, n_rescans: int | None = None,
-                    kinds: list[str] | None = None) -> list[SceneHistory]:
+                    kinds: list[str] | None = None, realism: str | ScanModel = "scan") -> list[SceneHistory]:
     """``n_scenes`` scenes ``synth-000`` ...; room kinds cycle through ``kinds`` (all kinds by default)."""
     if n_scenes < 0:
         raise ValueError(f"n_scenes must be >= 0, got {n_scenes}")
     kinds = list(kinds or KINDS)
     return [generate_scene(scene_seed(seed, i), kinds[i % len(kinds)], detail=detail, n_rescans=n_rescans,
-                           name=f"synth-{i:03d}") for i in range(n_scenes)]
+                           name=f"synth-{i:03d}", realism=realism) for i in range(n_scenes)]
 
 
 def generate_root(out: Path, n_scenes: int, seed: int, **kw: object) -> list[str]:
@@ -238,9 +279,12 @@ def summarize(scenes: list[SceneHistory]) -> dict:
         tris.extend(len(s.mesh.faces) for s in sc.scans)
         for r in sc.rescans:
             st = Counter(v.value for v in sc.status(sc.reference.id, r.id).values())
-            changes.append({"scene": sc.id, "rescan": r.id, **{k.value: st.get(k.value, 0) for k in ChangeStatus}})
+            changes.append({"scene": sc.id, "rescan": r.id, **{k.value: st.get(k.value, 0) for k in ChangeStatus},
+                            "geometry_disagrees": len(sc.status_disagreements(sc.reference.id, r.id))})
+    realisms = sorted({str(sc.truth.get("realism", {}).get("name", "?")) for sc in scenes if sc.truth})
     return {
         "scenes": len(scenes),
+        "realism": realisms[0] if len(realisms) == 1 else realisms,
         "scans": sum(len(s.scans) for s in scenes),
         "objects": n_objects,
         "kinds": dict(sorted(kinds.items())),
@@ -257,7 +301,8 @@ def generator_fingerprint() -> str:
 
     h = hashlib.sha256()
     for name in ("synthetic.shapes", "synthetic.furniture", "synthetic.props", "synthetic.decor", "synthetic.layout",
-                 "synthetic.rooms", "synthetic.changes", "synthetic.generator", "rscan.writer",
+                 "synthetic.rooms", "synthetic.changes", "synthetic.realism", "synthetic.reconstruct",
+                 "synthetic.generator", "rscan.writer",
                  "rscan.objio", "rscan.plyio"):
         mod = importlib.import_module(f"cgb.scenes.{name}")
         h.update(Path(mod.__file__ or "").read_bytes())
