@@ -17,6 +17,7 @@ from cgb.methods.cag.change import (
     compare_depth,
     new_surface_share,
 )
+from cgb.methods.cag.tolerance import Tolerance
 
 K = Intrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
 POSE = pose_from_yaw_pitch((0.0, 0.0, 1.0), math.pi / 2, 0.0)  # looking along +y
@@ -93,7 +94,7 @@ def test_flat_object_slid_at_the_same_depth_is_caught_by_colour():
     after = scene(patch=(slice(16, 32), slice(44, 60)), depth=WALL - 0.01)
     pts = object_points(before)
     assert compare_depth(pts, before, after).verdict == CHANGED
-    assert compare_depth(pts, before, after, colour_tol=0).verdict == UNCHANGED  # depth alone cannot tell
+    assert compare_depth(pts, before, after, Tolerance(colour=0)).verdict == UNCHANGED  # depth alone cannot tell
 
 
 def test_todays_camera_may_have_another_resolution():

@@ -24,9 +24,9 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cgb.geometry import Intrinsics
+from cgb.geometry.registration import icp_point_to_plane
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
 STRUCTURE_FOR_ICP = ("wall", "floor")
@@ -69,38 +69,6 @@ def _structure_points(scan, labels: tuple[str, ...]) -> tuple[np.ndarray, np.nda
     return tri.mean(axis=1)[ok], n[ok] / norm[ok, None]
 
 
-def icp_correction(source: np.ndarray, target: np.ndarray, target_normals: np.ndarray, *,
-                   iterations: int = 30, max_distance: float = 0.15) -> np.ndarray:
-    """(4, 4) rigid transform moving ``source`` (N, 3) onto the surface of ``target`` (M, 3).
-
-    Point-to-plane ICP with small-angle steps; pairs farther than
-    ``max_distance`` metres are ignored (holes, furniture against a wall).
-    """
-    tree = cKDTree(target)
-    total = np.eye(4)
-    p = np.asarray(source, np.float64)
-    for _ in range(iterations):
-        d, j = tree.query(p, distance_upper_bound=max_distance)
-        ok = np.isfinite(d)
-        if ok.sum() < 6:
-            break
-        s, q, n = p[ok], target[j[ok]], target_normals[j[ok]]
-        a = np.c_[np.cross(s, n), n]  # (K, 6): rotation (small angles) and translation
-        b = -np.einsum("ij,ij->i", s - q, n)
-        x, *_ = np.linalg.lstsq(a, b, rcond=None)
-        rx, ry, rz, tx, ty, tz = x
-        r = np.array([[1, -rz, ry], [rz, 1, -rx], [-ry, rx, 1]])
-        u, _, vt = np.linalg.svd(r)  # nearest rotation
-        step = np.eye(4)
-        step[:3, :3] = u @ vt
-        step[:3, 3] = (tx, ty, tz)
-        p = p @ step[:3, :3].T + step[:3, 3]
-        total = step @ total
-        if np.linalg.norm(x) < 1e-7:
-            break
-    return total
-
-
 def _angle_deg(m: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip((np.trace(m[:3, :3]) - 1) / 2, -1, 1))))
 
@@ -115,7 +83,7 @@ def registration_correction(scene: SceneHistory, rescan_id: str, *, max_points: 
     rng = np.random.default_rng(0)
     if len(src) > max_points:
         src = src[rng.choice(len(src), max_points, replace=False)]
-    return icp_correction(src, tgt, tgt_n)
+    return icp_point_to_plane(src, tgt, tgt_n)
 
 
 def measure(scene: SceneHistory, rescan_id: str, *, n_poses: int = 8, size: tuple[int, int] = (160, 120),

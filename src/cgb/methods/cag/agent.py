@@ -29,6 +29,7 @@ from cgb.methods.cag.change import CHANGED, OCCLUDED
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import MemoryView, recall
 from cgb.methods.cag.search import Scanner
+from cgb.methods.cag.tolerance import Tolerance
 from cgb.methods.cag.verify import Verdict, Verifier
 from cgb.methods.grounder import analyse_query, detect_class, segment_target, split_grounder_options
 from cgb.methods.mcg.context import Episode, MCGConfig
@@ -60,14 +61,16 @@ class ChangeAwareGrounder:
         self.perception = perception
         self.name = "cag" + "".join(f"[{t}]" for t in self.cfg.ablation_tags())
 
-    def _search(self, ep: Episode, mem: MemoryView, scanner: Scanner, anchor_states: list[str]) -> Frame | None:
+    def _search(self, ep: Episode, mem: MemoryView, scanner: Scanner, anchor_states: list[str],
+                tol: Tolerance) -> Frame | None:
         """MCG's search with early stop: SRAS from a staying anchor; else, for a verifiable query, find
         the anchor (OSS at the room centre, stopping once seen) and SRAS from there; otherwise (or
-        when the anchor is not found) OSS at the centre for the target."""
+        when the anchor is not found) OSS at the centre for the target. ``tol`` aligns memory to today."""
         if mem.anchors and anchor_states and anchor_states[0] != CHANGED:
             ep.trace.log("retrieval_outcome", outcome="anchor_stayed")
             # Anchors that stayed are where memory has them; the others are unknown today.
-            scanner.anchors = [a.points for a, s in zip(mem.anchors, anchor_states, strict=True) if s != CHANGED]
+            scanner.anchors = [tol.today(a.points) for a, s in zip(mem.anchors, anchor_states, strict=True)
+                               if s != CHANGED]
             return scanner.sras(mem.anchors[0].frame.pose)
         if ep.anchor_class and ep.verifiable:
             ep.trace.log("retrieval_outcome", outcome="anchor_moved")
@@ -104,7 +107,7 @@ class ChangeAwareGrounder:
         v = verifier.verify() if cfg.change_check != "off" else Verdict(anchors=[OCCLUDED] * len(mem.anchors))
         frame, description, path, today = None, "", "search", None
         if v.trusted and mem.plausible and v.now is not None and mem.target is not None:
-            today = boxes.seen_today(ep, mem.target, v.now)
+            today = boxes.seen_today(ep, mem.target, v.now, verifier.tol)
             # Seen as the target class by memory (two views) or today: else a false box led memory astray.
             confirmed = len(mem.target.views) >= 2 or today[2] is not None
             arrival = verifier.arrival(v) if cfg.joint_check and confirmed else None
@@ -116,7 +119,7 @@ class ChangeAwareGrounder:
                 (frame, description), path = arrival, "arrival"
         view = None
         if frame is None:
-            frame = self._search(ep, mem, scanner, v.anchors)
+            frame = self._search(ep, mem, scanner, v.anchors, verifier.tol)
             description, view = scanner.description, scanner.view
         if frame is None and cfg.use_fallback:
             path = "fallback"
@@ -127,8 +130,9 @@ class ChangeAwareGrounder:
         if frame is None:
             return Prediction(None, trace)
         if path == "memory" and cfg.memory_fusion and today is not None:
-            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame, today), trace)  # type: ignore[arg-type]
+            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame, today, verifier.tol),  # type: ignore[arg-type]
+                              trace)
         if view is None or view.frame is not frame:
             view = boxes.locate(ep, frame, description)
-        return Prediction(None if view is None else boxes.from_today(ep, cfg, view), trace)
+        return Prediction(None if view is None else boxes.from_today(ep, cfg, view, verifier.tol), trace)
 

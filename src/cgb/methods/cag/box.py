@@ -25,9 +25,10 @@ from cgb.geometry import Box3D
 from cgb.methods import projection as proj
 from cgb.methods.base import frame_key
 from cgb.methods.cag import coverage as cov
-from cgb.methods.cag.change import compare_depth
+from cgb.methods.cag.change import DEFAULT, compare_depth
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import Remembered
+from cgb.methods.cag.tolerance import Tolerance
 from cgb.methods.grounder import TargetView, choose_box, detect_class, segment_target
 from cgb.methods.mcg.context import Episode
 from cgb.methods.mcg.policies import ring_poses
@@ -136,11 +137,13 @@ def _finish(ep: Episode, clouds: list[np.ndarray], stage: str, contact: tuple[Fr
     return box
 
 
-def seen_today(ep: Episode, target: Remembered, now: Frame) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+def seen_today(ep: Episode, target: Remembered, now: Frame, tol: Tolerance = DEFAULT,
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The remembered target in today's revisit view: (cloud, xyxy box, mask) of the target-class
-    detection that covers the remembered cloud (no VLM question), or an empty cloud and Nones."""
+    detection that covers the remembered cloud (no VLM question), or an empty cloud and Nones.
+    ``tol.to_today`` brings the remembered cloud to where today's frames have it."""
     with ep.trace.timed("projection"):
-        today, box2d, mask = _mask_cloud(ep, now, target.points)
+        today, box2d, mask = _mask_cloud(ep, now, tol.today(target.points))
         dets = detect_class(ep.perception, now, ep.target_class, ep.cfg.grounder)
     ep.trace.log("box_choice", n_boxes=len(dets), frame=frame_key(now),
                  box=None if box2d is None else [float(v) for v in box2d], boxes=dets.xyxy.round(1).tolist(),
@@ -149,18 +152,20 @@ def seen_today(ep: Episode, target: Remembered, now: Frame) -> tuple[np.ndarray,
 
 
 def from_memory(ep: Episode, cfg: CAGConfig, target: Remembered, now: Frame,
-                today: tuple[np.ndarray, np.ndarray | None, np.ndarray | None]) -> Box3D | None:
-    """Box of a target verified unchanged: remembered views + today's revisit (``seen_today``) + extra views."""
+                today: tuple[np.ndarray, np.ndarray | None, np.ndarray | None],
+                tol: Tolerance = DEFAULT) -> Box3D | None:
+    """Box of a target verified unchanged: remembered views (aligned to today by ``tol.to_today``)
+    + today's revisit (``seen_today``) + extra views."""
     today_pts, _, mask = today
-    clouds = [target.points, proj.clean_cloud(today_pts, seed=ep.cfg.grounder.seed)]
+    clouds = [tol.today(target.points), proj.clean_cloud(today_pts, seed=ep.cfg.grounder.seed)]
     cloud = np.concatenate([c for c in clouds if len(c)])
     clouds += _extra_views(ep, cfg, cloud, [*target.views, now])
     contact = None if mask is None else (now, mask)
     return _finish(ep, clouds, "memory", contact, memory_views=[frame_key(f) for f in target.views])
 
 
-def stood_there(points: np.ndarray, now: Frame, memory: list[Frame], *, depth_tol: float = 0.03,
-                colour_tol: float = 60.0, min_seen: float = 0.3, min_agree: float = 0.8) -> list[Frame]:
+def stood_there(points: np.ndarray, now: Frame, memory: list[Frame], tol: Tolerance = DEFAULT, *,
+                min_seen: float = 0.3, min_agree: float = 0.8) -> list[Frame]:
     """The memory frames that saw today's object (``points``, seen in ``now``) at the same place.
 
     ``change.compare_depth`` from today's view to each memory frame: of the
@@ -170,7 +175,7 @@ def stood_there(points: np.ndarray, now: Frame, memory: list[Frame], *, depth_to
     """
     out = []
     for m in memory:
-        c = compare_depth(points, now, m, abs_tol=depth_tol, colour_tol=colour_tol, max_points=1500)
+        c = compare_depth(points, now, m, tol, before_is_memory=False, max_points=1500)
         if c.points and c.agree >= min_seen and c.agree >= min_agree * (c.agree + c.farther):
             out.append(m)
     return out
@@ -187,8 +192,10 @@ def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
     return view if len(view.points) else None
 
 
-def from_today(ep: Episode, cfg: CAGConfig, view: TargetView) -> Box3D | None:
+def from_today(ep: Episode, cfg: CAGConfig, view: TargetView, tol: Tolerance = DEFAULT) -> Box3D | None:
     """Box of a target located in today's ``view``: its cloud, the views that see it (+ extra views).
+
+    ``tol``: the change checks' tolerances (as the episode measured them).
 
     The views are today's observations and, with ``memory_fusion``, the memory
     frames that show the object where it stands today (``stood_there``: found
@@ -198,7 +205,7 @@ def from_today(ep: Episode, cfg: CAGConfig, view: TargetView) -> Box3D | None:
     with ep.trace.timed("projection"):
         others = [f for f in ep.env.observations if f is not frame]
         if cfg.memory_fusion:
-            others += stood_there(view.points, frame, ep.memory, depth_tol=cfg.depth_tol, colour_tol=cfg.colour_tol)
+            others += stood_there(view.points, frame, ep.memory, tol)
         ens = proj.fuse_ensemble(view.points, others, ep.perception.detector, ep.perception.segmenter,
                                  ep.target_class, max_frames=2 * (g.ensemble - 1), min_score=g.score_threshold,
                                  max_box_share=g.max_box_fraction, seed=g.seed)

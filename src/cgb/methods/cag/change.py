@@ -9,10 +9,11 @@ intrinsics), so the check costs no VLM call and has no VLM error:
    with theirs) are the object's surface as seen from that pose;
 2. those are projected into today's frame from the same (or any) pose and
    today's depth at each pixel is compared with the point's depth:
-   *agree* within ``max(abs_tol, rel_tol * depth)`` and of the remembered colour
-   (L1 distance over RGB within ``colour_tol``: a flat object slid along a
-   table leaves a surface at nearly the same depth, but not of the same
-   colour); *farther* (or no depth)
+   *agree* within the depth tolerance and of the remembered colour (L1
+   distance over RGB, after the exposure gain, within the colour tolerance:
+   a flat object slid along a table leaves a surface at nearly the same
+   depth, but not of the same colour); both tolerances are fixed or measured
+   per episode on what cannot move (``cag.tolerance``); *farther* (or no depth)
    means the surface is gone from there - the object moved away or was
    removed; *nearer* means something now stands in front of it.
 3. verdict: ``unchanged`` when at least ``min_agree`` of the points agree,
@@ -32,6 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgb.frame import Frame
+from cgb.methods.cag.tolerance import Tolerance
+
+DEFAULT = Tolerance()
+"""The fixed tolerances: 3 cm or 2% of the depth, 60 levels of L1 colour, no gain."""
 
 UNCHANGED, CHANGED, OCCLUDED, UNSEEN = "unchanged", "changed", "occluded", "unseen"
 
@@ -71,27 +76,14 @@ def _depth_at(points: np.ndarray, frame: Frame) -> tuple[np.ndarray, np.ndarray,
     return inside, z, d, rgb
 
 
-def _same_colour(a: np.ndarray, b: np.ndarray, colour_tol: float) -> np.ndarray:
-    """(N,) bool: L1 colour distance (sum over RGB, 0-765) within ``colour_tol`` (0 = not tested)."""
-    if colour_tol <= 0:
-        return np.ones(len(a), bool)
-    return np.abs(a - b).sum(axis=1) <= colour_tol
-
-
-def _tolerance(z: np.ndarray, abs_tol: float, rel_tol: float) -> np.ndarray:
-    return np.maximum(abs_tol, rel_tol * np.abs(z))
-
-
-def surface_seen_from(
-    points: np.ndarray, frame: Frame, *, abs_tol: float = 0.03, rel_tol: float = 0.02
-) -> tuple[np.ndarray, np.ndarray]:
+def surface_seen_from(points: np.ndarray, frame: Frame, tol: Tolerance = DEFAULT) -> tuple[np.ndarray, np.ndarray]:
     """The (M, 3) subset of ``points`` that ``frame`` sees (inside, in front, depth agrees) and
     the (M, 3) colours ``frame`` shows there."""
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if len(p) == 0:
         return p, np.zeros((0, 3), np.int32)
     inside, z, d, rgb = _depth_at(p, frame)
-    ok = inside & (d > 0) & (np.abs(d - z) <= _tolerance(z, abs_tol, rel_tol))
+    ok = inside & (d > 0) & (np.abs(d - z) <= tol.depth(z))
     return p[ok], rgb[ok]
 
 
@@ -99,10 +91,9 @@ def compare_depth(
     points: np.ndarray,
     before: Frame,
     after: Frame,
+    tol: Tolerance = DEFAULT,
     *,
-    abs_tol: float = 0.03,
-    rel_tol: float = 0.02,
-    colour_tol: float = 60.0,
+    before_is_memory: bool = True,
     min_points: int = 20,
     min_agree: float = 0.6,
     min_gone: float = 0.4,
@@ -111,24 +102,27 @@ def compare_depth(
     """Is the object of ``points`` (its remembered cloud) where ``before`` showed it, in ``after``?
 
     ``before``: the memory frame; ``after``: today's observation (normally at
-    ``before``'s pose; any pose works, the test is per point). Tolerances in
-    metres / as a share of the depth. See the module docstring for the verdicts.
+    ``before``'s pose; any pose works, the test is per point). ``tol``: depth and
+    colour tolerances (``cag.tolerance``: fixed, or measured on what cannot move);
+    its colour gain maps memory's colours to today's, so ``before_is_memory=False``
+    says the two frames are the other way round. See the module docstring for the verdicts.
     """
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if len(p) > max_points:
         p = p[:: int(np.ceil(len(p) / max_points))]
-    seen, colour = surface_seen_from(p, before, abs_tol=abs_tol, rel_tol=rel_tol)
+    seen, colour = surface_seen_from(p, before, tol)
     if len(seen) == 0:
         return DepthCheck(UNSEEN, 0, 0.0, 0.0, 0.0)
-    inside, z, d, rgb = _depth_at(seen, after)
+    inside, z, d, rgb = _depth_at(tol.today(seen) if before_is_memory else tol.memory(seen), after)
     n = int(inside.sum())
     if n < min_points:
         return DepthCheck(UNSEEN, n, 0.0, 0.0, 0.0)
     z, d, rgb, colour = z[inside], d[inside], rgb[inside], colour[inside]
-    tol = _tolerance(z, abs_tol, rel_tol)
-    agree = float(np.mean((d > 0) & (np.abs(d - z) <= tol) & _same_colour(rgb, colour, colour_tol)))
-    farther = float(np.mean((d <= 0) | (d > z + tol)))
-    nearer = float(np.mean((d > 0) & (d < z - tol)))
+    t = tol.depth(z)
+    same = tol.same_colour(colour, rgb) if before_is_memory else tol.same_colour(rgb, colour)
+    agree = float(np.mean((d > 0) & (np.abs(d - z) <= t) & same))
+    farther = float(np.mean((d <= 0) | (d > z + t)))
+    nearer = float(np.mean((d > 0) & (d < z - t)))
     if agree >= min_agree:
         verdict = UNCHANGED
     elif farther >= min_gone:
@@ -140,10 +134,7 @@ def compare_depth(
     return DepthCheck(verdict, n, agree, farther, nearer)
 
 
-def new_surface_share(
-    points: np.ndarray, now: Frame, memory: Frame, *, abs_tol: float = 0.03, rel_tol: float = 0.02,
-    colour_tol: float = 60.0,
-) -> float:
+def new_surface_share(points: np.ndarray, now: Frame, memory: Frame, tol: Tolerance = DEFAULT) -> float:
     """Share of today's ``points`` (an object seen in ``now``) that ``memory`` did not have there.
 
     Each point today is projected into the memory frame; where the remembered
@@ -155,10 +146,10 @@ def new_surface_share(
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if len(p) == 0:
         return 0.0
-    inside, z, d, rgb = _depth_at(p, memory)
+    inside, z, d, rgb = _depth_at(tol.memory(p), memory)
     if not inside.any():
         return 0.0
     _, _, _, now_rgb = _depth_at(p[inside], now)
     z, d, rgb = z[inside], d[inside], rgb[inside]
-    same = (d > 0) & (np.abs(d - z) <= _tolerance(z, abs_tol, rel_tol)) & _same_colour(rgb, now_rgb, colour_tol)
+    same = (d > 0) & (np.abs(d - z) <= tol.depth(z)) & tol.same_colour(rgb, now_rgb)
     return float(np.mean(~same))

@@ -8,6 +8,7 @@ from cgb.methods.grounder import GrounderConfig
 
 CHANGE_CHECKS = ("depth", "compare", "both", "off")
 VIEW_MODES = ("coverage", "ring", "none")
+TOLERANCES = ("measured", "fixed")
 
 
 @dataclass
@@ -52,19 +53,27 @@ class CAGConfig:
     relation's scope for newcomers (0 = the verification view only)."""
     use_fallback: bool = True
     """No target image found: MCG's fallback (OSS at the clearest remembered target-class view)."""
+    tolerance: str = "measured"
+    """Change-check tolerances: 'measured' at the first revisit on what cannot move (floor and walls
+    above the furniture: depth residual and colour gain between memory and today, ``cag.tolerance``),
+    never below ``depth_tol`` / ``colour_tol``; 'fixed': ``depth_tol`` / ``colour_tol`` as they are."""
     agree_share: float = 0.6
     """Depth check: share of the remembered surface that must agree today for 'unchanged'."""
     depth_tol: float = 0.03
-    """Depth check: agreement tolerance, metres (or 2% of the depth, if larger)."""
+    """Depth check: agreement tolerance, metres (or 2% of the depth, if larger); with 'measured'
+    tolerances, the least one."""
     colour_tol: float = 60.0
     """Depth check: a point also needs its remembered colour (L1 over RGB, 0-765); 0 = depth only
-    (for memories whose colours differ from today's camera, e.g. real vs rendered)."""
+    (for memories whose colours differ from today's camera, e.g. real vs rendered); with 'measured'
+    tolerances, the least one, after the measured exposure gain."""
     grounder: GrounderConfig = field(default_factory=GrounderConfig)
     """Detection and VLM retry settings shared with VLM-Grounder."""
 
     def __post_init__(self) -> None:
         if self.change_check not in CHANGE_CHECKS:
             raise ValueError(f"CAGConfig.change_check: expected {'|'.join(CHANGE_CHECKS)}, got {self.change_check!r}")
+        if self.tolerance not in TOLERANCES:
+            raise ValueError(f"CAGConfig.tolerance: expected {'|'.join(TOLERANCES)}, got {self.tolerance!r}")
         if self.views not in VIEW_MODES:
             raise ValueError(f"CAGConfig.views: expected {'|'.join(VIEW_MODES)}, got {self.views!r}")
         if min(self.max_views, self.scope_views, self.relation_retries, self.memory_views) < 0 or self.scan_batch < 1:

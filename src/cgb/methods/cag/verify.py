@@ -30,6 +30,7 @@ from cgb.methods.cag.change import CHANGED, UNCHANGED, UNSEEN, compare_depth, ne
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.coverage import motion_seconds, order_poses
 from cgb.methods.cag.memory import MemoryView, Remembered, verification_frame
+from cgb.methods.cag.tolerance import Tolerance, calibrate
 from cgb.methods.grounder import choose_box, detect_class, segment_target
 from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.perception.detections import box_iou_2d
@@ -62,14 +63,26 @@ class Verifier:
 
     def __init__(self, ep: Episode, cfg: CAGConfig, mem: MemoryView) -> None:
         self.ep, self.cfg, self.mem = ep, cfg, mem
+        self.tol = Tolerance(depth_abs=cfg.depth_tol, colour=cfg.colour_tol)
+        """The change checks' tolerances: the configured ones until a revisit measures them."""
+        self._measured = cfg.tolerance == "fixed"
+
+    def measure(self, before: Frame, now: Frame) -> None:
+        """Tolerances from the first revisit (memory frame and today's view at one pose), once."""
+        if self._measured:
+            return
+        tol = calibrate(before, now, self.tol)
+        self._measured = tol.source != "fixed"
+        self.tol = tol
+        self.ep.trace.log("tolerance", memory=frame_key(before), now=frame_key(now), **tol.to_dict())
 
     def state(self, obj: Remembered, before: Frame, now: Frame, name: str) -> str:
         """'unchanged', 'changed', 'occluded' or 'unseen' for ``obj`` revisited at ``before``'s pose."""
         ep, mode = self.ep, self.cfg.change_check
+        self.measure(before, now)
         verdict = None
         if mode in ("depth", "both"):
-            check = compare_depth(obj.points, before, now, abs_tol=self.cfg.depth_tol, colour_tol=self.cfg.colour_tol,
-                                  min_agree=self.cfg.agree_share)
+            check = compare_depth(obj.points, before, now, self.tol, min_agree=self.cfg.agree_share)
             verdict = check.verdict
             ep.trace.log("change", object_class=name, how="depth", memory=frame_key(before), now=frame_key(now),
                          **check.to_dict())
@@ -196,8 +209,7 @@ class Verifier:
         for k, (now, before) in enumerate(pairs):
             for b in detect_class(ep.perception, now, ep.target_class, g).xyxy:
                 pts = segment_target(ep.perception, now, b).points
-                if len(pts) and new_surface_share(
-                        pts, now, before, abs_tol=self.cfg.depth_tol, colour_tol=self.cfg.colour_tol) >= 0.5:
+                if len(pts) and new_surface_share(pts, now, before, self.tol) >= 0.5:
                     arrived.setdefault(k, []).append(b)
         ep.trace.log("joint_check", views=len(pairs), arrived=sum(len(b) for b in arrived.values()))
         if not arrived:

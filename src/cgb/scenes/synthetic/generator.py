@@ -309,7 +309,7 @@ def generator_fingerprint() -> str:
     return h.hexdigest()[:16]
 
 
-def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1) -> Path:
+def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1, realism: str = "scan") -> Path:
     """The fixed demo root at ``out``; reused when a complete one with the same settings exists.
 
     The marker file ``.complete`` (settings and ``generator_fingerprint``) is
@@ -317,7 +317,7 @@ def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1) -
     """
     out = Path(out)
     settings = {"generator": GENERATOR_VERSION, "fingerprint": generator_fingerprint(), "scenes": n_scenes,
-                "seed": seed, "detail": detail}
+                "seed": seed, "detail": detail, "realism": realism}
     marker = out / MARKER
     if marker.is_file():
         try:
@@ -326,6 +326,6 @@ def demo_root(out: Path, *, n_scenes: int = 8, seed: int = 0, detail: int = 1) -
         except (OSError, ValueError):
             pass
         marker.unlink()
-    generate_root(out, n_scenes, seed, detail=detail)
+    generate_root(out, n_scenes, seed, detail=detail, realism=realism)
     marker.write_text(json.dumps(settings, sort_keys=True), encoding="utf-8")
     return out
