@@ -7,8 +7,9 @@ PY := $(VENV)/bin/python
 CORE_STAMP := $(VENV)/.cgb-core
 TEST_STAMP := $(VENV)/.cgb-test
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
-# Headless Chromium lets the test suite open the HTML report like a reader would.
-TEST_APT_PACKAGES := chromium
+# Headless Chromium lets the test suite open the HTML report like a reader would; open3d (a test
+# extra: the point-cloud cross-check) loads libusb-1.0.
+TEST_APT_PACKAGES := chromium libusb-1.0-0
 # The chat-model client, GroundingDINO/SAM (tiny random models, never downloaded), Ray, Parquet, pandas.
 TEST_EXTRAS := test,openai,hf,ray,parquet,pandas
 # torch's CPU build: a local wheel (pip's find-links; CI machines have one, and stay offline) when

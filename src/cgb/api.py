@@ -111,18 +111,11 @@ def _cache() -> Any:
 
 def load_benchmark(path: str | Path) -> Benchmark:
     """Read a benchmark root: ``manifest.json`` and ``samples.jsonl`` (errors name the file and line)."""
-    import json
-
+    from cgb.benchmark.manifest import read_manifest
     from cgb.eval.runner import read_samples
 
     p = Path(path)
-    mpath = p / "manifest.json"
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{mpath}: benchmark manifest not found (is {p} a benchmark root?)") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{mpath}: invalid JSON ({e.msg})") from None
+    manifest = read_manifest(p)
     return Benchmark(p.resolve(), manifest, read_samples(p))
 
 

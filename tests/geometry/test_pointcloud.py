@@ -47,7 +47,8 @@ def test_outlier_removal_with_planted_outliers():
 
 
 def test_outlier_mask_matches_open3d():
-    o3d = pytest.importorskip("open3d")
+    # ImportError too: open3d installed without the system libusb-1.0 it loads skips, saying so.
+    o3d = pytest.importorskip("open3d", exc_type=ImportError)
     rng = np.random.default_rng(3)
     pts = rng.uniform(0, 1, (2000, 3)) ** 2  # uneven density: many borderline points
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))

@@ -7,6 +7,7 @@ Output (``out``)::
     memory/<scan>/        frames of every S_p (the robot's memory) and of every
                           S_c's own scan sequence (the Wandering baseline)
     build.json            the settings that define the output, written first (``cgb.benchmark.resume``)
+    digests.json          size and sha256 of every file above (``cgb.benchmark.digests``; ``cgb verify``)
     manifest.json         schema, seed, config, code version, counts, problems,
                           ``root`` (the scene root, relative to ``out``); written
                           last, so its presence marks a finished build
@@ -42,6 +43,7 @@ from cgb.benchmark.descriptions import (
     scan_descriptions,
     write_descriptions_csv,
 )
+from cgb.benchmark.digests import write_digests
 from cgb.benchmark.queries import import_queries, imported_composition
 from cgb.benchmark.record import RELATIONS, SCHEMA_VERSION
 from cgb.benchmark.resume import (
@@ -84,6 +86,8 @@ class Manifest:
     memory: dict[str, Any]
     problems: dict[str, Any] = field(default_factory=dict)
     seconds: float = 0.0
+    digests: dict[str, Any] = field(default_factory=dict)
+    """The record of ``digests.json`` (``cgb.benchmark.digests``): its sha256, files and bytes."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -439,7 +443,10 @@ def build_benchmark(
                   "scans_without_descriptions": empty,
                   "scans_without_objects": no_objects, "unknown_labels": dict(sorted(unknown.items())),
                   "bad_queries": bad_queries},
-        seconds=round(time.perf_counter() - t0, 3),
     )
+    # Digests of every file written above, then the manifest that records their digest: a finished
+    # build is one whose every byte `cgb verify` can check.
+    manifest.digests = write_digests(out, workers=max(2, workers))
+    manifest.seconds = round(time.perf_counter() - t0, 3)
     manifest.write(out / MANIFEST)
     return manifest

@@ -60,11 +60,13 @@ def check_memory_mode(bench: Path, mode: str) -> None:
     """The rendered-vs-real ablation is a property of the benchmark build: check it matches."""
     if mode not in ("rendered", "real"):
         raise ValueError(f"--memory: expected rendered | real, got {mode!r}")
+    from cgb.benchmark.manifest import read_manifest
+
     path = Path(bench) / "manifest.json"
     try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{path}: benchmark manifest not found") from None
+        manifest = read_manifest(bench)
+    except FileNotFoundError as e:
+        raise ValueError(str(e)) from None
     have = (manifest.get("memory") or {}).get("mode") or (manifest.get("config") or {}).get("memory")
     if have != mode:
         raise ValueError(

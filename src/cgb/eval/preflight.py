@@ -160,8 +160,9 @@ def _image_size(path: Path) -> tuple[int, int]:
         raise PreflightError(f"{path}: unreadable image ({e})") from None
 
 
-def check_memory_folder(folder: Path, size: tuple[int, int] | None) -> None:
-    """index.json, intrinsics.txt and the first frame's images agree with each other and ``size``."""
+def check_memory_folder(folder: Path, size: tuple[int, int] | None) -> int:
+    """index.json, intrinsics.txt, the first frame's images and the frames on disk agree with each other
+    and ``size``; returns the number of frames."""
     from cgb.benchmark.memory import MemoryStoreError, frame_path, read_index
 
     if not folder.is_dir():
@@ -189,29 +190,63 @@ def check_memory_folder(folder: Path, size: tuple[int, int] | None) -> None:
         got = _image_size(p)
         if got != (kw, kh):
             raise PreflightError(f"{p}: image is {got[0]}x{got[1]}, but intrinsics.txt says {kw}x{kh}")
+    check_frame_counts(folder, index.frame_ids)
+    return index.count
+
+
+FRAME_FILES = ("color.jpg", "depth.png", "instance.png", "pose.txt")
+"""The files of one memory frame (``cgb.benchmark.memory``)."""
+_FRAME_FILE = re.compile(r"^frame-(\d+)\.(color\.jpg|depth\.png|instance\.png|pose\.txt)$")
+
+
+def check_frame_counts(folder: Path, frame_ids: tuple[int, ...]) -> None:
+    """``index.json`` lists exactly the frames the folder holds, each with its four files (one listing)."""
+    on_disk: dict[int, set[str]] = {}
+    try:
+        names = os.listdir(folder)
+    except OSError as e:
+        raise PreflightError(f"{folder}: cannot list the memory folder ({e.strerror or e})") from None
+    for name in names:
+        m = _FRAME_FILE.match(name)
+        if m:
+            on_disk.setdefault(int(m.group(1)), set()).add(m.group(2))
+    listed = set(frame_ids)
+    index = folder / "index.json"
+    for fid in frame_ids:
+        lack = [s for s in FRAME_FILES if s not in on_disk.get(fid, ())]
+        if lack:
+            raise PreflightError(f"{index}: field 'frame_ids' lists frame {fid}, but "
+                                 f"{folder / f'frame-{fid:06d}.{lack[0]}'} does not exist")
+    unlisted = sorted(set(on_disk) - listed)
+    if unlisted:
+        raise PreflightError(f"{index}: field 'frame_ids' lists {len(listed)} frames, but the folder holds "
+                             f"{len(listed) + len(unlisted)} (not listed: frame {unlisted[0]}"
+                             + (f" and {len(unlisted) - 1} more" if len(unlisted) > 1 else "")
+                             + "); the index is damaged or the folder holds frames of another build")
 
 
 def check_benchmark(bench: Path, samples: Iterable[Any]) -> None:
     """The manifest, the scene root, and the memory of every sample's previous scan."""
+    from cgb.benchmark.manifest import ManifestError, read_manifest, scene_root
+
     bench = Path(bench)
     path = bench / "manifest.json"
-    manifest = _read_json(path, "benchmark manifest")
-    if "root" not in manifest:
-        raise PreflightError(f"{path}: missing field 'root' (scene root)")
-    root = Path(manifest["root"])
-    root = root if root.is_absolute() else bench / root
+    try:
+        manifest = read_manifest(bench)
+        root = scene_root(bench, manifest)
+    except (FileNotFoundError, ManifestError) as e:
+        raise PreflightError(str(e)) from None
     if not root.is_dir():
         raise PreflightError(f"{path}: field 'root': scene root {root} not found")
     mem = manifest.get("memory") or {}
-    size = None
-    if "width" in mem and "height" in mem:
-        try:
-            size = (int(mem["width"]), int(mem["height"]))
-        except (TypeError, ValueError):
-            raise PreflightError(f"{path}: field 'memory.width'/'memory.height' must be integers") from None
+    size = (mem["width"], mem["height"]) if "width" in mem and "height" in mem else None
     mem_dir = bench / str(mem.get("dir") or "memory")
+    frames = mem.get("frames") or {}
     for scan in sorted({s.previous_scan for s in samples}):
-        check_memory_folder(mem_dir / scan, size)
+        count = check_memory_folder(mem_dir / scan, size)
+        if scan in frames and frames[scan] != count:
+            raise PreflightError(f"{mem_dir / scan / 'index.json'}: lists {count} frames, but {path} field "
+                                 f"'memory.frames.{scan}' says {frames[scan]}")
 
 
 def check_run(cfg: Any, samples: list[Any], *, environ: Mapping[str, str] | None = None) -> str:

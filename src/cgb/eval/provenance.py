@@ -7,26 +7,30 @@
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-BENCH_FILES = ("manifest.json", "samples.jsonl")
-"""The files whose bytes define a benchmark's hash (its build settings and its test samples)."""
-
 
 def bench_hash(bench: str | Path) -> str:
-    """12 hex digits over ``manifest.json`` and ``samples.jsonl`` ('' when neither exists)."""
-    h = hashlib.sha256()
-    found = False
-    for name in BENCH_FILES:
-        p = Path(bench) / name
-        if p.is_file():
-            found = True
-            h.update(name.encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()[:12] if found else ""
+    """The benchmark's identity, 12 hex digits ('' for a folder without manifest.json and samples.jsonl).
+
+    For a benchmark built with digests (``cgb.benchmark.digests``) it covers every
+    file that defines it, memory frames included, and is checked cheaply first
+    (``digests.json`` against the manifest, top-level files re-hashed, memory file
+    sizes): a changed benchmark raises ``BenchmarkDamaged`` naming the file. A
+    benchmark built before digests gets the older hash over ``manifest.json`` and
+    ``samples.jsonl`` (``bench_identity(...).note`` says so).
+    """
+    return bench_identity(bench).hash
+
+
+def bench_identity(bench: str | Path, *, check: bool = True) -> Any:
+    """``cgb.benchmark.digests.Identity``: the hash, what it covers (``digests`` | ``legacy``) and why."""
+    from cgb.benchmark.digests import identity
+
+    return identity(bench, check=check)
 
 
 def describe_method(cfg: Any) -> tuple[str, str]:
@@ -49,12 +53,18 @@ def describe_method(cfg: Any) -> tuple[str, str]:
 def run_provenance(cfg: Any) -> dict[str, Any]:
     """What ``config.json`` records about where the run's results come from (not part of its hash)."""
     name, title = describe_method(cfg)
+    ident = bench_identity(cfg.bench)
     return {
-        "bench_hash": bench_hash(cfg.bench),
+        "bench_hash": ident.hash,
+        "bench_hash_covers": ident.covers,
         "method_name": name,
         "method_title": title,
         "written_at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
     }
+
+
+LEGACY_COVERS = " of manifest.json and samples.jsonl only: built before file digests"
+"""Said after the hash of a benchmark built before ``digests.json`` existed."""
 
 
 def _date_range(rows: Sequence[dict[str, Any]]) -> str:
@@ -73,7 +83,8 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
         perceptions = sorted({it.perception for it in items if it.run == run.path}) or \
             sorted({str(r.get("perception")) for r in run.rows if r.get("perception") not in (None, "unknown")})
         lines.append(
-            f"{run.path}: benchmark {c.get('bench', '?')} (hash {c.get('bench_hash') or '?'}), "
+            f"{run.path}: benchmark {c.get('bench', '?')} (hash {c.get('bench_hash') or '?'}"
+            f"{LEGACY_COVERS if c.get('bench_hash_covers') == 'legacy' else ''}), "
             f"code {c.get('code_version', '?')}, config {c.get('config_hash', '?')}, "
             f"perception {', '.join(perceptions) or '?'}, run {_date_range(run.rows)}"
         )

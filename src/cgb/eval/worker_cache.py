@@ -11,7 +11,6 @@ renderer that falls out of the LRU is released only when no episode holds it
 
 from __future__ import annotations
 
-import json
 import threading
 import weakref
 from collections.abc import Iterator
@@ -59,19 +58,11 @@ class WorkerCache:
 
     def scene_root(self, bench: str) -> Path:
         """The scene root named by ``BENCH/manifest.json`` (key ``root``; relative to BENCH)."""
+        from cgb.benchmark.manifest import read_manifest, scene_root
+
         if bench not in self.manifests:
-            path = Path(bench) / "manifest.json"
-            try:
-                self.manifests[bench] = json.loads(path.read_text())
-            except FileNotFoundError:
-                raise FileNotFoundError(f"{path}: benchmark manifest not found") from None
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path}: invalid JSON ({e.msg})") from None
-        m = self.manifests[bench]
-        if "root" not in m:
-            raise ValueError(f"{Path(bench) / 'manifest.json'}: missing field 'root' (scene root)")
-        root = Path(m["root"])
-        return root if root.is_absolute() else (Path(bench) / root)
+            self.manifests[bench] = read_manifest(bench)
+        return scene_root(bench, self.manifests[bench])
 
     def scene(self, root: Path, scene_id: str) -> Any:
         """The ``SceneHistory`` of ``scene_id`` (only that scene is read when the reader allows)."""
