@@ -145,7 +145,10 @@ def read_samples(bench: Path) -> list[Sample]:
         raise FileNotFoundError(f"{path}: no samples file")
     from cgb.benchmark.samples import read_samples as _read
 
-    return list(_read(path))
+    samples = list(_read(path))
+    if not samples:  # a run of nothing would "succeed"; an empty file is a broken build or a bad edit
+        raise ValueError(f"{path}: no samples (the file is empty)")
+    return samples
 
 
 def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> list[Sample]:
