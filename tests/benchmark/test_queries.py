@@ -116,7 +116,12 @@ BAD = [
     ({"reference_type": "", "coarse_reference_type": "allocentric"}, "coarse_reference_type 'allocentric'"),
     ({"reference_type": "", "utterance": "the chair by the table"}, "horizontal relation not named"),
     ({"distractor_ids": "[4]"}, "distractors [4] differ"),
-    ({"distractor_ids": "[4"}, "not a list literal"),
+    ({"distractor_ids": "[4"}, "field 'distractor_ids': not a list literal"),
+    # Hostile literals: bounded and parsed by a flat scanner (no MemoryError / RecursionError).
+    ({"anchor_ids": "[" + "1, " * 20_000 + "1]"}, "field 'anchor_ids': list literal of 60003 characters"),
+    ({"anchor_ids": "[" * 5000 + "]" * 5000}, "field 'anchor_ids': not a flat list"),
+    ({"anchor_ids": "[" + "1+" * 5000 + "1]"}, "field 'anchor_ids': not a flat list"),
+    ({"anchors_types": "[" + "'x'," * 600 + "]", "anchor_ids": ""}, "anchor class 'x' has 0 instances"),
     ({"previous_scan": "elsewhere"}, "previous scan elsewhere is not a scan of scene r"),
     ({"previous_scan": "r"}, "previous scan r is the current scan"),
 ]
@@ -153,8 +158,15 @@ def test_file_level_errors(tmp_path):
     with pytest.raises(ValueError, match="y.csv: 1 rows, but .*t.csv has 2"):
         import_queries(scenes, tmp_path / "t.csv", tmp_path / "y.csv")
     _write(tmp_path / "y2.csv", AUTHORS[:3], [{"scan_id": "r1", "target_id": "5", "utterance": "x"}] * 2)
-    got, problems = import_queries(scenes, tmp_path / "t.csv", tmp_path / "y2.csv")
-    assert not got and "paired row" in problems[0] and "line 2" in problems[0]
+    # No row fits: refused (a benchmark of no samples is none), naming the first reason.
+    with pytest.raises(ValueError, match=r"t.csv: none of its 2 query rows fits the root \(first: line 2: paired row"):
+        import_queries(scenes, tmp_path / "t.csv", tmp_path / "y2.csv")
+
+
+def test_a_header_only_query_file_is_refused(tmp_path):
+    _write(tmp_path / "q.csv", AUTHORS, [])
+    with pytest.raises(ValueError, match=r"q.csv: no query rows \(only a header line\)"):
+        import_queries(_scenes(), tmp_path / "q.csv")
 
 
 @pytest.mark.slow

@@ -52,3 +52,39 @@ def test_cli_stats(tmp_path):
     assert r.exit_code == 0 and "descriptions" in r.output and "sample mix" in r.output
     r = CliRunner().invoke(app, ["stats", str(tmp_path / "nope")])
     assert r.exit_code != 0 and "missing" in r.output
+
+
+def _stats_line(tmp_path) -> str:
+    r = CliRunner().invoke(app, ["stats", str(tmp_path), "--no-figure"])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in r.output, r.output
+    return lines[0]
+
+
+def test_cli_stats_on_a_truncated_descriptions_csv_is_one_line(tmp_path):
+    _root(tmp_path)
+    path = tmp_path / "descriptions.csv"
+    text = path.read_text(encoding="utf-8")
+    cut = text.index("\n", len(text) // 2) + 20  # inside a row: the last row has a few of its fields
+    path.write_text(text[:cut], encoding="utf-8")
+    line = _stats_line(tmp_path)
+    assert f"{path}: line " in line and "fields, the header has 18 (a truncated or damaged file?)" in line
+
+
+def test_cli_stats_on_a_non_utf8_descriptions_csv_is_one_line(tmp_path):
+    _root(tmp_path)
+    path = tmp_path / "descriptions.csv"
+    data = path.read_bytes()
+    line_start = data.index(b"\n", len(data) // 2) + 1
+    path.write_bytes(data[:line_start] + b"\xff\xfe" + data[line_start:])
+    n = data[:line_start].count(b"\n") + 1
+    assert _stats_line(tmp_path) == f"error: {path}: line {n}: not UTF-8 text (byte 1 of the line is 0xff); " \
+                                    "the file is damaged or in another encoding"
+
+
+def test_cli_stats_on_a_non_utf8_samples_file_is_one_line(tmp_path):
+    _root(tmp_path)
+    path = tmp_path / "samples.jsonl"
+    path.write_bytes(path.read_bytes() + b"\xe9t\xe9\n")
+    assert "samples.jsonl: line 8: not UTF-8 text" in _stats_line(tmp_path)

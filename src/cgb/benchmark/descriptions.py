@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cgb.benchmark import relations as rel
-from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts
+from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts, not_utf8
 from cgb.benchmark.sr3d_format import (
     RELATION_ALIASES,
     SR3D_COLUMNS,
@@ -294,13 +294,24 @@ def parse_relation(text: str) -> str:
 def read_descriptions_csv(path: str | Path) -> list[Description]:
     """Read ``descriptions.csv``; a bad row raises ``RecordError`` naming file, line and field."""
     path = Path(path)
+    try:
+        with path.open("r", encoding="utf-8", newline="") as f:
+            return _read_descriptions(path, csv.DictReader(f))
+    except UnicodeDecodeError:
+        raise not_utf8(path) from None
+
+
+def _read_descriptions(path: Path, reader: csv.DictReader) -> list[Description]:
     out: list[Description] = []
-    with path.open("r", encoding="utf-8", newline="") as f:
-        reader = csv.DictReader(f)
+    try:
         missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ())]
         if missing:
             raise RecordError(f"{path}: missing columns {missing}")
         for line, row in enumerate(reader, start=2):
+            if None in row or None in row.values():  # csv's marks of a long and a short row
+                have = sum(k is not None and v is not None for k, v in row.items()) + len(row.get(None) or ())
+                raise RecordError(f"{path}: line {line}: {have} fields, the header has "
+                                  f"{len(reader.fieldnames or ())} (a truncated or damaged file?)")
             field_name = ""
             try:
                 field_name = "reference_type"
@@ -325,4 +336,6 @@ def read_descriptions_csv(path: str | Path) -> list[Description]:
                 anchor_labels=anchor_labels, utterance=row["utterance"], distractor_ids=distractors,
                 target_status=row["target_status"], anchor_status=anchor_status,
             ))
+    except csv.Error as e:
+        raise RecordError(f"{path}: line {reader.line_num}: not CSV ({e})") from None
     return out

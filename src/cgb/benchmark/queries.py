@@ -89,9 +89,10 @@ def _relation(row: dict[str, str]) -> str:
 
 def _anchors(row: dict[str, str], scan: Scan, relation: str) -> list[int]:
     objs = scan.non_structure()
-    types = [normalize_label(str(t)) for t in decode_list(row["anchors_types"])] if row.get("anchors_types") else []
+    types = [normalize_label(str(t)) for t in _field(decode_list, row, "anchors_types")] \
+        if row.get("anchors_types") else []
     if row.get("anchor_ids"):
-        ids = decode_int_list(row["anchor_ids"])
+        ids = _field(decode_int_list, row, "anchor_ids")
         for i, a in enumerate(ids):
             if a not in objs:
                 raise RowError(f"anchor {a} not in scan {scan.id}")
@@ -110,6 +111,14 @@ def _anchors(row: dict[str, str], scan: Scan, relation: str) -> list[int]:
     if len(ids) != need:
         raise RowError(f"{relation} needs {need} anchor(s), the row has {len(ids)}")
     return ids
+
+
+def _field(decode, row: dict[str, str], name: str):
+    """``decode(row[name])``, a ``RowError`` naming the field when it fails."""
+    try:
+        return decode(row[name])
+    except ValueError as e:
+        raise RowError(f"field {name!r}: {e}") from None
 
 
 def _same(name: str, category: str) -> bool:
@@ -150,11 +159,8 @@ def sample_of_row(row: dict[str, str], scans: dict[str, tuple[SceneHistory, Scan
     if row.get("instance_type") and not _same(normalize_label(row["instance_type"]), target.category):
         raise RowError(f"target {tid} is a {target.category}, the row says {row['instance_type']}")
     relation = _relation(row)
-    try:
-        anchors = _anchors(row, cur, relation)
-        given_d = decode_int_list(row["distractor_ids"]) if row.get("distractor_ids") else None
-    except ValueError as e:
-        raise RowError(str(e)) from None
+    anchors = _anchors(row, cur, relation)
+    given_d = _field(decode_int_list, row, "distractor_ids") if row.get("distractor_ids") else None
     if tid in anchors:
         raise RowError(f"target {tid} is also an anchor")
     objs = cur.non_structure()
@@ -178,6 +184,8 @@ def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_sca
                    *, seed: int = 0) -> tuple[list[Sample], list[str]]:
     """Samples of every valid row, in file order, and one ``FILE: line N: reason`` per skipped row."""
     rows = read_rows(queries)
+    if not rows:
+        raise ValueError(f"{queries}: no query rows (only a header line); nothing to build samples from")
     prev_rows = read_rows(previous_scans) if previous_scans is not None else None
     if prev_rows is not None and len(prev_rows) != len(rows):
         raise ValueError(f"{previous_scans}: {len(prev_rows)} rows, but {queries} has {len(rows)} "
@@ -200,6 +208,9 @@ def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_sca
             continue
         s.sample_id = f"{len(out):04d}-{s.relation}-{s.current_scan}-{s.target_id}"
         out.append(s)
+    if not out:  # a benchmark of no samples is no benchmark: refuse before anything is written
+        raise ValueError(f"{queries}: none of its {len(rows)} query rows fits the root (first: "
+                         f"{problems[0].split(': ', 1)[1] if problems else '?'})")
     return out, problems
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 from cgb.benchmark.utterances import ALL_WORDS
@@ -37,6 +38,18 @@ SCHEMA_VERSION = 1
 
 class RecordError(ValueError):
     """A malformed benchmark record (names the file, line and field)."""
+
+
+def not_utf8(path: str | Path) -> RecordError:
+    """The error for a text file that is not UTF-8, naming its first bad line and byte."""
+    with open(path, "rb") as f:
+        for n, raw in enumerate(f, start=1):
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError as e:
+                return RecordError(f"{path}: line {n}: not UTF-8 text (byte {e.start + 1} of the line is "
+                                   f"0x{raw[e.start]:02x}); the file is damaged or in another encoding")
+    return RecordError(f"{path}: not UTF-8 text")
 
 
 class RelationFacts:

@@ -27,7 +27,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 from cgb.benchmark.descriptions import Description
-from cgb.benchmark.record import RELATIONS, RecordError, Sample
+from cgb.benchmark.record import RELATIONS, RecordError, Sample, not_utf8
 from cgb.benchmark.relations import min_distance
 from cgb.benchmark.sr3d_format import SR3D_COLUMNS, sr3d_row
 from cgb.scenes.errors import atomic_write
@@ -256,8 +256,12 @@ def read_samples(path: str | Path) -> list[Sample]:
     path = Path(path)
     out: list[Sample] = []
     seen: set[str] = set()
-    with path.open("r", encoding="utf-8") as f:
-        for n, line in enumerate(f, start=1):
+    with path.open("rb") as f:
+        for n, raw in enumerate(f, start=1):
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise not_utf8(path) from None
             if not line.strip():
                 continue
             s = Sample.from_json(line, where=f"{path}: line {n}")

@@ -17,6 +17,7 @@ everything before it the scan id (``decode_stimulus_id``).
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Sequence
 
 #: Sr3D's columns, in its order.
@@ -36,17 +37,41 @@ def encode_list(values: Sequence[object]) -> str:
     return repr([v if isinstance(v, str) else int(v) for v in values])  # type: ignore[call-overload]
 
 
+MAX_LIST_CHARS = 20_000
+"""Longest list literal read (Sr3D's longest is a few hundred characters): a bigger cell is an error,
+not a parse that may exhaust memory or recursion."""
+_ITEM = re.compile(r"""\s*(?:([+-]?\d{1,18})|('(?:[^'\\\n]|\\.){0,2000}'|"(?:[^"\\\n]|\\.){0,2000}"))\s*""")
+
+
 def decode_list(text: str) -> list:
-    """A list written as a Python literal (or JSON); ``ValueError`` otherwise."""
-    try:
-        v = ast.literal_eval(text.strip()) if text.strip() else []
-    except (ValueError, SyntaxError):
-        raise ValueError(f"not a list literal: {text[:60]!r}") from None
-    if isinstance(v, tuple):
-        v = list(v)
-    if not isinstance(v, list):
-        raise ValueError(f"not a list literal: {text[:60]!r}")
-    return v
+    """A flat list of integers and strings written as a Python literal (or JSON); ``ValueError`` otherwise.
+
+    Parsed by a flat scanner of its own, not ``ast.literal_eval``: a huge or deeply
+    nested cell is a ``ValueError`` in time linear in its length, never a
+    ``MemoryError`` or ``RecursionError``.
+    """
+    t = text.strip()
+    if not t:
+        return []
+    if len(t) > MAX_LIST_CHARS:
+        raise ValueError(f"list literal of {len(t)} characters (at most {MAX_LIST_CHARS}): {t[:40]!r}...")
+    if t[0] + t[-1] not in ("[]", "()"):
+        raise ValueError(f"not a list literal: {t[:60]!r}")
+    body, out, i = t[1:-1], [], 0
+    while body[i:].strip():
+        m = _ITEM.match(body, i)
+        if m is None:
+            raise ValueError(f"not a flat list of numbers and strings: {t[:60]!r}")
+        try:
+            out.append(int(m.group(1)) if m.group(1) is not None else ast.literal_eval(m.group(2)))
+        except (ValueError, SyntaxError):  # e.g. a NUL byte or a bad escape inside the string
+            raise ValueError(f"not a flat list of numbers and strings: {t[:60]!r}") from None
+        i = m.end()
+        if i < len(body):
+            if body[i] != ",":
+                raise ValueError(f"not a flat list of numbers and strings: {t[:60]!r}")
+            i += 1
+    return out
 
 
 def decode_int_list(text: str) -> list[int]:
