@@ -91,7 +91,7 @@ class ResultStore:
             cols = ", ".join(f"{k} {t}" for k, t in COLUMNS.items())
             db.execute(f"CREATE TABLE IF NOT EXISTS results ({cols}, UNIQUE ({', '.join(KEY)}))")
             # A store written by an older version lacks newer columns: add them (NULL for old rows).
-            have = {r[1] for r in db.execute("PRAGMA table_info(results)")}
+            have = self._check_schema(db)
             for k, t in COLUMNS.items():
                 if k not in have:
                     db.execute(f"ALTER TABLE results ADD COLUMN {k} {t.replace('NOT NULL', '')}")
@@ -109,7 +109,7 @@ class ResultStore:
         uri = "file:" + quote(str(self.path.resolve()))
         try:
             db = sqlite3.connect(uri + "?mode=ro", uri=True, timeout=30.0)
-            db.execute("SELECT COUNT(*) FROM results").fetchone()
+            self._check_schema(db)
             return db
         except sqlite3.OperationalError as e:
             # WAL mode needs a -shm file beside the store: in a read-only folder without one,
@@ -118,8 +118,23 @@ class ResultStore:
             if "unable to open" not in str(e) or (wal.is_file() and wal.stat().st_size > 0):
                 raise
         db = sqlite3.connect(uri + "?immutable=1", uri=True)
-        db.execute("SELECT COUNT(*) FROM results").fetchone()
+        self._check_schema(db)
         return db
+
+    def _check_schema(self, db: sqlite3.Connection) -> set[str]:
+        """The columns of table ``results``; ``StoreError`` when it is missing or not ours (a foreign schema)."""
+        have = {r[1] for r in db.execute("PRAGMA table_info(results)")}
+        if not have:
+            tables = [r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+            db.close()
+            raise StoreError(f"{self.path}: not a cgb results store: no table 'results' "
+                             f"(tables: {', '.join(tables[:8]) or 'none'})")
+        missing = [k for k in (*KEY, "status") if k not in have]
+        if missing:
+            db.close()
+            raise StoreError(f"{self.path}: table 'results' is not a cgb results table: no column(s) "
+                             f"{', '.join(missing)} (it has {', '.join(sorted(have)[:8])})")
+        return have
 
     # -- writing ------------------------------------------------------------
     def put(self, row: Mapping[str, Any]) -> bool:
@@ -177,7 +192,7 @@ class ResultStore:
         if where:
             sql += " WHERE " + " AND ".join(f"{k} = ?" for k in where)
         sql += " ORDER BY method, perception, config_hash, sample_id"
-        return [_decode(dict(r)) for r in self._read(sql, list(where.values()))]
+        return [_decode(dict(r), self.path) for r in self._read(sql, list(where.values()))]
 
     def groups(self) -> list[tuple[str, str, str]]:
         """Distinct (method, perception, config_hash) held."""
@@ -223,10 +238,48 @@ def _encode(k: str, v: Any) -> Any:
     return v
 
 
-def _decode(row: dict[str, Any]) -> dict[str, Any]:
-    for k in JSON_COLUMNS:
-        if row.get(k) is not None:
-            row[k] = json.loads(row[k])
+def _is_box(v: Any) -> bool:
+    return isinstance(v, list) and len(v) == 6 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                       for x in v)
+
+
+_JSON_SHAPES: dict[str, tuple[str, Any]] = {
+    "pred_box": ("a box [cx, cy, cz, sx, sy, sz]", _is_box), "gt_box": ("a box [cx, cy, cz, sx, sy, sz]", _is_box),
+    "anchor_statuses": ("a JSON list", lambda v: isinstance(v, list)),
+    "trajectory": ("a JSON list of poses", lambda v: isinstance(v, list)),
+    "trace": ("a JSON object", lambda v: isinstance(v, dict)),
+    "modules": ("a JSON object", lambda v: isinstance(v, dict)),
+    "timings": ("a JSON object", lambda v: isinstance(v, dict)),
+}
+"""What each JSON column holds (a value of another shape is a foreign or hand-edited store)."""
+
+
+def _decode(row: dict[str, Any], path: Path) -> dict[str, Any]:
+    """A stored row as Python values; ``StoreError`` naming the file, sample and column when a value is not
+    of its column's type (a store of a foreign schema, or edited by hand)."""
+
+    def bad(k: str, what: str) -> StoreError:
+        return StoreError(f"{path}: row of sample {str(row.get('sample_id'))[:80]!r}: column '{k}' holds "
+                          f"{str(row[k])[:40]!r}, not {what}")
+
+    for k, v in row.items():
+        t = COLUMNS.get(k, "")
+        if v is None:
+            if t.endswith("NOT NULL"):
+                raise bad(k, "a value (the column may not be empty)")
+        elif k in JSON_COLUMNS:
+            try:
+                row[k] = json.loads(v)
+            except (TypeError, ValueError, RecursionError):
+                raise bad(k, "JSON") from None
+            shape = _JSON_SHAPES[k]
+            if row[k] is not None and not shape[1](row[k]):
+                raise bad(k, shape[0])
+        elif t.startswith(("REAL", "INTEGER")):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise bad(k, "a number")
+        elif t.startswith("TEXT") and not isinstance(v, str):
+            raise bad(k, "text")
     row["unique"] = bool(row.get("unique_target"))
     return row
 
