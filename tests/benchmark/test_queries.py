@@ -196,3 +196,27 @@ def test_samples_csv_reads_back(tmp_path):
     write_descriptions_csv(tmp_path / "unused.csv", [])
     got, problems = import_queries(scenes, tmp_path / "samples.csv", seed=99)  # S_p from the file, not the seed
     assert problems == [] and [s.to_json() for s in got] == [s.to_json() for s in want]
+
+
+def test_samples_csv_quotes_formula_cells_and_reads_them_back_as_written(tmp_path):
+    """An utterance given in a query file as ``=HYPERLINK(...)`` is quoted in samples.csv and
+    descriptions-style CSVs (a spreadsheet shows it as text), and ``--queries`` reads it back unchanged."""
+    scenes = _scenes()
+    want = make_samples(scenes, generate_descriptions(scenes, min_scenes_per_class=1), total=4, seed=3)
+    for s, start in zip(want, ("=HYPERLINK(\"http://x\",\"a\")", "+cmd|' /C calc'!A0", "@SUM(1)", "'=x"),
+                        strict=True):
+        s.utterance = start + " " + s.utterance
+    write_samples_csv(tmp_path / "samples.csv", want)
+    cells = [r["utterance"] for r in csv.DictReader((tmp_path / "samples.csv").open(encoding="utf-8"))]
+    assert all(c.startswith("'") for c in cells) and cells[3].startswith("''=x")
+    got, problems = import_queries(scenes, tmp_path / "samples.csv", seed=99)
+    assert problems == [] and [s.utterance for s in got] == [s.utterance for s in want]
+
+
+def test_descriptions_csv_quotes_formula_cells_and_reads_them_back(tmp_path):
+    scenes = _scenes()
+    descs = generate_descriptions(scenes, min_scenes_per_class=1)[:3]
+    descs[0].utterance = "=1+1 " + descs[0].utterance
+    write_descriptions_csv(tmp_path / "d.csv", descs)
+    assert ",'=1+1 " in (tmp_path / "d.csv").read_text()
+    assert [d.utterance for d in read_descriptions_csv(tmp_path / "d.csv")] == [d.utterance for d in descs]

@@ -129,3 +129,27 @@ def test_out_dash_for_parquet_is_an_error(run_dir, tmp_path, monkeypatch):
     assert r.exit_code == 2 and r.stdout == "", r.output
     assert r.stderr.startswith("error: --out -: stdout cannot take parquet") and r.stderr.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+FORMULAS = ["=HYPERLINK(\"http://x\")", "+cmd|' /C calc'!A0", "-2+3", "@SUM(A1:A2)", "\tx", "'=already quoted"]
+
+
+def test_csv_cells_that_start_a_formula_are_quoted_but_numbers_are_not(tmp_path):
+    """OWASP CSV injection: a leading single quote makes a spreadsheet show the text, not run it."""
+    from cgb.eval.export import write
+
+    rows = [{"sample_id": f, "name": "ok", "iou": -0.25, "note": "-0.5"} for f in FORMULAS]
+    write(rows, tmp_path / "r.csv", "csv")
+    got = list(csv.DictReader((tmp_path / "r.csv").open(newline="")))
+    assert [g["sample_id"] for g in got] == ["'" + f for f in FORMULAS]
+    assert {g["iou"] for g in got} == {"-0.25"} and {g["note"] for g in got} == {"-0.5"}
+    write(rows, tmp_path / "r.jsonl", "jsonl")  # JSON Lines keep the values as they are
+    assert [json.loads(line)["sample_id"] for line in (tmp_path / "r.jsonl").read_text().splitlines()] == FORMULAS
+
+
+def test_report_table_csv_quotes_formula_cells():
+    from cgb.eval.report import to_csv
+    from cgb.eval.types import Table
+
+    text = to_csv(Table("t", "t", ["method", "Acc@0.25"], [["=1+1", -3.5], ["mcg", "12.0"]]))
+    assert list(csv.reader(io.StringIO(text))) == [["method", "Acc@0.25"], ["'=1+1", "-3.5"], ["mcg", "12.0"]]

@@ -43,6 +43,7 @@ from cgb.benchmark.sr3d_format import (
     stimulus_id,
 )
 from cgb.benchmark.utterances import make_utterance
+from cgb.csvsafe import safe_row, unquoted_row
 from cgb.scenes.categories import (
     EXCLUDED_ANCHORS_HORIZONTAL,
     EXCLUDED_ANCHORS_VERTICAL,
@@ -280,7 +281,7 @@ def write_descriptions_csv(path: str | Path, descs: list[Description]) -> None:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, lineterminator="\n")
         w.writeheader()
         for i, d in enumerate(descs):
-            w.writerow(_row(i, d))
+            w.writerow(safe_row(_row(i, d)))
 
 
 def parse_relation(text: str) -> str:
@@ -308,6 +309,7 @@ def _read_descriptions(path: Path, reader: csv.DictReader) -> list[Description]:
         if missing:
             raise RecordError(f"{path}: missing columns {missing}")
         for line, row in enumerate(reader, start=2):
+            row = unquoted_row(row)
             if None in row or None in row.values():  # csv's marks of a long and a short row
                 have = sum(k is not None and v is not None for k, v in row.items()) + len(row.get(None) or ())
                 raise RecordError(f"{path}: line {line}: {have} fields, the header has "

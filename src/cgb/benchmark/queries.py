@@ -39,6 +39,7 @@ from cgb.benchmark.record import COARSE_TYPE, RELATIONS, Sample
 from cgb.benchmark.samples import previous_scan_of
 from cgb.benchmark.sr3d_format import decode_int_list, decode_list, stimulus_id
 from cgb.benchmark.utterances import ALL_WORDS
+from cgb.csvsafe import unquote_formula
 from cgb.scenes.categories import normalize_label
 from cgb.scenes.model import Scan, SceneHistory
 
@@ -59,7 +60,7 @@ def read_rows(path: str | Path) -> list[tuple[int, dict[str, str]]]:
             if missing:
                 raise ValueError(f"{path}: not a query file: missing column(s) {missing} "
                                  f"(need {', '.join(REQUIRED)})")
-            return [(n, {k: (v or "").strip() for k, v in row.items() if k is not None})
+            return [(n, {k: unquote_formula((v or "").strip()) for k, v in row.items() if k is not None})
                     for n, row in enumerate(reader, start=2)]
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise ValueError(f"{path}: cannot read query file ({e})") from None

@@ -30,6 +30,7 @@ from cgb.benchmark.descriptions import Description
 from cgb.benchmark.record import RELATIONS, RecordError, Sample, not_utf8
 from cgb.benchmark.relations import min_distance
 from cgb.benchmark.sr3d_format import SR3D_COLUMNS, sr3d_row
+from cgb.csvsafe import safe_row
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
@@ -241,13 +242,13 @@ def write_samples_csv(path: str | Path, samples: list[Sample]) -> None:
     w = csv.DictWriter(buf, fieldnames=SAMPLES_CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
     for i, s in enumerate(samples):
-        w.writerow({
+        w.writerow(safe_row({
             **sr3d_row(i, scan_id=s.current_scan, stimulus=s.stimulus_id, instance_type=s.target_label,
                        target_id=s.target_id, distractor_ids=s.distractor_ids, utterance=s.utterance,
                        anchor_ids=s.anchor_ids, relation=s.relation, coarse_type=s.coarse_type,
                        anchors_types=s.anchor_labels),
             "previous_scan": s.previous_scan, "scene_id": s.scene_id, "sample_id": s.sample_id,
-        })
+        }))
     atomic_write(path, buf.getvalue())
 
 

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from cgb.csvsafe import safe_row
 from cgb.eval.types import RunData
 from cgb.scenes.errors import atomic_open
 
@@ -86,7 +87,7 @@ def write_stream(rows: list[dict[str, Any]], f: IO[str], fmt: str) -> None:
     elif fmt == "csv":
         w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["sample_id"])
         w.writeheader()
-        w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+        w.writerows(safe_row({k: _cell(v) for k, v in r.items()}) for r in rows)
     else:
         raise ExportError(f"--format {fmt} is not text; a stream takes {' | '.join(TEXT_FORMATS)}")
 

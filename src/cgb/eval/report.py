@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cgb.benchmark.record import RELATIONS
+from cgb.csvsafe import formula_safe
 from cgb.eval.display import compact, display, print_table, print_tables, to_markdown  # noqa: F401
 from cgb.eval.metrics import Summary, summarize
 from cgb.eval.store import ResultStore
@@ -180,8 +181,8 @@ def build_tables(items: Sequence[RunSummary]) -> list[Table]:
 def to_csv(t: Table) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(t.columns)
-    w.writerows([["" if v is None else v for v in r] for r in t.rows])
+    w.writerow([formula_safe(c) for c in t.columns])
+    w.writerows([["" if v is None else formula_safe(v) for v in r] for r in t.rows])
     return buf.getvalue()
 
 
