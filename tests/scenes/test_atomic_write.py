@@ -82,3 +82,50 @@ def test_a_file_where_the_folder_should_be_is_named_by_the_file_meant(tmp_path):
             atomic_write(target, "new")
         assert e.value.filename == str(target)
     assert (tmp_path / "afile").read_text() == "mine"
+
+
+def _killed_writer(folder) -> str:
+    """Start a process that opens an atomic write in ``folder`` and is killed (-9) half way; its temp name."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys\nfrom cgb.scenes.errors import atomic_open\n"
+            "cm = atomic_open(sys.argv[1], 'w')\nf = cm.__enter__()\nf.write('half'); f.flush()\n"
+            "os.kill(os.getpid(), 9)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    p = subprocess.run([sys.executable, "-c", code, str(folder / "table1.md")], env=env, capture_output=True)
+    assert p.returncode == -9, p.stderr
+    (left,) = [n.name for n in folder.iterdir() if n.name.endswith(".tmp")]
+    return left
+
+
+def test_a_killed_writers_temp_file_is_cleaned_and_nothing_else(tmp_path):
+    from cgb.scenes.errors import STALE_AFTER_S, clean_stale_temps, temp_name
+
+    left = _killed_writer(tmp_path)
+    assert left.startswith(".table1.md.")
+    mine = tmp_path / temp_name("summary.json")  # a live writer's (this process)
+    mine.write_text("being written")
+    old_style = tmp_path / ".report.md.0123abcd.tmp"  # an older version's name, no pid in it
+    old_style.write_text("x")
+    others = [tmp_path / "notes.tmp", tmp_path / ".notes.tmp", tmp_path / "table1.md"]
+    for p in others:
+        p.write_text("not ours")
+    (tmp_path / ".sub.1-abcd-0123abcd.tmp").mkdir()  # a folder, even of our pattern: never touched
+    assert [p.name for p in clean_stale_temps(tmp_path)] == [left]
+    assert mine.exists() and old_style.exists() and all(p.exists() for p in others)
+    # Past the age limit the older version's file goes too (its writer cannot be checked).
+    later = clean_stale_temps(tmp_path, now=old_style.stat().st_mtime + STALE_AFTER_S + 1)
+    assert old_style in later and not old_style.exists()
+
+
+def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
+    """kill -9 during a report leaves a temp file; the next ``write_report`` into the folder removes it."""
+    from cgb.eval.report import write_report
+
+    out = tmp_path / "report"
+    out.mkdir()
+    left = _killed_writer(out)
+    write_report([], out, [], plots=False)
+    assert not (out / left).exists() and (out / "report.md").is_file()
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

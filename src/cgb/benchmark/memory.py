@@ -60,7 +60,7 @@ from cgb.benchmark.memory_store import (
 from cgb.benchmark.trajectory import scan_trajectory, sequence_trajectory, trajectory_for
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose
-from cgb.scenes.errors import atomic_write
+from cgb.scenes.errors import atomic_write, clean_stale_temps
 from cgb.scenes.model import Scan
 
 MEMORY_FORMAT = 1
@@ -282,6 +282,7 @@ def write_memory(
     if not plan:
         raise ValueError(f"memory of {scan.id}: no poses")
     out_dir.mkdir(parents=True, exist_ok=True)
+    clean_stale_temps(out_dir)  # frames a killed build was writing
     index = MemoryIndex(out_dir, scan.id, mode, tuple(int(f) for f, _ in plan), intrinsics)
     if _folder_settings(out_dir, intrinsics, mode):
         # Another camera or mode: no old frame may survive, not even one an interruption would leave.

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from cgb.geometry import Intrinsics
-from cgb.scenes.errors import atomic_write
+from cgb.scenes.errors import atomic_write, clean_stale_temps
 
 BUILD_SETTINGS = "build.json"
 MANIFEST = "manifest.json"
@@ -152,6 +152,7 @@ def start_build(out: Path, settings: dict[str, Any], diffs: list[tuple[str, str,
     """Clear what the overwritten ``diffs`` invalidate, then record ``settings`` in ``build.json``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    clean_stale_temps(out)  # what a killed build was writing
     if diffs:
         (out / MANIFEST).unlink(missing_ok=True)  # first: an interrupted rebuild must not look finished
         if {k.split(".")[0] for k, _, _ in diffs} & MEMORY_KEYS:

@@ -21,7 +21,7 @@ from typing import IO, Any
 
 from cgb.csvsafe import safe_row
 from cgb.eval.types import RunData
-from cgb.scenes.errors import atomic_open
+from cgb.scenes.errors import atomic_open, clean_stale_temps
 
 FORMATS = ("csv", "jsonl", "parquet")
 PARQUET_HINT = "pip install -e .[parquet]  (or: pip install pyarrow)"
@@ -104,6 +104,7 @@ def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
             import pyarrow.parquet as pq
         except ImportError:
             raise ExportError(f"--format parquet needs pyarrow: {PARQUET_HINT}") from None
+    clean_stale_temps(path.parent)  # what an export killed mid-write left
     try:  # atomic_open makes the folder (like `cgb report --out`) and leaves no temp file on an error
         if fmt == "parquet":
             with atomic_open(path, "wb") as f:

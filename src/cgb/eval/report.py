@@ -21,7 +21,7 @@ from cgb.eval.display import compact, display, print_table, print_tables, to_mar
 from cgb.eval.metrics import Summary, summarize
 from cgb.eval.store import ResultStore
 from cgb.eval.types import RunData, RunSummary, Table
-from cgb.scenes.errors import atomic_write
+from cgb.scenes.errors import atomic_write, clean_stale_temps
 
 
 def load_run(path: str | Path) -> RunData:
@@ -228,6 +228,8 @@ def write_report(items: Sequence[RunSummary], out: str | Path, tables: Sequence[
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    for folder in (out, out / "maps"):  # what a report killed mid-write left
+        clean_stale_temps(folder)
     tables = list(tables) if tables is not None else build_tables(items)
     files: list[Path] = []
     md = out / "report.md"

@@ -28,7 +28,7 @@ from cgb.eval.metrics import row_iou
 from cgb.eval.store import ResultStore, StoreError
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.eval.worker_cache import WorkerCache
-from cgb.scenes.errors import atomic_write
+from cgb.scenes.errors import atomic_write, clean_stale_temps
 
 
 @dataclass
@@ -168,6 +168,7 @@ def write_config(cfg: RunConfig) -> None:
     """Write ``RUN/config.json``; refuse a run folder that holds another config."""
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    clean_stale_temps(out)  # a config.json or export a kill -9 left half written
     path = out / "config.json"
     from cgb.eval.provenance import run_provenance
 
