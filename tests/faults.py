@@ -12,6 +12,10 @@ use ``--workers 1`` / ``-j 0``).
 ``png_writes_fill_the_disk(monkeypatch)``: every matplotlib PNG write gets
 part way, then fails as ``write()`` on a full disk does (an ``OSError``
 naming no file), wherever the file is.
+
+``killed_writer(folder, name)``: a real process killed (-9) half way through an
+atomic write of ``folder/name``; returns the temp file it left.
+``foreign_store(path, schema, *rows)``: a SQLite file of someone else's schema.
 """
 
 from __future__ import annotations
@@ -130,3 +134,30 @@ def png_writes_fill_the_disk(monkeypatch) -> None:
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(FigureCanvasAgg, "print_png", print_png)
+
+
+def killed_writer(folder: Path, name: str) -> Path:
+    """Start a process that opens ``atomic_open(folder/name)``, writes half, and is killed by SIGKILL."""
+    code = ("import os, sys\nfrom cgb.scenes.errors import atomic_open\ncm = atomic_open(sys.argv[1], 'w')\n"
+            "f = cm.__enter__()\nf.write('half written'); f.flush()\nos.kill(os.getpid(), 9)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    before = set(folder.iterdir())
+    p = subprocess.run([sys.executable, "-c", code, str(folder / name)], env=env, capture_output=True, timeout=60)
+    assert p.returncode == -9, p.stderr[-300:]
+    (left,) = [f for f in set(folder.iterdir()) - before if f.name.endswith(".tmp")]
+    return left
+
+
+def foreign_store(path: Path, schema: str, *rows: tuple) -> Path:
+    """``path`` (a ``results.sqlite``) created with ``schema`` (one ``CREATE TABLE``) and ``rows``."""
+    import sqlite3
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    db = sqlite3.connect(path)
+    db.execute(schema)
+    table = schema.split()[2]
+    for r in rows:
+        db.execute(f"INSERT INTO {table} VALUES ({', '.join('?' * len(r))})", r)
+    db.commit()
+    db.close()
+    return path

@@ -39,11 +39,14 @@ def cached_build() -> Path:
         return _CACHE["base"]
 
 
-def built_bench(dst: Path) -> Path:
-    """A private copy of the small build at ``dst/bench`` (``dst/root`` links to the shared scene root)."""
+def built_bench(dst: Path, *, copy_root: bool = False) -> Path:
+    """A private copy of the small build at ``dst/bench``; ``dst/root`` links to the shared scene root, or
+    with ``copy_root`` is a copy of it (then the layout is the build's own: a rebuild resumes)."""
     base = cached_build()
     dst.mkdir(parents=True, exist_ok=True)
-    if not (dst / "root").exists():
+    if copy_root:
+        shutil.copytree(base / "root", dst / "root")
+    elif not (dst / "root").exists():
         (dst / "root").symlink_to(base / "root", target_is_directory=True)
     shutil.copytree(base / "bench", dst / "bench")
     return dst / "bench"

@@ -5,6 +5,7 @@ import sqlite3
 import pytest
 
 from cgb.eval.store import ResultStore, StoreError, read_rows
+from tests.faults import foreign_store
 
 
 def _row(sid, status="ok", perception="p1", iou=0.5):
@@ -63,14 +64,7 @@ def test_numpy_values_in_rows_are_stored(tmp_path):
 
 
 def _foreign(tmp_path, schema: str, *rows) -> str:
-    path = tmp_path / "results.sqlite"
-    db = sqlite3.connect(path)
-    db.execute(schema)
-    for r in rows:
-        db.execute(f"INSERT INTO results VALUES ({', '.join('?' * len(r))})", r)
-    db.commit()
-    db.close()
-    return str(path)
+    return str(foreign_store(tmp_path / "results.sqlite", schema, *rows))
 
 
 def test_a_store_of_another_schema_is_named_not_read(tmp_path):

@@ -9,6 +9,7 @@ import threading
 import pytest
 
 from cgb.scenes.errors import atomic_open, atomic_write
+from tests.faults import killed_writer
 
 
 def _mode(path) -> int:
@@ -84,25 +85,10 @@ def test_a_file_where_the_folder_should_be_is_named_by_the_file_meant(tmp_path):
     assert (tmp_path / "afile").read_text() == "mine"
 
 
-def _killed_writer(folder) -> str:
-    """Start a process that opens an atomic write in ``folder`` and is killed (-9) half way; its temp name."""
-    import subprocess
-    import sys
-
-    code = ("import os, sys\nfrom cgb.scenes.errors import atomic_open\n"
-            "cm = atomic_open(sys.argv[1], 'w')\nf = cm.__enter__()\nf.write('half'); f.flush()\n"
-            "os.kill(os.getpid(), 9)\n")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    p = subprocess.run([sys.executable, "-c", code, str(folder / "table1.md")], env=env, capture_output=True)
-    assert p.returncode == -9, p.stderr
-    (left,) = [n.name for n in folder.iterdir() if n.name.endswith(".tmp")]
-    return left
-
-
 def test_a_killed_writers_temp_file_is_cleaned_and_nothing_else(tmp_path):
     from cgb.scenes.errors import STALE_AFTER_S, clean_stale_temps, temp_name
 
-    left = _killed_writer(tmp_path)
+    left = killed_writer(tmp_path, "table1.md").name
     assert left.startswith(".table1.md.")
     mine = tmp_path / temp_name("summary.json")  # a live writer's (this process)
     mine.write_text("being written")
@@ -125,7 +111,7 @@ def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
 
     out = tmp_path / "report"
     out.mkdir()
-    left = _killed_writer(out)
+    left = killed_writer(out, "table1.md").name
     write_report([], out, [], plots=False)
     assert not (out / left).exists() and (out / "report.md").is_file()
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
