@@ -181,15 +181,16 @@ def _legacy_hash(bench: Path) -> str:
 def cheap_check(bench: Path, files: dict[str, tuple[int, str]]) -> None:
     """``BenchmarkDamaged`` naming the first file whose size (memory) or content (top level) changed."""
     hint = f"; `cgb verify {bench}` lists every difference"
+    base = str(bench)
     for name, (size, digest) in files.items():
-        p = bench / name
+        p = os.path.join(base, name)  # strings, not Paths: a full benchmark lists ~10^6 files
         try:
-            st = p.stat()
+            st = os.stat(p)
         except FileNotFoundError:
             raise BenchmarkDamaged(f"{p}: missing since the build{hint}") from None
         if st.st_size != size:
             raise BenchmarkDamaged(f"{p}: {st.st_size} bytes, {size} when built{hint}")
-        if "/" not in name and sha256_file(p) != digest:
+        if "/" not in name and sha256_file(Path(p)) != digest:
             raise BenchmarkDamaged(f"{p}: changed since the build (same size, other content){hint}")
 
 
