@@ -88,3 +88,12 @@ def test_cli_stats_on_a_non_utf8_samples_file_is_one_line(tmp_path):
     path = tmp_path / "samples.jsonl"
     path.write_bytes(path.read_bytes() + b"\xe9t\xe9\n")
     assert "samples.jsonl: line 8: not UTF-8 text" in _stats_line(tmp_path)
+
+
+def test_cli_stats_on_a_descriptions_csv_with_a_nul_byte_is_one_line(tmp_path):
+    _root(tmp_path)
+    path = tmp_path / "descriptions.csv"
+    text = path.read_text(encoding="utf-8")
+    k = text.index("['static']\n", len(text) // 2) + 4  # inside the string of an anchor_status list
+    path.write_text(text[:k] + "\0" + text[k:], encoding="utf-8")
+    assert "field 'anchor_status': not a flat list of numbers and strings" in _stats_line(tmp_path)

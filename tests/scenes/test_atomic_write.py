@@ -115,3 +115,28 @@ def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
     write_report([], out, [], plots=False)
     assert not (out / left).exists() and (out / "report.md").is_file()
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_builds_runs_and_memory_writes_clean_their_folders_too(tmp_path):
+    """The next build (its root and each memory folder it writes) and the next run (its folder) remove
+    what a killed writer left there."""
+    from cgb.benchmark.memory import write_memory
+    from cgb.benchmark.resume import start_build
+    from cgb.env import default_start_pose
+    from cgb.eval.runner import RunConfig, write_config
+    from cgb.geometry import Intrinsics
+    from tests.conftest import make_history
+    from tests.eval.benchfix import make_bench
+
+    bench = make_bench(tmp_path / "bench", memory_frames=0)
+    run_dir, mem = tmp_path / "run", tmp_path / "mem"
+    for d in (run_dir, mem):
+        d.mkdir()
+    left = [killed_writer(bench, "build.json"), killed_writer(run_dir, "config.json"),
+            killed_writer(mem, "index.json")]
+    start_build(bench, {"seed": 0}, [])
+    write_config(RunConfig(bench=bench, out=run_dir, method="lookaround"))
+    pose = default_start_pose()
+    write_memory(make_history().rescans[0], mem, [pose, pose.yawed(1.0)], Intrinsics.scannet().scaled(32, 24),
+                 progress=False, workers=1)
+    assert not [p for p in left if p.exists()]

@@ -25,7 +25,11 @@ every anchor present (by id, or as the only instance of its named category in
 S_c), the relation known (``reference_type``, or the coarse type with the
 relation's words in the utterance), and the distractors, when given, those of
 S_c. A row that fails is skipped and reported as ``FILE: line N: reason``;
-no row is changed to make it fit. The utterance is used as written.
+no row is changed to make it fit, and a file with no row that fits is an
+error. The utterance is used as written; a cell that ``cgb``'s CSV writers
+quoted for spreadsheets (a leading ``'`` before ``=``, ``+``, ``-``, ``@``:
+``cgb.csvsafe``) is read back without that quote. List cells are read by
+``sr3d_format.decode_list`` (flat, bounded).
 """
 
 from __future__ import annotations
