@@ -170,3 +170,21 @@ def test_verify_is_parallel_and_agrees_with_one_thread(bench):
 def test_defining_files_skip_manifest_and_digests(bench):
     names = list(defining_files(bench))
     assert names == sorted(names) and "manifest.json" not in names and DIGESTS not in names
+
+
+def test_provenance_records_what_the_hash_covers(bench, tmp_path):
+    from types import SimpleNamespace
+
+    from tests.eval.benchfix import make_bench
+
+    from cgb.eval.provenance import LEGACY_COVERS, report_provenance, run_provenance
+    from cgb.eval.runner import DEFAULT_PERCEPTION_FACTORY
+
+    cfg = SimpleNamespace(bench=bench, method="lookaround", method_options={}, perception=None,
+                          perception_factory=DEFAULT_PERCEPTION_FACTORY)
+    assert run_provenance(cfg)["bench_hash_covers"] == "digests"
+    old = run_provenance(SimpleNamespace(**{**vars(cfg), "bench": make_bench(tmp_path / "old", memory_frames=0)}))
+    assert old["bench_hash_covers"] == "legacy"
+    lines = [report_provenance([SimpleNamespace(path=tmp_path, rows=[], config={**p, "bench": "b"})])[0]
+             for p in (run_provenance(cfg), old)]
+    assert LEGACY_COVERS not in lines[0] and LEGACY_COVERS in lines[1]
