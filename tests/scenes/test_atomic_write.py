@@ -9,6 +9,7 @@ import threading
 import pytest
 
 from cgb.scenes.errors import atomic_open, atomic_write
+from tests.faults import killed_writer
 
 
 def _mode(path) -> int:
@@ -82,3 +83,60 @@ def test_a_file_where_the_folder_should_be_is_named_by_the_file_meant(tmp_path):
             atomic_write(target, "new")
         assert e.value.filename == str(target)
     assert (tmp_path / "afile").read_text() == "mine"
+
+
+def test_a_killed_writers_temp_file_is_cleaned_and_nothing_else(tmp_path):
+    from cgb.scenes.errors import STALE_AFTER_S, clean_stale_temps, temp_name
+
+    left = killed_writer(tmp_path, "table1.md").name
+    assert left.startswith(".table1.md.")
+    mine = tmp_path / temp_name("summary.json")  # a live writer's (this process)
+    mine.write_text("being written")
+    old_style = tmp_path / ".report.md.0123abcd.tmp"  # an older version's name, no pid in it
+    old_style.write_text("x")
+    others = [tmp_path / "notes.tmp", tmp_path / ".notes.tmp", tmp_path / "table1.md"]
+    for p in others:
+        p.write_text("not ours")
+    (tmp_path / ".sub.1-abcd-0123abcd.tmp").mkdir()  # a folder, even of our pattern: never touched
+    assert [p.name for p in clean_stale_temps(tmp_path)] == [left]
+    assert mine.exists() and old_style.exists() and all(p.exists() for p in others)
+    # Past the age limit the older version's file goes too (its writer cannot be checked).
+    later = clean_stale_temps(tmp_path, now=old_style.stat().st_mtime + STALE_AFTER_S + 1)
+    assert old_style in later and not old_style.exists()
+
+
+def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
+    """kill -9 during a report leaves a temp file; the next ``write_report`` into the folder removes it."""
+    from cgb.eval.report import write_report
+
+    out = tmp_path / "report"
+    out.mkdir()
+    left = killed_writer(out, "table1.md").name
+    write_report([], out, [], plots=False)
+    assert not (out / left).exists() and (out / "report.md").is_file()
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_builds_runs_and_memory_writes_clean_their_folders_too(tmp_path):
+    """The next build (its root and each memory folder it writes) and the next run (its folder) remove
+    what a killed writer left there."""
+    from cgb.benchmark.memory import write_memory
+    from cgb.benchmark.resume import start_build
+    from cgb.env import default_start_pose
+    from cgb.eval.runner import RunConfig, write_config
+    from cgb.geometry import Intrinsics
+    from tests.conftest import make_history
+    from tests.eval.benchfix import make_bench
+
+    bench = make_bench(tmp_path / "bench", memory_frames=0)
+    run_dir, mem = tmp_path / "run", tmp_path / "mem"
+    for d in (run_dir, mem):
+        d.mkdir()
+    left = [killed_writer(bench, "build.json"), killed_writer(run_dir, "config.json"),
+            killed_writer(mem, "index.json")]
+    start_build(bench, {"seed": 0}, [])
+    write_config(RunConfig(bench=bench, out=run_dir, method="lookaround"))
+    pose = default_start_pose()
+    write_memory(make_history().rescans[0], mem, [pose, pose.yawed(1.0)], Intrinsics.scannet().scaled(32, 24),
+                 progress=False, workers=1)
+    assert not [p for p in left if p.exists()]

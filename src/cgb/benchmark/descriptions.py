@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cgb.benchmark import relations as rel
-from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts
+from cgb.benchmark.record import RELATIONS, RecordError, RelationFacts, not_utf8
 from cgb.benchmark.sr3d_format import (
     RELATION_ALIASES,
     SR3D_COLUMNS,
@@ -43,6 +43,7 @@ from cgb.benchmark.sr3d_format import (
     stimulus_id,
 )
 from cgb.benchmark.utterances import make_utterance
+from cgb.csvsafe import safe_row, unquoted_row
 from cgb.scenes.categories import (
     EXCLUDED_ANCHORS_HORIZONTAL,
     EXCLUDED_ANCHORS_VERTICAL,
@@ -285,7 +286,7 @@ def write_descriptions_csv(path: str | Path, descs: list[Description]) -> None:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, lineterminator="\n")
         w.writeheader()
         for i, d in enumerate(descs):
-            w.writerow(_row(i, d))
+            w.writerow(safe_row(_row(i, d)))
 
 
 def parse_relation(text: str) -> str:
@@ -299,13 +300,25 @@ def parse_relation(text: str) -> str:
 def read_descriptions_csv(path: str | Path) -> list[Description]:
     """Read ``descriptions.csv``; a bad row raises ``RecordError`` naming file, line and field."""
     path = Path(path)
+    try:
+        with path.open("r", encoding="utf-8", newline="") as f:
+            return _read_descriptions(path, csv.DictReader(f))
+    except UnicodeDecodeError:
+        raise not_utf8(path) from None
+
+
+def _read_descriptions(path: Path, reader: csv.DictReader) -> list[Description]:
     out: list[Description] = []
-    with path.open("r", encoding="utf-8", newline="") as f:
-        reader = csv.DictReader(f)
+    try:
         missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or ())]
         if missing:
             raise RecordError(f"{path}: missing columns {missing}")
         for line, row in enumerate(reader, start=2):
+            row = unquoted_row(row)
+            if None in row or None in row.values():  # csv's marks of a long and a short row
+                have = sum(k is not None and v is not None for k, v in row.items()) + len(row.get(None) or ())
+                raise RecordError(f"{path}: line {line}: {have} fields, the header has "
+                                  f"{len(reader.fieldnames or ())} (a truncated or damaged file?)")
             field_name = ""
             try:
                 field_name = "reference_type"
@@ -330,4 +343,6 @@ def read_descriptions_csv(path: str | Path) -> list[Description]:
                 anchor_labels=anchor_labels, utterance=row["utterance"], distractor_ids=distractors,
                 target_status=row["target_status"], anchor_status=anchor_status,
             ))
+    except csv.Error as e:
+        raise RecordError(f"{path}: line {reader.line_num}: not CSV ({e})") from None
     return out

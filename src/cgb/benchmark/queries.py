@@ -25,7 +25,11 @@ every anchor present (by id, or as the only instance of its named category in
 S_c), the relation known (``reference_type``, or the coarse type with the
 relation's words in the utterance), and the distractors, when given, those of
 S_c. A row that fails is skipped and reported as ``FILE: line N: reason``;
-no row is changed to make it fit. The utterance is used as written.
+no row is changed to make it fit, and a file with no row that fits is an
+error. The utterance is used as written; a cell that ``cgb``'s CSV writers
+quoted for spreadsheets (a leading ``'`` before ``=``, ``+``, ``-``, ``@``:
+``cgb.csvsafe``) is read back without that quote. List cells are read by
+``sr3d_format.decode_list`` (flat, bounded).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from cgb.benchmark.record import COARSE_TYPE, RELATIONS, Sample
 from cgb.benchmark.samples import previous_scan_of
 from cgb.benchmark.sr3d_format import decode_int_list, decode_list, stimulus_id
 from cgb.benchmark.utterances import ALL_WORDS
+from cgb.csvsafe import unquote_formula
 from cgb.scenes.categories import normalize_label
 from cgb.scenes.model import Scan, SceneHistory
 
@@ -59,7 +64,7 @@ def read_rows(path: str | Path) -> list[tuple[int, dict[str, str]]]:
             if missing:
                 raise ValueError(f"{path}: not a query file: missing column(s) {missing} "
                                  f"(need {', '.join(REQUIRED)})")
-            return [(n, {k: (v or "").strip() for k, v in row.items() if k is not None})
+            return [(n, {k: unquote_formula((v or "").strip()) for k, v in row.items() if k is not None})
                     for n, row in enumerate(reader, start=2)]
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise ValueError(f"{path}: cannot read query file ({e})") from None
@@ -89,9 +94,10 @@ def _relation(row: dict[str, str]) -> str:
 
 def _anchors(row: dict[str, str], scan: Scan, relation: str) -> list[int]:
     objs = scan.non_structure()
-    types = [normalize_label(str(t)) for t in decode_list(row["anchors_types"])] if row.get("anchors_types") else []
+    types = [normalize_label(str(t)) for t in _field(decode_list, row, "anchors_types")] \
+        if row.get("anchors_types") else []
     if row.get("anchor_ids"):
-        ids = decode_int_list(row["anchor_ids"])
+        ids = _field(decode_int_list, row, "anchor_ids")
         for i, a in enumerate(ids):
             if a not in objs:
                 raise RowError(f"anchor {a} not in scan {scan.id}")
@@ -110,6 +116,14 @@ def _anchors(row: dict[str, str], scan: Scan, relation: str) -> list[int]:
     if len(ids) != need:
         raise RowError(f"{relation} needs {need} anchor(s), the row has {len(ids)}")
     return ids
+
+
+def _field(decode, row: dict[str, str], name: str):
+    """``decode(row[name])``, a ``RowError`` naming the field when it fails."""
+    try:
+        return decode(row[name])
+    except ValueError as e:
+        raise RowError(f"field {name!r}: {e}") from None
 
 
 def _same(name: str, category: str) -> bool:
@@ -150,11 +164,8 @@ def sample_of_row(row: dict[str, str], scans: dict[str, tuple[SceneHistory, Scan
     if row.get("instance_type") and not _same(normalize_label(row["instance_type"]), target.category):
         raise RowError(f"target {tid} is a {target.category}, the row says {row['instance_type']}")
     relation = _relation(row)
-    try:
-        anchors = _anchors(row, cur, relation)
-        given_d = decode_int_list(row["distractor_ids"]) if row.get("distractor_ids") else None
-    except ValueError as e:
-        raise RowError(str(e)) from None
+    anchors = _anchors(row, cur, relation)
+    given_d = _field(decode_int_list, row, "distractor_ids") if row.get("distractor_ids") else None
     if tid in anchors:
         raise RowError(f"target {tid} is also an anchor")
     objs = cur.non_structure()
@@ -178,6 +189,8 @@ def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_sca
                    *, seed: int = 0, status_source: str = "annotated") -> tuple[list[Sample], list[str]]:
     """Samples of every valid row, in file order, and one ``FILE: line N: reason`` per skipped row."""
     rows = read_rows(queries)
+    if not rows:
+        raise ValueError(f"{queries}: no query rows (only a header line); nothing to build samples from")
     prev_rows = read_rows(previous_scans) if previous_scans is not None else None
     if prev_rows is not None and len(prev_rows) != len(rows):
         raise ValueError(f"{previous_scans}: {len(prev_rows)} rows, but {queries} has {len(rows)} "
@@ -200,6 +213,9 @@ def import_queries(scenes: list[SceneHistory], queries: str | Path, previous_sca
             continue
         s.sample_id = f"{len(out):04d}-{s.relation}-{s.current_scan}-{s.target_id}"
         out.append(s)
+    if not out:  # a benchmark of no samples is no benchmark: refuse before anything is written
+        raise ValueError(f"{queries}: none of its {len(rows)} query rows fits the root (first: "
+                         f"{problems[0].split(': ', 1)[1] if problems else '?'})")
     return out, problems
 
 

@@ -27,9 +27,10 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 from cgb.benchmark.descriptions import Description
-from cgb.benchmark.record import RELATIONS, RecordError, Sample
+from cgb.benchmark.record import RELATIONS, RecordError, Sample, not_utf8
 from cgb.benchmark.relations import min_distance
 from cgb.benchmark.sr3d_format import SR3D_COLUMNS, sr3d_row
+from cgb.csvsafe import safe_row
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
@@ -247,13 +248,13 @@ def write_samples_csv(path: str | Path, samples: list[Sample]) -> None:
     w = csv.DictWriter(buf, fieldnames=SAMPLES_CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
     for i, s in enumerate(samples):
-        w.writerow({
+        w.writerow(safe_row({
             **sr3d_row(i, scan_id=s.current_scan, stimulus=s.stimulus_id, instance_type=s.target_label,
                        target_id=s.target_id, distractor_ids=s.distractor_ids, utterance=s.utterance,
                        anchor_ids=s.anchor_ids, relation=s.relation, coarse_type=s.coarse_type,
                        anchors_types=s.anchor_labels),
             "previous_scan": s.previous_scan, "scene_id": s.scene_id, "sample_id": s.sample_id,
-        })
+        }))
     atomic_write(path, buf.getvalue())
 
 
@@ -262,8 +263,12 @@ def read_samples(path: str | Path) -> list[Sample]:
     path = Path(path)
     out: list[Sample] = []
     seen: set[str] = set()
-    with path.open("r", encoding="utf-8") as f:
-        for n, line in enumerate(f, start=1):
+    with path.open("rb") as f:
+        for n, raw in enumerate(f, start=1):
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise not_utf8(path) from None
             if not line.strip():
                 continue
             s = Sample.from_json(line, where=f"{path}: line {n}")

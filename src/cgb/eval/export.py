@@ -19,8 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from cgb.csvsafe import safe_row
 from cgb.eval.types import RunData
-from cgb.scenes.errors import atomic_open
+from cgb.scenes.errors import atomic_open, clean_stale_temps
 
 FORMATS = ("csv", "jsonl", "parquet")
 PARQUET_HINT = "pip install -e .[parquet]  (or: pip install pyarrow)"
@@ -86,7 +87,7 @@ def write_stream(rows: list[dict[str, Any]], f: IO[str], fmt: str) -> None:
     elif fmt == "csv":
         w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["sample_id"])
         w.writeheader()
-        w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
+        w.writerows(safe_row({k: _cell(v) for k, v in r.items()}) for r in rows)
     else:
         raise ExportError(f"--format {fmt} is not text; a stream takes {' | '.join(TEXT_FORMATS)}")
 
@@ -103,6 +104,7 @@ def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
             import pyarrow.parquet as pq
         except ImportError:
             raise ExportError(f"--format parquet needs pyarrow: {PARQUET_HINT}") from None
+    clean_stale_temps(path.parent)  # what an export killed mid-write left
     try:  # atomic_open makes the folder (like `cgb report --out`) and leaves no temp file on an error
         if fmt == "parquet":
             with atomic_open(path, "wb") as f:

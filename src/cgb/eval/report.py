@@ -16,11 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from cgb.benchmark.record import RELATIONS
+from cgb.csvsafe import formula_safe
 from cgb.eval.display import compact, display, print_table, print_tables, to_markdown  # noqa: F401
 from cgb.eval.metrics import Summary, summarize
 from cgb.eval.store import ResultStore
 from cgb.eval.types import RunData, RunSummary, Table
-from cgb.scenes.errors import atomic_write
+from cgb.scenes.errors import atomic_write, clean_stale_temps
 
 
 def load_run(path: str | Path) -> RunData:
@@ -180,8 +181,8 @@ def build_tables(items: Sequence[RunSummary]) -> list[Table]:
 def to_csv(t: Table) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(t.columns)
-    w.writerows([["" if v is None else v for v in r] for r in t.rows])
+    w.writerow([formula_safe(c) for c in t.columns])
+    w.writerows([["" if v is None else formula_safe(v) for v in r] for r in t.rows])
     return buf.getvalue()
 
 
@@ -227,6 +228,8 @@ def write_report(items: Sequence[RunSummary], out: str | Path, tables: Sequence[
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    for folder in (out, out / "maps"):  # what a report killed mid-write left
+        clean_stale_temps(folder)
     tables = list(tables) if tables is not None else build_tables(items)
     files: list[Path] = []
     md = out / "report.md"
