@@ -57,10 +57,25 @@ def run_provenance(cfg: Any) -> dict[str, Any]:
     return {
         "bench_hash": ident.hash,
         "bench_hash_covers": ident.covers,
+        **bench_scenes(cfg.bench),
         "method_name": name,
         "method_title": title,
         "written_at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
     }
+
+
+def bench_scenes(bench: str | Path) -> dict[str, str]:
+    """What the benchmark's scenes are: ``bench_realism`` (the root's scan model: ``scan``, ``clean``,
+    ``scan*`` with options, ``real``) and ``bench_change_status`` (``annotated`` / ``geometric``);
+    ``?`` for a benchmark built before they were recorded."""
+    import json
+
+    try:
+        config = json.loads((Path(bench) / "manifest.json").read_text(encoding="utf-8")).get("config") or {}
+    except (OSError, ValueError, AttributeError):
+        config = {}
+    return {"bench_realism": str(config.get("realism", "?")),
+            "bench_change_status": str(config.get("change_status", "?"))}
 
 
 LEGACY_COVERS = " of manifest.json and samples.jsonl only: built before file digests"
@@ -84,11 +99,19 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
             sorted({str(r.get("perception")) for r in run.rows if r.get("perception") not in (None, "unknown")})
         lines.append(
             f"{run.path}: benchmark {c.get('bench', '?')} (hash {c.get('bench_hash') or '?'}"
-            f"{LEGACY_COVERS if c.get('bench_hash_covers') == 'legacy' else ''}), "
+            f"{LEGACY_COVERS if c.get('bench_hash_covers') == 'legacy' else ''}"
+            f"{_scenes_note(c)}), "
             f"code {c.get('code_version', '?')}, config {c.get('config_hash', '?')}, "
             f"perception {', '.join(perceptions) or '?'}, run {_date_range(run.rows)}"
         )
     return lines
+
+
+def _scenes_note(c: dict[str, Any]) -> str:
+    realism, status = c.get("bench_realism"), c.get("bench_change_status")
+    if realism in (None, "?") and status in (None, "?"):
+        return ""
+    return f"; scenes {realism or '?'}, change status {status or '?'}"
 
 
 def mixed_benchmarks(runs: Sequence[Any]) -> str | None:
