@@ -52,3 +52,27 @@ def test_inspect_reports_unknown_labels(tmp_path, history):
     assert text.exit_code == 0
     assert "2 objects with labels outside the category table" in text.stderr
     assert "flux capacitors (2)" in text.stderr
+
+
+def test_inspect_surfaces_measures_what_memory_gets_wrong(tmp_path):
+    from cgb.scenes.synthetic.generator import generate_scenes
+
+    scenes = generate_scenes(1, 3, n_rescans=1, realism="scan")
+    write_root(tmp_path / "scan", scenes)
+    write_root(tmp_path / "clean", generate_scenes(1, 3, n_rescans=1, realism="clean"))
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path / "scan"), "--json", "--surfaces"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["realism"] == "scan"
+    [r] = doc["scenes"][0]["rescans"]
+    f = r["surfaces"]
+    assert 0.002 < f["depth_median"] < 0.05 and f["pixels"] > 1000 and f["colour_median"] > 1
+    # ICP on walls and floor finds the registration error the generator put into 3RScan.json
+    assert abs(f["transform_translation"] - f["true_translation"]) < 0.006 and f["true_translation"] > 0
+    assert all(set(d) == {"object", "annotated", "geometric"} for d in r["disagreements"])
+    clean = json.loads(CliRunner().invoke(app, ["inspect", str(tmp_path / "clean"), "--json", "--surfaces"]).stdout)
+    [c] = clean["scenes"][0]["rescans"]
+    assert clean["realism"] == "clean" and c["surfaces"]["depth_median"] == 0.0 and c["disagreements"] == []
+    assert c["surfaces"]["transform_translation"] < 1e-4
+    text = CliRunner().invoke(app, ["inspect", str(tmp_path / "scan"), "--surfaces"]).stdout
+    assert "static surfaces: depth" in text and "registration" in text and "realism scan" in text
