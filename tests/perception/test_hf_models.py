@@ -147,6 +147,45 @@ def test_gdino_loads_from_a_local_folder_once(gdino, tmp_path):
         hf.GroundingDinoDetector(str(tmp_path / "missing"), device="cpu").detect(make_frame(), ["lamp"])
 
 
+@pytest.mark.parametrize("kind", ["gdino", "sam"])
+def test_concurrent_episodes_load_one_copy_per_process(kind, gdino, sam, tmp_path, monkeypatch):
+    """K episodes in flight that all need the model load it once; the others wait for that copy."""
+    import threading
+    import time
+
+    model, proc = gdino if kind == "gdino" else sam
+    model.save_pretrained(tmp_path)
+    proc.save_pretrained(tmp_path)
+    monkeypatch.setattr(hf, "_LOADED", {})
+    cls = tf.AutoModelForZeroShotObjectDetection if kind == "gdino" else tf.SamModel
+    real = cls.from_pretrained.__func__
+    loads = []
+
+    def slow_load(klass, *args, **kwargs):
+        loads.append(threading.get_ident())
+        time.sleep(0.3)  # a slow disk or a big checkpoint: every thread arrives while it loads
+        return real(klass, *args, **kwargs)
+
+    monkeypatch.setattr(cls, "from_pretrained", classmethod(slow_load))
+    k = 6
+    start = threading.Barrier(k)
+    nets = [None] * k
+
+    def episode(i):
+        backend = (hf.GroundingDinoDetector(str(tmp_path), device="cpu") if kind == "gdino"
+                   else hf.SamSegmenter(str(tmp_path), device="cpu"))
+        start.wait()
+        nets[i] = backend._ready()[0]
+
+    threads = [threading.Thread(target=episode, args=(i,)) for i in range(k)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(loads) == 1
+    assert all(n is nets[0] for n in nets) and nets[0] is not None
+
+
 # -- SAM ---------------------------------------------------------------------------
 
 

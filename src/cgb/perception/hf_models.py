@@ -4,7 +4,9 @@ Optional extra ``[hf]`` (torch + transformers); both are imported on first
 use, with the install line in the error when they are missing. Weights come
 from a local folder or a hub id (``from_pretrained``), are loaded lazily on
 the first call and kept once per process and device, so building a
-``Perception`` per sample costs nothing. CUDA is used when available.
+``Perception`` per sample costs nothing. The load holds a lock per (kind,
+model, device): K episodes in flight that need the same model at once load one
+copy, the others wait for it. CUDA is used when available.
 
 Coordinates: boxes are [x0, y0, x1, y1] in the frame's pixels with integer
 values at pixel centres (``Detections2D``); the models' continuous image
@@ -14,6 +16,7 @@ coordinates (edges at 0 and W) are shifted by half a pixel.
 from __future__ import annotations
 
 import hashlib
+import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
@@ -25,6 +28,8 @@ from cgb.perception.detections import Detections2D
 
 HF_HINT = "pip install -e .[hf]"
 _LOADED: dict[tuple[str, str, str], tuple[Any, Any]] = {}
+_LOCKS: dict[tuple[str, str, str], threading.Lock] = {}
+_LOCKS_LOCK = threading.Lock()
 
 
 class HFBackendError(RuntimeError):
@@ -48,10 +53,19 @@ def resolve_device(device: str | None = None) -> str:
 
 
 def _load(kind: str, model: str, device: str) -> tuple[Any, Any]:
-    """(model, processor) for ``kind`` in {gdino, sam}, loaded once per process."""
+    """(model, processor) for ``kind`` in {gdino, sam}, loaded once per process (thread-safe)."""
     key = (kind, model, device)
     if key in _LOADED:
         return _LOADED[key]
+    with _LOCKS_LOCK:
+        lock = _LOCKS.setdefault(key, threading.Lock())
+    with lock:  # a second thread waits here for the first one's copy instead of loading its own
+        if key not in _LOADED:
+            _LOADED[key] = _load_now(kind, model, device)
+        return _LOADED[key]
+
+
+def _load_now(kind: str, model: str, device: str) -> tuple[Any, Any]:
     _torch()
     import transformers as tf
 
@@ -66,9 +80,7 @@ def _load(kind: str, model: str, device: str) -> tuple[Any, Any]:
             net = tf.SamModel.from_pretrained(src)
     except (OSError, ValueError) as exc:
         raise HFBackendError(f"cannot load {kind} model {model!r} (a local folder or a hub id): {exc}") from exc
-    net = net.to(device).eval()
-    _LOADED[key] = (net, processor)
-    return net, processor
+    return net.to(device).eval(), processor
 
 
 # -- GroundingDINO -----------------------------------------------------------------
