@@ -24,6 +24,9 @@ content type over a broken body), ``"html"`` (an HTML page with status 200),
 ``interval`` seconds) and ``"echo_key"`` (a 400 whose message repeats the
 Authorization header, as some proxies do).
 
+``without_json_schema(responder)`` is a server that refuses the JSON-schema response
+format (a 400 naming ``response_format``), as servers without structured outputs do.
+
 For end-to-end tests of a method, ``by_kind({"box_choice": '{"object_id": 1}',
 "fallback": lambda body: ...})`` answers each question kind with its own script
 (``kind_of(body)`` tells which kind a request asks); a responder that raises
@@ -184,6 +187,21 @@ def by_kind(replies: dict[str, Reply | Callable[[dict[str, Any]], Reply]], defau
         if reply is None:
             return error_body(400, f"no scripted reply for question kind {kind!r}")
         return reply(body) if callable(reply) else reply
+
+    return respond
+
+
+def without_json_schema(inner: Responder, *, also_json_object: bool = False) -> Responder:
+    """A server that refuses ``response_format: json_schema`` (as llama.cpp and older vLLM do) with
+    a 400, and with ``also_json_object`` refuses ``json_object`` too; other requests go to ``inner``."""
+    refused = {"json_schema", "json_object"} if also_json_object else {"json_schema"}
+
+    def respond(body: dict[str, Any]) -> Reply:
+        kind = (body.get("response_format") or {}).get("type")
+        if kind in refused:
+            return error_body(400, f'response_format type must be one of "text" or "json_object", got {kind}'
+                              if kind == "json_schema" else f"response_format {kind} is not supported")
+        return inner(body)
 
     return respond
 

@@ -40,9 +40,13 @@ def test_vlm_check_errors(tmp_path: Path, monkeypatch) -> None:
     with FakeOpenAIServer(scripted(error_body(401, f"bad key {SECRET}"))) as server:
         res = runner.invoke(app, ["vlm-check", "--base-url", server.base_url, "--vlm-cache", "off"])
     assert res.exit_code == 2 and "OPENAI_API_KEY" in res.output and SECRET not in res.output
-    with FakeOpenAIServer(scripted("no json")) as server:
+    with FakeOpenAIServer(scripted('{"target_class": "none"}')) as server:  # well-formed, unusable
         res = runner.invoke(app, ["vlm-check", "--base-url", server.base_url, "--vlm-cache", "off"])
     assert res.exit_code == 1 and "INVALID" in res.output
+    with FakeOpenAIServer(scripted("no json")) as server:  # malformed: retried, then one line
+        res = runner.invoke(app, ["vlm-check", "--base-url", server.base_url, "--vlm-cache", "off",
+                                  "--max-retries", "1"])
+    assert res.exit_code == 2 and "no usable reply after 2 attempts" in res.output and "not JSON" in res.output
 
 
 def test_vlm_check_on_a_broken_body_is_one_line(tmp_path: Path, monkeypatch) -> None:

@@ -45,7 +45,10 @@ def test_request_contents() -> None:
     body = req.body
     assert body["model"] == "gpt-4.1-2025-04-14"
     assert body["temperature"] == pytest.approx(0.1) and body["top_p"] == pytest.approx(0.3)
-    assert body["response_format"] == {"type": "json_object"}
+    fmt = body["response_format"]  # the answer's JSON schema, strict (OpenAI and vLLM take this shape)
+    assert fmt["type"] == "json_schema" and set(fmt) == {"type", "json_schema"}
+    assert fmt["json_schema"]["name"] == "cgb_image_selection" and fmt["json_schema"]["strict"] is True
+    assert fmt["json_schema"]["schema"]["properties"]["target_image_id"] == {"type": "integer"}
     assert body["messages"][0]["role"] == "system"
     assert req.headers.get("authorization") == f"Bearer {SECRET}"
     images = req.image_urls
@@ -84,13 +87,15 @@ def test_retry_then_success(first) -> None:
     assert len(server.requests) == 2
 
 
-def test_backoff_is_exponential(monkeypatch) -> None:
+def test_backoff_is_exponential_with_full_jitter(monkeypatch) -> None:
     sleeps: list[float] = []
     monkeypatch.setattr("cgb.perception.openai_vlm.time.sleep", sleeps.append)
     with FakeOpenAIServer(scripted(*[error_body(429)] * 3, '{"object_id": 0}')) as server:
-        vlm = OpenAIVLM(base_url=server.base_url, cache=None, backoff_base=0.5, backoff_max=1.5)
+        vlm = OpenAIVLM(base_url=server.base_url, cache=None, backoff_base=0.5, backoff_max=1.5, backoff_seed=7)
         vlm.ask(example("box_choice"))
-    assert sleeps == [0.5, 1.0, 1.5]
+    # Each delay is drawn from [0, min(cap, base * 2**attempt)]: 0.5, 1.0, 1.5 s at most.
+    assert len(sleeps) == 3 and all(0 <= d <= hi for d, hi in zip(sleeps, [0.5, 1.0, 1.5], strict=True))
+    assert len(set(sleeps)) == 3 and sleeps != [0.5, 1.0, 1.5]
 
 
 def test_retry_after_header_is_honoured(monkeypatch) -> None:
@@ -163,20 +168,33 @@ def test_missing_key(monkeypatch) -> None:
         assert make_vlm(server).ask(example("compare")).same_position is True
 
 
-def test_invalid_json_then_feedback_retry() -> None:
+def test_malformed_reply_is_retried_and_a_wrong_id_gets_feedback() -> None:
+    """Prose is a malformed reply (sent again as is); a shown-id error is re-asked with feedback."""
     replies = scripted("Sorry, I think it is the left one.", '{"target_image_id": 99}', '{"target_image_id": 7}')
     with FakeOpenAIServer(replies) as server:
-        answer = ask_with_feedback(make_vlm(server), example("sras_target_choice"), max_tries=3)
+        vlm = make_vlm(server)
+        answer = ask_with_feedback(vlm, example("sras_target_choice"), max_tries=3)
     assert answer.valid and answer.image_id == 7
-    assert answer.usage.calls == 3 and answer.usage.prompt_tokens == 300
+    assert answer.usage.calls == 2 and answer.usage.prompt_tokens == 200
+    assert vlm.unanswered.prompt_tokens == 100  # the prose was billed but gave no answer
     texts = [r.text for r in server.requests]
-    assert "not JSON" in texts[1] and "99" in texts[2] and "3, 7, 12, 45" in texts[2]
+    assert texts[1] == texts[0]  # the malformed reply: the same request again
+    assert "99" in texts[2] and "3, 7, 12, 45" in texts[2]
 
 
-def test_invalid_answers_stop_after_three_tries() -> None:
+def test_replies_that_stay_malformed_are_an_error_not_an_answer() -> None:
     with FakeOpenAIServer(scripted("nope")) as server:
-        answer = ask_with_feedback(make_vlm(server), example("compare"), max_tries=3)
+        with pytest.raises(VLMError, match=r"3 attempts \(last: HTTP 200 but the reply is no compare answer: "
+                                           r"it was not JSON"):
+            ask_with_feedback(make_vlm(server, max_retries=2), example("compare"), max_tries=3)
+    assert len(server.requests) == 3
+
+
+def test_well_formed_but_unusable_answers_stop_after_three_tries(tmp_path: Path) -> None:
+    with FakeOpenAIServer(scripted('{"images_same_or_not": "perhaps"}')) as server:
+        answer = ask_with_feedback(make_vlm(server, tmp_path), example("compare"), max_tries=3)
     assert not answer.valid and len(server.requests) == 3
+    assert len(ResponseCache(tmp_path / "vlm.sqlite")) == 0  # invalid answers are never cached
 
 
 def test_second_identical_call_hits_cache(tmp_path: Path) -> None:
@@ -258,7 +276,7 @@ def test_key_never_leaks(tmp_path: Path, caplog) -> None:
     seen: list[str] = []
     replies = scripted(
         error_body(429, f"rate limited for {SECRET}"), error_body(500), '{"object_id": 1}',
-        "not json at all", error_body(401, f"Incorrect API key provided: {SECRET}"),
+        "not json at all", '{"images_same_or_not": true}', error_body(401, f"Incorrect API key provided: {SECRET}"),
         error_body(400, f"echo {SECRET}"),
     )
     with caplog.at_level(logging.DEBUG):
@@ -292,7 +310,8 @@ def test_kind_markers_identify_every_prompt() -> None:
             assert answer.valid, (kind, answer.error)
         seeker = example("oss_selection")
         seeker.seek = "anchor"
-        assert make_vlm(server).ask(seeker).valid is False  # no anchor_image_id in the scripted reply
+        with pytest.raises(VLMError, match="anchor_image_id"):  # no anchor_image_id in the scripted reply
+            make_vlm(server, max_retries=0).ask(seeker)
     assert [kind_of(r.body) for r in server.requests] == [*KINDS, "oss_selection"]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import sqlite3
 import time
@@ -13,7 +14,14 @@ from cgb.perception import limits
 from cgb.perception.cache import ResponseCache
 from cgb.perception.openai_vlm import OpenAIVLM, VLMAuthError
 from cgb.perception.questions import VLMError
-from tests.perception.fake_openai import FAULT_MODES, FakeOpenAIServer, error_body, fault, scripted
+from tests.perception.fake_openai import (
+    FAULT_MODES,
+    FakeOpenAIServer,
+    by_kind,
+    error_body,
+    fault,
+    scripted,
+)
 from tests.perception.question_samples import example
 
 SECRET = "sk-test-FAULTS-0123456789abcdef"
@@ -204,3 +212,100 @@ def test_read_only_cache_file(tmp_path: Path, caplog) -> None:
     finally:
         tmp_path.chmod(0o755)
     assert caplog.text.count("response cache") == 1
+
+
+# -- malformed 200 replies are never cached, never an answer -------------------------------
+
+# Replies a server sends with HTTP 200 that do not parse into a box-choice answer.
+MALFORMED = {
+    "prose": "I think it is the chair on the left.",
+    "truncated": '{"object_id": 1',
+    "wrong_fields": '{"answer": "the chair on the left", "confidence": 0.9}',
+    "empty_object": "{}",
+    "junk_megabytes": '{"object_id": 1, "x": "' + "junk " * 1_000_000 + '"}',
+}
+
+
+@pytest.mark.parametrize("name", sorted(MALFORMED))
+def test_malformed_reply_is_retried_then_answered_and_only_the_answer_cached(name: str, tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted(MALFORMED[name], OK)) as server:
+        vlm = make_vlm(server, cache=db)
+        answer = vlm.ask(example("box_choice"))
+    assert answer.valid and answer.box_index == 1
+    assert len(server.requests) == 2  # the malformed reply was sent again, as is
+    assert server.requests[0].body == server.requests[1].body
+    assert len(ResponseCache(db)) == 1
+    assert vlm.unanswered.prompt_tokens == 100  # the malformed reply was billed, not answered
+
+
+@pytest.mark.parametrize("name", sorted(MALFORMED))
+def test_persistently_malformed_replies_fail_and_a_fixed_server_is_asked_again(name: str, tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted(MALFORMED[name])) as server:
+        with pytest.raises(VLMError, match="no usable reply after 3 attempts") as info:
+            make_vlm(server, cache=db, max_retries=2).ask(example("box_choice"))
+    assert len(server.requests) == 3 and "box_choice answer" in str(info.value)
+    assert len(str(info.value)) < 600  # megabytes of junk do not end up in the message
+    assert len(ResponseCache(db)) == 0
+    with FakeOpenAIServer(scripted(OK)) as server:  # the server is fixed: the rerun asks it
+        assert make_vlm(server, cache=db).ask(example("box_choice")).box_index == 1
+    assert len(server.requests) == 1 and len(ResponseCache(db)) == 1
+
+
+def test_a_malformed_entry_in_an_old_cache_is_asked_again(tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    with FakeOpenAIServer(scripted(OK)) as server:
+        vlm = make_vlm(server, cache=db)
+        vlm.ask(example("box_choice"))
+        con = sqlite3.connect(db)
+        with con:
+            con.execute("UPDATE responses SET text = ?", ("not json",))  # what the old code kept
+        con.close()
+        again = make_vlm(server, cache=db).ask(example("box_choice"))
+    assert again.valid and not again.usage.cached and len(server.requests) == 2
+
+
+def test_a_key_echoed_in_an_answer_reaches_no_cache_answer_or_trace(tmp_path: Path) -> None:
+    db = tmp_path / "vlm.sqlite"
+    reply = json.dumps({"reasoning": f"you sent Bearer {SECRET}", "target_image_id": 7,
+                        "extended_description_withposition": f"the chair, key {SECRET}"})
+    with FakeOpenAIServer(scripted(reply)) as server:
+        vlm = make_vlm(server, cache=db)
+        answer = vlm.ask(example("image_selection"))
+        cached = make_vlm(server, cache=db).ask(example("image_selection"))
+    assert answer.valid and answer.image_id == 7 and cached.usage.cached
+    for a in (answer, cached):
+        assert SECRET not in repr(a) and "***" in a.raw and a.description == "the chair, key ***"
+    for f in tmp_path.iterdir():
+        assert SECRET.encode() not in f.read_bytes()
+
+
+def test_a_run_whose_replies_are_all_malformed_fails_every_sample_and_reruns(tmp_path: Path) -> None:
+    """'6 run (0 failed)' with every answer invalid was the old outcome; now each sample is a
+    recorded failure naming the malformed reply, and a rerun against the fixed server asks again."""
+    from cgb.eval.runner import RunConfig, run
+    from cgb.eval.store import ResultStore
+    from tests.eval.benchfix import SIZE, make_bench
+
+    bench = make_bench(tmp_path / "bench")
+    db = tmp_path / "vlm.sqlite"
+
+    def cfg(url: str) -> RunConfig:
+        return RunConfig(bench=bench, out=tmp_path / "run", method="tests.eval.benchfix:AskTwice",
+                         perception={"base_url": url, "cache": str(db)}, render_size=SIZE, workers=0,
+                         perception_factory="tests.eval.benchfix:openai_perception")
+
+    replies = {"query_classification": '{"verifiable": false}', "relation_parsing": '{"reasoning": "near"}'}
+    with FakeOpenAIServer(scripted('{"foo": "bar"}')) as server:
+        o = run(cfg(server.base_url), progress=False)
+        assert (o.done, o.failed) == (6, 6)
+        rows = ResultStore(tmp_path / "run" / "results.sqlite").rows()
+        assert all(r["status"] == "failed" and "no usable reply after 2 attempts" in r["error"]
+                   and "the field" in r["error"] for r in rows)
+        assert all(r["vlm_calls"] == 0 and r["prompt_tokens"] == 200 for r in rows)  # billed, unanswered
+        assert len(ResponseCache(db)) == 0
+        server.responder = by_kind(replies)  # the server is fixed
+        sent = len(server.requests)
+        o = run(cfg(server.base_url), progress=False)
+        assert (o.done, o.failed) == (6, 0) and len(server.requests) - sent == 12

@@ -194,6 +194,18 @@ class MeteredVLM:
             return {"vlm_calls": self.calls, "prompt_tokens": self.prompt_tokens + p,
                     "completion_tokens": self.completion_tokens + c, "cost_usd": self.cost_usd + usd}
 
+    def info(self) -> dict[str, Any]:
+        """What the backend reports about how it answered (``OpenAIVLM``: the response formats
+        it sent, why it fell back to a less constrained one); empty for backends without it."""
+        out: dict[str, Any] = {}
+        formats = getattr(self.inner, "response_formats", None)
+        if formats:
+            out["response_formats"] = dict(formats)
+        note = getattr(self.inner, "format_note", None)
+        if note:
+            out["format_note"] = str(note)
+        return out
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
 
@@ -278,6 +290,8 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
             completion_tokens=trace.completion_tokens + c,
             cost_usd=trace.cost_usd + usd,
         )
+        if info := meter.info():
+            row["trace"]["vlm"] = info  # e.g. {"response_formats": {"json_object": 2}, "format_note": ...}
         row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
     except Exception as e:  # the sample fails, the run goes on
         row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
@@ -287,6 +301,8 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
             row["abort"] = str(e)
     if meter is not None:
         timings["vlm_s"] = meter.seconds
+        if getattr(meter.inner, "rate_wait_s", 0.0):
+            timings["vlm_rate_wait_s"] = float(meter.inner.rate_wait_s)  # part of vlm_s
     if env is not None:
         traj = env.trajectory
         row.update(env.cost.to_dict())

@@ -5,7 +5,9 @@ context variable, so every thread running an episode has its own. Backends and
 the renderer read them: ``check(where)`` raises ``SampleTimeout`` once the
 sample's deadline has passed, and ``request_timeout(default)`` gives the seconds
 one HTTP request may take (the run's ``--request-timeout`` when set, else the
-backend's own, never more than what is left of the sample's budget).
+backend's own, never more than what is left of the sample's budget). ``rate``
+carries the run's shared request/token buckets (``cgb.perception.ratelimit``)
+to the backends of every episode.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = ["Limits", "SampleTimeout", "check", "current", "limited", "remaining", "request_timeout"]
 
@@ -33,6 +36,8 @@ class Limits:
     """``time.monotonic()`` by which the sample must be finished; None = no budget."""
     budget: float | None = None
     """The sample's budget in seconds (for messages)."""
+    rate: Any = None
+    """The run's rate-limit buckets (``cgb.perception.ratelimit.Bucket``); None = no client-side limit."""
 
 
 _NO_LIMITS = Limits()
@@ -44,10 +49,11 @@ def current() -> Limits:
 
 
 @contextmanager
-def limited(*, request_timeout: float | None = None, sample_timeout: float | None = None) -> Iterator[Limits]:
+def limited(*, request_timeout: float | None = None, sample_timeout: float | None = None,
+            rate: Any = None) -> Iterator[Limits]:
     """Run the block under these limits (``sample_timeout`` seconds from now)."""
     deadline = None if sample_timeout is None else time.monotonic() + float(sample_timeout)
-    token = _LIMITS.set(Limits(request_timeout, deadline, sample_timeout))
+    token = _LIMITS.set(Limits(request_timeout, deadline, sample_timeout, rate))
     try:
         yield _LIMITS.get()
     finally:

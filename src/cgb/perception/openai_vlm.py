@@ -2,25 +2,39 @@
 
 GPT-4.1 by default (as the paper); any server that speaks the protocol (vLLM,
 Ollama, a proxy) through ``base_url``. Prompts come from
-``cgb.perception.prompts``, answers are read by ``cgb.perception.parsing``;
-unusable output becomes an invalid answer that callers re-ask with feedback
-(``ask_with_feedback``). Transport failures are retried here with exponential
-backoff, at most ``max_retries`` times (429 honouring Retry-After, 5xx,
-timeouts, connection resets, and 200 replies that are not a chat completion:
-an HTML page, a body that is not JSON, no ``choices``); the client's own
-retries are off so behaviour is deterministic. Every request is bounded in
-total time (``cgb.perception.transport``: a server that trickles bytes cannot
-hold it) by ``timeout`` or the run's ``--request-timeout``, and no retry starts
+``cgb.perception.prompts``; each request asks for the answer's JSON schema
+(``response_format: json_schema``, ``cgb.perception.schemas``), and a server
+that refuses it gets ``json_object`` (then no format) from then on: detected
+once per endpoint and model in a process, logged once and recorded in
+``response_formats`` / ``format_note``.
+
+Every reply is read (``cgb.perception.parsing``) before anything is kept. A
+reply that does not parse into the question's answer type at all (no JSON
+object, an object without the answer's fields, ``max_reply_chars`` of junk) is
+*malformed*: retried like a transport fault, and if every attempt is malformed
+the call raises ``VLMError``, so the sample is recorded failed and a rerun asks
+again. A well-formed reply whose values cannot be used (an id that was not
+shown) is an invalid answer that callers re-ask with feedback
+(``ask_with_feedback``). Only valid answers are cached (``cgb.perception.cache``),
+so a re-run sends no request, needs no key and costs nothing; a cached entry
+that does not parse is asked again. A cache that cannot be opened, read or
+written is reported once and the calls go on without it.
+
+Transport failures are retried at most ``max_retries`` times (429, 5xx,
+timeouts, connection resets, 200 replies that are not a chat completion or are
+malformed) after a full-jitter exponential delay that honours ``retry-after-ms``
+and ``Retry-After`` (``cgb.perception.backoff``); the client's own retries are
+off. Every request is bounded in total time (``cgb.perception.transport``) by
+``timeout`` or the run's ``--request-timeout``; no retry starts and no wait for
+the run's rate limit (``--rpm``/``--tpm``, ``cgb.perception.ratelimit``) lasts
 past the sample's deadline (``cgb.perception.limits``). A refused key (401/403)
 or a missing one raises ``VLMAuthError``, which stops a run; other request
-errors raise ``VLMError``. Only well-formed answers are cached
-(``cgb.perception.cache``), so a re-run sends no request, needs no key and
-costs nothing; a cache that cannot be opened, read or written is reported once
-and the calls go on without it.
+errors raise ``VLMError``.
 
 The API key is read from the environment variable ``api_key_env`` when the
 first request is sent; it is never logged, cached, put in an error or a
-result.
+result: any reply text, error or log line is scrubbed of it first, so a server
+that echoes the key gets it nowhere.
 """
 
 from __future__ import annotations
@@ -34,18 +48,21 @@ import os
 import sqlite3
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any, Literal
 
 from PIL import Image
 
 from cgb.once import OnceLRU
-from cgb.perception import limits
+from cgb.perception import limits, ratelimit
+from cgb.perception.backoff import Backoff, retry_after
 from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, image_hash
-from cgb.perception.parsing import parse_answer
+from cgb.perception.parsing import parse_reply
 from cgb.perception.pricing import call_cost
 from cgb.perception.prompts import PromptConfig, PromptSpec, render_prompt
 from cgb.perception.questions import Answer, Question, Usage, VLMError
+from cgb.perception.schemas import MODES, refuses_format, response_format
 from cgb.perception.transport import deadline_client, request_deadline
 
 log = logging.getLogger(__name__)
@@ -53,6 +70,7 @@ log = logging.getLogger(__name__)
 OPENAI_URL = "https://api.openai.com/v1"
 _RETRY_STATUS = {408, 409, 429}
 _DEFAULT = "default"
+_NO_KEY = "not-needed"  # sent to local servers that take any key (nothing to scrub)
 
 
 class VLMAuthError(VLMError):
@@ -103,15 +121,6 @@ def encode_image(image: Image.Image, fmt: Literal["jpeg", "png"] = "jpeg", quali
     return f"data:image/{fmt};base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _retry_after(exc: Any) -> float:
-    """Seconds the server asked to wait (``Retry-After`` header), 0 when absent or unreadable."""
-    try:
-        value = exc.response.headers.get("retry-after")
-        return max(0.0, float(value)) if value is not None else 0.0
-    except (AttributeError, TypeError, ValueError):
-        return 0.0
-
-
 _CLIENTS = OnceLRU(8)
 
 
@@ -127,6 +136,18 @@ def _shared_client(openai: Any, key: str, base_url: str, timeout: float) -> Any:
         api_key=key, base_url=base_url, timeout=timeout, max_retries=0,
         http_client=deadline_client(openai, timeout),
     ))
+
+
+# (endpoint, model) -> the response format its server took, once one was refused (this process).
+_FORMATS: dict[tuple[str, str], str] = {}
+_FORMATS_LOCK = threading.Lock()
+
+
+def known_format(base_url: str, model: str, wanted: str) -> str:
+    """The format to send: ``wanted``, or a less constrained one the endpoint fell back to."""
+    with _FORMATS_LOCK:
+        seen = _FORMATS.get((base_url, model), wanted)
+    return MODES[max(MODES.index(wanted), MODES.index(seen))]
 
 
 class OpenAIVLM:
@@ -145,17 +166,23 @@ class OpenAIVLM:
         max_retries: int = 4,
         backoff_base: float = 1.0,
         backoff_max: float = 60.0,
+        backoff_seed: int | None = None,
         cache: ResponseCache | Path | str | None = _DEFAULT,
         name: str | None = None,
         image_format: Literal["jpeg", "png"] = "jpeg",
         max_tokens: int | None = None,
         json_mode: bool = True,
+        response_format: str = "json_schema",
+        max_reply_chars: int = 200_000,
+        rate_limit: ratelimit.RateLimit | None = None,
         prompt_config: PromptConfig | None = None,
     ) -> None:
         if detail not in ("low", "high", "auto"):
             raise ValueError(f"OpenAIVLM: detail must be low, high or auto, got {detail!r}")
         if max_retries < 0:
             raise ValueError(f"OpenAIVLM: max_retries must be >= 0, got {max_retries}")
+        if response_format not in MODES:
+            raise ValueError(f"OpenAIVLM: response_format must be one of {', '.join(MODES)}, got {response_format!r}")
         self.model = model
         self.base_url = base_url.rstrip("/") if base_url else None
         self.api_key_env = api_key_env
@@ -164,12 +191,18 @@ class OpenAIVLM:
         self.top_p = top_p
         self.timeout = timeout
         self.max_retries = max_retries
-        self.backoff_base = backoff_base
-        """Seconds before the first retry; doubled each time (tests use ~0)."""
-        self.backoff_max = backoff_max
+        self.backoff = Backoff(backoff_base, backoff_max, backoff_seed)
+        """Full-jitter delays before retries (``backoff_base`` s for the first, doubled each time, at
+        most ``backoff_max``; tests use ~0)."""
         self.image_format = image_format
         self.max_tokens = max_tokens
-        self.json_mode = json_mode
+        self.response_format = response_format if json_mode else "none"
+        """What is asked for first: ``json_schema`` (default), ``json_object`` or ``none``
+        (``json_mode=False``)."""
+        self.max_reply_chars = int(max_reply_chars)
+        """A longer reply is malformed (never parsed, never cached)."""
+        self.rate_limit = rate_limit
+        """This instance's own limits; a run's shared ones (``limits.current().rate``) win."""
         self.prompt_config = prompt_config or PromptConfig()
         self.name = name or f"openai:{model}/{detail}"
         if cache == _DEFAULT:
@@ -185,9 +218,16 @@ class OpenAIVLM:
         tokens and USD of billed replies that were rejected (``unanswered``)."""
         self.unanswered = Usage(calls=0)
         """Tokens and USD of replies the server billed but that gave no answer (malformed)."""
+        self.response_formats: Counter[str] = Counter()
+        """Answered requests per response format sent (``json_schema``, ``json_object``, ``none``)."""
+        self.format_note: str | None = None
+        """Why this instance fell back to a less constrained format, when it did."""
+        self.rate_wait_s = 0.0
+        """Seconds spent waiting for the rate limit's buckets."""
         self._client: Any = None
         self._key: str | None = None
         self._warned_price = False
+        self._lock = threading.Lock()
 
     # -- public ----------------------------------------------------------------
 
@@ -196,7 +236,7 @@ class OpenAIVLM:
         spec = render_prompt(question, self.prompt_config)
         key = cache_key(
             model=self.model,
-            base_url=self.base_url or OPENAI_URL,
+            base_url=self._endpoint(),
             params=self._params(question),
             system=spec.system,
             text=spec.text,
@@ -204,19 +244,19 @@ class OpenAIVLM:
         )
         hit = self._cache_get(key)
         if hit is not None:
-            answer = parse_answer(question, hit.text)
-            answer.usage = Usage(
-                prompt_tokens=hit.prompt_tokens, completion_tokens=hit.completion_tokens, cost_usd=0.0, cached=True
-            )
-            return self._count(answer)
+            answer, _ = parse_reply(question, self._scrub(hit.text), max_chars=self.max_reply_chars)
+            if answer.valid:  # an entry that does not parse (an older version kept it) is asked again
+                answer.usage = Usage(prompt_tokens=hit.prompt_tokens, completion_tokens=hit.completion_tokens,
+                                     cost_usd=0.0, cached=True)
+                return self._count(answer)
         urls = [encode_image(im, self.image_format) for im in spec.images]
-        text, prompt_tokens, completion_tokens = self._complete(self._messages(spec, urls))
-        self._cache_put(key, text, prompt_tokens, completion_tokens)
+        answer, prompt_tokens, completion_tokens = self._complete(question, spec, urls)
+        if answer.valid:
+            self._cache_put(key, answer.raw, prompt_tokens, completion_tokens)
         cost, note = call_cost(self.model, prompt_tokens, completion_tokens)
         if note and not self._warned_price:
             log.warning("%s", note)
             self._warned_price = True
-        answer = parse_answer(question, text)
         answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
         return self._count(answer)
 
@@ -236,20 +276,22 @@ class OpenAIVLM:
             return None
 
     def _cache_put(self, key: str, text: str, prompt_tokens: int, completion_tokens: int) -> None:
-        if self.cache is None or not text.strip():  # an empty reply is no answer worth keeping
+        if self.cache is None:
             return
         try:
-            self.cache.put(key, text, model=self.model, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens)
+            self.cache.put(key, self._scrub(text), model=self.model, prompt_tokens=prompt_tokens,
+                           completion_tokens=completion_tokens)
         except (sqlite3.Error, OSError) as exc:
             self._cache_broken(self.cache.path, exc)
 
     def _count(self, answer: Answer) -> Answer:
         u = answer.usage
         assert u is not None
-        self.total.calls += 1
-        self.total.prompt_tokens += u.prompt_tokens
-        self.total.completion_tokens += u.completion_tokens
-        self.total.cost_usd += u.cost_usd
+        with self._lock:
+            self.total.calls += 1
+            self.total.prompt_tokens += u.prompt_tokens
+            self.total.completion_tokens += u.completion_tokens
+            self.total.cost_usd += u.cost_usd
         return answer
 
     def __getstate__(self) -> dict[str, Any]:
@@ -257,7 +299,12 @@ class OpenAIVLM:
         state = dict(self.__dict__)
         state["_client"] = None
         state["_key"] = None
+        del state["_lock"]
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return f"OpenAIVLM(model={self.model!r}, base_url={self.base_url!r}, detail={self.detail!r})"
@@ -272,9 +319,12 @@ class OpenAIVLM:
             "detail": self.detail,
             "image_format": self.image_format,
             "max_tokens": self.max_tokens,
-            "json_mode": self.json_mode,
+            "response_format": self.response_format,
             "repeat": question.repeat,
         }
+
+    def _endpoint(self) -> str:
+        return self.base_url or OPENAI_URL
 
     def _messages(self, spec: PromptSpec, urls: list[str]) -> list[dict[str, Any]]:
         content: list[dict[str, Any]] = [{"type": "text", "text": spec.text}]
@@ -282,10 +332,14 @@ class OpenAIVLM:
         return [{"role": "system", "content": spec.system}, {"role": "user", "content": content}]
 
     def _scrub(self, text: str) -> str:
-        return text.replace(self._key, "***") if self._key else text
+        """``text`` with the API key replaced by ``***`` (replies, errors, log lines, cached text)."""
+        key = self._key or os.environ.get(self.api_key_env, "").strip()
+        if not key or key == _NO_KEY or not text:
+            return text
+        return text.replace(key, "***")
 
     def _where(self) -> str:
-        return f"{self.model} at {self.base_url or OPENAI_URL}"
+        return f"{self.model} at {self._endpoint()}"
 
     def _get_client(self) -> Any:
         if self._client is None:
@@ -296,74 +350,124 @@ class OpenAIVLM:
                     raise VLMAuthError(
                         f"{self._where()}: no API key; set the environment variable {self.api_key_env}"
                     )
-                key = "not-needed"  # local OpenAI-compatible servers often take any key
+                key = _NO_KEY  # local OpenAI-compatible servers often take any key
             self._key = key
-            self._client = _shared_client(openai, key, self.base_url or OPENAI_URL, self.timeout)
+            self._client = _shared_client(openai, key, self._endpoint(), self.timeout)
         return self._client
 
-    def _complete(self, messages: list[dict[str, Any]]) -> tuple[str, int, int]:
-        """(text, prompt tokens, completion tokens) of one chat completion, retrying transient errors."""
+    def _fall_back(self, refused: str, message: str) -> None:
+        """The server refused ``refused`` as response format: use the next one from now on."""
+        nxt = MODES[MODES.index(refused) + 1]
+        with _FORMATS_LOCK:
+            key = (self._endpoint(), self.model)
+            if MODES.index(_FORMATS.get(key, refused)) <= MODES.index(refused):
+                _FORMATS[key] = nxt
+        self.format_note = f"{self._where()} refused response_format {refused} ({message[:160]}); sent {nxt}"
+        warn_once(f"format:{self._endpoint()}:{self.model}:{refused}", "%s", self.format_note)
+
+    def _complete(self, question: Question, spec: PromptSpec, urls: list[str]) -> tuple[Answer, int, int]:
+        """(answer, prompt tokens, completion tokens) of one chat completion, retrying transient errors
+        and malformed replies; the answer is valid or well-formed-but-invalid."""
         openai = _import_openai()
         client = self._get_client()
         kwargs: dict[str, Any] = {
             "model": self.model,
-            "messages": messages,
+            "messages": self._messages(spec, urls),
             "temperature": self.temperature,
             "top_p": self.top_p,
         }
-        if self.json_mode:
-            kwargs["response_format"] = {"type": "json_object"}
         if self.max_tokens is not None:
             kwargs["max_tokens"] = self.max_tokens
+        bucket = limits.current().rate or ratelimit.open_bucket(self.rate_limit)
+        estimate = 0
+        if bucket is not None:
+            estimate = ratelimit.estimate_tokens([spec.system, spec.text], [im.size for im in spec.images],
+                                                 self.detail, self.max_tokens)
         last = ""
-        for attempt in range(self.max_retries + 1):
+        attempt = 0
+        while attempt <= self.max_retries:
             limits.check(f"before VLM request to {self._where()}")
+            fmt = known_format(self._endpoint(), self.model, self.response_format)
+            kwargs.pop("response_format", None)
+            if (rf := response_format(question, fmt)) is not None:
+                kwargs["response_format"] = rf
+            if bucket is not None:
+                waited = ratelimit.wait_for(bucket, {ratelimit.REQUESTS: 1, ratelimit.TOKENS: estimate},
+                                            f"VLM request to {self._where()}")
+                with self._lock:
+                    self.rate_wait_s += waited
             timeout = limits.request_timeout(self.timeout)
-            wait = 0.0
+            wait: float | None = None
+            used = 0  # tokens the server reports for this attempt
             try:
                 with request_deadline(timeout):
                     resp = client.chat.completions.create(**kwargs, timeout=timeout)
-                return self._read(resp)
+                text, prompt, completion = self._read(resp)
+                used = prompt + completion
+                answer, malformed = parse_reply(question, self._scrub(text), max_chars=self.max_reply_chars)
+                if malformed is None:
+                    with self._lock:
+                        self.response_formats[fmt] += 1
+                    return answer, prompt, completion
+                self._bill_unanswered(prompt, completion)
+                last = f"HTTP 200 but the reply is no {question.kind} answer: {malformed}"
             except (openai.AuthenticationError, openai.PermissionDeniedError) as exc:
                 raise VLMAuthError(
                     f"{self._where()}: the server refused the API key (HTTP {exc.status_code}); "
                     f"check the environment variable {self.api_key_env}"
                 ) from None
             except openai.APIStatusError as exc:
+                message = self._scrub(str(exc.message))
+                if fmt != "none" and refuses_format(exc.status_code, message, fmt):
+                    self._settle(bucket, estimate, 0)
+                    self._fall_back(fmt, message)
+                    continue  # the same attempt again in the next format (not counted as a retry)
                 if exc.status_code not in _RETRY_STATUS and exc.status_code < 500:
                     raise VLMError(
-                        f"{self._where()}: request rejected (HTTP {exc.status_code}): {self._scrub(str(exc.message))[:300]}"
+                        f"{self._where()}: request rejected (HTTP {exc.status_code}): {message[:300]}"
                     ) from None
                 last = f"HTTP {exc.status_code}"
-                wait = _retry_after(exc)
+                wait = retry_after(getattr(getattr(exc, "response", None), "headers", None))
             except openai.APITimeoutError:
                 last = f"timeout after {timeout:g} s"
+                used = estimate  # the server may have spent them
             except openai.APIConnectionError as exc:
                 last = f"connection error ({self._scrub(str(exc))[:200]})"
             except _BadReply as exc:
-                self._bill_unanswered(exc.usage)
-                last = str(exc)
+                prompt, completion = _tokens(exc.usage)
+                used = prompt + completion
+                self._bill_unanswered(prompt, completion)
+                last = self._scrub(str(exc))
             except (json.JSONDecodeError, UnicodeDecodeError) as exc:  # the client could not decode the body
                 last = f"the reply body is not valid JSON ({self._scrub(str(exc))[:120]})"
+            self._settle(bucket, estimate, used)
+            last = last[:300]
             if attempt < self.max_retries:
-                # The server's Retry-After (429s) wins over our backoff when longer, within backoff_max.
-                delay = min(self.backoff_max, max(self.backoff_base * 2**attempt, wait))
+                delay = self.backoff.delay(attempt, wait)
                 left = limits.remaining()
                 if left is not None and left <= delay:
                     break  # no time for another attempt within the sample's budget
-                log.warning("%s: %s; retry %d/%d in %.2f s", self._where(), last, attempt + 1, self.max_retries, delay)
+                log.warning("%s: %s; retry %d/%d in %.2f s", self._where(), last, attempt + 1, self.max_retries,
+                            delay)
                 time.sleep(delay)
+            attempt += 1
         limits.check(f"VLM request to {self._where()} (last: {last})")
-        raise VLMError(f"{self._where()}: failed after {attempt + 1} attempts (last: {last})")
+        raise VLMError(f"{self._where()}: no usable reply after {min(attempt + 1, self.max_retries + 1)} "
+                       f"attempts (last: {last})")
 
-    def _bill_unanswered(self, usage: Any) -> None:
-        prompt, completion = _tokens(usage)
+    def _settle(self, bucket: Any, estimate: int, used: int) -> None:
+        """Correct the token bucket with what the call really used (``estimate`` was taken)."""
+        if bucket is not None and estimate != used:
+            bucket.adjust(ratelimit.TOKENS, estimate - used)
+
+    def _bill_unanswered(self, prompt: int, completion: int) -> None:
         if prompt or completion:
             cost, _ = call_cost(self.model, prompt, completion)
-            for u in (self.unanswered, self.total):
-                u.prompt_tokens += prompt
-                u.completion_tokens += completion
-                u.cost_usd += cost
+            with self._lock:
+                for u in (self.unanswered, self.total):
+                    u.prompt_tokens += prompt
+                    u.completion_tokens += completion
+                    u.cost_usd += cost
 
     def _read(self, resp: Any) -> tuple[str, int, int]:
         """(text, tokens) of a chat completion; ``_BadReply`` for anything else (an HTML page ...)."""

@@ -27,6 +27,10 @@ class _Invalid(Exception):
     """The output parsed as JSON but cannot be used; the message says why."""
 
 
+class _Missing(_Invalid):
+    """The JSON object lacks the fields of the question's answer (a reply of another shape)."""
+
+
 # --- field helpers -------------------------------------------------------------
 
 
@@ -124,7 +128,7 @@ def to_texts(value: Any) -> list[str]:
 def _require(data: dict[str, Any], *names: str) -> Any:
     present, value = _field(data, *names)
     if not present:
-        raise _Invalid(f'the field "{names[0]}" is missing')
+        raise _Missing(f'the field "{names[0]}" is missing')
     return value
 
 
@@ -169,7 +173,7 @@ def _classification(question: q.QueryClassification, d: dict[str, Any]) -> dict[
             return {"verifiable": False}
         if "verifiable" in low:
             return {"verifiable": True}
-    raise _Invalid('the field "verifiable" is missing')
+    raise _Missing('the field "verifiable" is missing')
 
 
 def _unverifiable(question: q.UnverifiableRetrieval, d: dict[str, Any]) -> dict[str, Any]:
@@ -185,7 +189,7 @@ def _verifiable(question: q.VerifiableRetrieval, d: dict[str, Any]) -> dict[str,
     has_found, found = _field(d, "find_or_not", "found")
     has_target, target = _field(d, "target_image_id")
     if not has_found and not has_target:
-        raise _Invalid('the fields "find_or_not" and "target_image_id" are missing')
+        raise _Missing('the fields "find_or_not" and "target_image_id" are missing')
     target_id = to_id(target, "target_image_id")
     anchor_id = to_id(_field(d, "anchor_image_id")[1], "anchor_image_id")
     unique = to_id(_field(d, "unique_question", "target_class_image_id")[1], "unique_question")
@@ -248,10 +252,13 @@ def _direction(value: Any) -> str | None:
 
 
 def _relation(question: q.RelationParsing, d: dict[str, Any]) -> dict[str, Any]:
-    for name in ("relation", "direction", "spatial_relation", "reasoning"):
+    names = ("relation", "direction", "spatial_relation", "reasoning")
+    for name in names:
         present, value = _field(d, name)
         if present and (direction := _direction(value)) is not None:
             return {"direction": direction}
+    if not any(_field(d, name)[0] for name in names):
+        raise _Missing('the field "reasoning" is missing')
     raise _Invalid('"reasoning" must be one of up, down, near, far, between')
 
 
@@ -264,7 +271,7 @@ def _fallback(question: q.FallbackChoice, d: dict[str, Any]) -> dict[str, Any]:
     has_q, query_id = _field(d, "match_query_id")
     has_o, object_id = _field(d, "object_image_id")
     if not has_q and not has_o:
-        raise _Invalid('the fields "match_query_id" and "object_image_id" are missing')
+        raise _Missing('the fields "match_query_id" and "object_image_id" are missing')
     qid, oid = to_id(query_id, "match_query_id"), to_id(object_id, "object_image_id")
     _check([qid], question.image_ids, "match_query_id")
     _check([oid], question.image_ids, "object_image_id")
@@ -292,7 +299,7 @@ def _size_limit(question: q.SizeLimit, d: dict[str, Any]) -> dict[str, Any]:
     has_g, large = _field(d, "large", "is_large")
     has_c, cut = _field(d, "cut_off", "cut", "incomplete", "truncated")
     if not (has_l or has_g or has_c):
-        raise _Invalid('the field "limit" is missing')
+        raise _Missing('the field "limit" is missing')
     large_b = to_bool(large, "large") if has_g else False
     cut_b = to_bool(cut, "cut_off") if has_c else False
     # A bare "limit" (the paper's only field) says "do not trust this view's extent".
@@ -350,11 +357,27 @@ def feedback(question: q.Question, problem: str) -> str:
 
 def parse_answer(question: q.Question, text: str) -> q.Answer:
     """The typed answer to ``question`` read from the model's ``text`` (``raw`` = text)."""
+    return parse_reply(question, text)[0]
+
+
+def parse_reply(question: q.Question, text: str, *, max_chars: int | None = None) -> tuple[q.Answer, str | None]:
+    """(the typed answer, why the reply is malformed or None).
+
+    A reply is *malformed* when it does not parse into the question's answer type at all:
+    no JSON object can be read from it (prose, truncated past recovery, junk), the object
+    has not the answer's fields, or it is longer than ``max_chars``. Its answer is invalid,
+    like that of a well-formed reply whose values cannot be used (an id that was not
+    shown), but a chat backend retries a malformed reply as a transport fault instead of
+    asking again with feedback (``cgb.perception.openai_vlm``).
+    """
     answer_type = type(question).answer_type
     parser = PARSERS.get(question.kind)
     if parser is None:
         raise TypeError(f"parse_answer: no parser for question kind {question.kind!r}")
     raw = "" if text is None else str(text)
+    if max_chars is not None and len(raw) > max_chars:
+        why = f"the reply is {len(raw)} characters long, more than the {max_chars} an answer may take"
+        return answer_type(valid=False, error=feedback(question, why), raw=raw[:max_chars]), why
     try:
         data, _truncated = parse_json_object(raw)
         try:
@@ -366,7 +389,10 @@ def parse_answer(question: q.Question, text: str) -> q.Answer:
                 raise
             fields = parser(question, inner[0])
     except JSONRecoveryError as exc:
-        return answer_type(valid=False, error=feedback(question, f"it was not JSON ({exc})"), raw=raw)
+        why = f"it was not JSON ({exc})"
+        return answer_type(valid=False, error=feedback(question, why), raw=raw), why
+    except _Missing as exc:
+        return answer_type(valid=False, error=feedback(question, str(exc)), raw=raw), str(exc)
     except _Invalid as exc:
-        return answer_type(valid=False, error=feedback(question, str(exc)), raw=raw)
-    return answer_type(raw=raw, **fields)
+        return answer_type(valid=False, error=feedback(question, str(exc)), raw=raw), None
+    return answer_type(raw=raw, **fields), None

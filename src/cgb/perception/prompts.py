@@ -61,7 +61,102 @@ def _views(question: q.ImageQuestion, cfg: PromptConfig) -> tuple[list[Image.Ima
     return images, line
 
 
-def _json(fields: list[tuple[str, str]]) -> str:
+#: The JSON fields each prompt asks for, with the example value it shows (a JSON literal), by
+#: question kind (``oss_selection:anchor`` when an OSS selection seeks the anchor). ``parsing`` reads
+#: these fields and ``schemas`` builds each kind's JSON schema from them.
+ANSWER_FIELDS: dict[str, tuple[tuple[str, str], ...]] = {
+    "query_analysis": (
+        ("reasoning", '"how you split the description"'),
+        ("target_class", '"chair"'),
+        ("anchor_classes", '["table"]'),
+        ("relation", '"closest to"'),
+        ("conditions", '["wooden"]'),
+    ),
+    "query_classification": (
+        ("reasoning", '"which relation the description uses"'),
+        ("verifiable", "true"),
+    ),
+    "memory_retrieval_unverifiable": (
+        ("reasoning", '"why you chose these views"'),
+        ("selected_image_ids", "[12, 3, 27]"),
+        ("unique_question", "5"),
+    ),
+    "memory_retrieval_verifiable": (
+        ("reasoning", '"how you searched, and which views you compared"'),
+        ("find_or_not", "true"),
+        ("target_image_id", "4"),
+        ("anchor_image_id", "6"),
+        ("extended_description", '"a grey chair in the right half of the view"'),
+        ("unique_question", "4"),
+    ),
+    "oss_selection:anchor": (
+        ("reasoning", '"which views show the anchor"'),
+        ("anchor_image_id", "12"),
+        ("extended_description", '"a wooden table in the middle of the view"'),
+    ),
+    "oss_selection": (
+        ("reasoning", '"how you identified the target"'),
+        ("target_image_id", "7"),
+        ("reference_image_ids", "[6, 8]"),
+        ("extended_description", '"a red box with a black stripe"'),
+        ("extended_description_withposition", '"a red box in the lower-left part of the view"'),
+    ),
+    "relation_parsing": (
+        ("reasoning", '"up"'),
+    ),
+    "sras_target_choice": (
+        ("reasoning", '"how you identified the target"'),
+        ("target_image_id", "3"),
+        ("reference_image_ids", "[2, 4]"),
+        ("extended_description", '"a small white lamp"'),
+        ("extended_description_withposition", '"a small white lamp at the top centre of the view"'),
+    ),
+    "compare": (
+        ("reasoning", '"what you compared"'),
+        ("images_same_or_not", "true"),
+    ),
+    "fallback": (
+        ("reasoning", '"what you found in each step"'),
+        ("match_query_id", "12"),
+        ("object_image_id", "-1"),
+        ("extended_description", '"a red box in the lower-left part of the view"'),
+    ),
+    "good_views": (
+        ("reasoning_process", '"why these views"'),
+        ("image_ids", "[2, 4, 5]"),
+    ),
+    "box_choice": (
+        ("reasoning", '"which candidates are of the class, and why you chose this one"'),
+        ("object_id", "0"),
+    ),
+    "size_limit": (
+        ("reasoning", '"whether the class is large, and whether the object is complete"'),
+        ("large", "false"),
+        ("cut_off", "false"),
+        ("limit", "false"),
+    ),
+    "image_selection": (
+        ("reasoning", '"how you located the target across views"'),
+        ("target_image_id", "5"),
+        ("reference_image_ids", "[4, 9]"),
+        ("extended_description", '"a black office chair"'),
+        ("extended_description_withposition", '"a black office chair at the left edge of the view"'),
+    ),
+    "category_judge": (
+        ("reasoning", '"short"'),
+        ("matching", '["<each matching label>"]'),
+    ),
+}
+
+
+def answer_fields(question: q.Question) -> tuple[tuple[str, str], ...]:
+    """The (field, example JSON literal) pairs the prompt of ``question`` asks for."""
+    if isinstance(question, q.OSSSelection) and question.seek == "anchor":
+        return ANSWER_FIELDS["oss_selection:anchor"]
+    return ANSWER_FIELDS[question.kind]
+
+
+def _json(fields: tuple[tuple[str, str], ...]) -> str:
     body = ",\n".join(f'  "{name}": {hint}' for name, hint in fields)
     return "Answer with a JSON object of this form (the values are only examples):\n{\n" + body + "\n}"
 
@@ -76,13 +171,7 @@ def _query_analysis(question: q.QueryAnalysis, cfg: PromptConfig) -> tuple[str, 
         "The relation is the spatial phrase linking target and anchor(s) (e.g. 'closest to', "
         "'on', 'under', 'between'). Conditions are any further properties the description states "
         "(colour, size, shape, state), one short phrase each.\n"
-        + _json([
-            ("reasoning", '"how you split the description"'),
-            ("target_class", '"chair"'),
-            ("anchor_classes", '["table"]'),
-            ("relation", '"closest to"'),
-            ("conditions", '["wooden"]'),
-        ])
+        + _json(ANSWER_FIELDS["query_analysis"])
     )
     return text, []
 
@@ -95,7 +184,7 @@ def _classification(question: q.QueryClassification, cfg: PromptConfig) -> tuple
         "in one view: the target is on, above, below, under, supporting or supported by the anchor. "
         "It is not verifiable when it needs a comparison with every other object of the class across "
         "the room: closest, nearest, farthest, or between two anchors.\n"
-        + _json([("reasoning", '"which relation the description uses"'), ("verifiable", "true")])
+        + _json(ANSWER_FIELDS["query_classification"])
     )
     return text, []
 
@@ -110,11 +199,7 @@ def _unverifiable(question: q.UnverifiableRetrieval, cfg: PromptConfig) -> tuple
         "sharpest of them, so that the 3 views are different. Separately, as an independent question, "
         f"name the single view that shows an object of class {question.target_class} most clearly "
         "(-1 if no view shows one).\n"
-        + _json([
-            ("reasoning", '"why you chose these views"'),
-            ("selected_image_ids", "[12, 3, 27]"),
-            ("unique_question", "5"),
-        ])
+        + _json(ANSWER_FIELDS["memory_retrieval_unverifiable"])
         + "\nIds are plain numbers as drawn in the views, without leading zeros or suffixes.\n"
         + ids_line
     )
@@ -135,14 +220,7 @@ def _verifiable(question: q.VerifiableRetrieval, cfg: PromptConfig) -> tuple[str
         "in which the anchor is clearest, and describe the target you found (colour, where it is in the "
         "view). Independently of the description, also give the view that shows an object of class "
         f"{question.target_class} most clearly (-1 if none).\n"
-        + _json([
-            ("reasoning", '"how you searched, and which views you compared"'),
-            ("find_or_not", "true"),
-            ("target_image_id", "4"),
-            ("anchor_image_id", "6"),
-            ("extended_description", '"a grey chair in the right half of the view"'),
-            ("unique_question", "4"),
-        ])
+        + _json(ANSWER_FIELDS["memory_retrieval_verifiable"])
         + "\n" + ids_line
     )
     return text, images
@@ -159,11 +237,7 @@ def _oss(question: q.OSSSelection, cfg: PromptConfig) -> tuple[str, list[Image.I
         text = intro + (
             f"Find the views that clearly show the anchor, a {question.anchor_class}, and give the "
             "smallest id among them (-1 if no view shows it clearly). Describe the anchor as seen there.\n"
-            + _json([
-                ("reasoning", '"which views show the anchor"'),
-                ("anchor_image_id", "12"),
-                ("extended_description", '"a wooden table in the middle of the view"'),
-            ])
+            + _json(ANSWER_FIELDS["oss_selection:anchor"])
         )
     else:
         text = intro + (
@@ -171,13 +245,7 @@ def _oss(question: q.OSSSelection, cfg: PromptConfig) -> tuple[str, list[Image.I
             "may not be checkable in one view and may be slightly wrong: choose the object most likely "
             "meant, and if it appears in several views, the view where it is seen best. Use -1 only if "
             "no view shows an object of the target class.\n"
-            + _json([
-                ("reasoning", '"how you identified the target"'),
-                ("target_image_id", "7"),
-                ("reference_image_ids", "[6, 8]"),
-                ("extended_description", '"a red box with a black stripe"'),
-                ("extended_description_withposition", '"a red box in the lower-left part of the view"'),
-            ])
+            + _json(ANSWER_FIELDS["oss_selection"])
         )
     return text + "\n" + ids_line, images
 
@@ -194,7 +262,7 @@ def _relation(question: q.RelationParsing, cfg: PromptConfig) -> tuple[str, list
         "- far: the target is far / farthest from the anchor;\n"
         "- between: the target is between two anchors.\n"
         "Put the word in the field \"reasoning\".\n"
-        + _json([("reasoning", '"up"')])
+        + _json(ANSWER_FIELDS["relation_parsing"])
     )
     return text, []
 
@@ -209,13 +277,7 @@ def _sras(question: q.SRASTargetChoice, cfg: PromptConfig) -> tuple[str, list[Im
         "Give the view in which the described target is seen most clearly and completely. The "
         "description may be imperfect: choose the object most likely meant, and make your best guess "
         "rather than giving up; the target usually appears in several views, pick the best one.\n"
-        + _json([
-            ("reasoning", '"how you identified the target"'),
-            ("target_image_id", "3"),
-            ("reference_image_ids", "[2, 4]"),
-            ("extended_description", '"a small white lamp"'),
-            ("extended_description_withposition", '"a small white lamp at the top centre of the view"'),
-        ])
+        + _json(ANSWER_FIELDS["sras_target_choice"])
         + "\n" + ids_line
     )
     return text, images
@@ -232,7 +294,7 @@ def _compare(question: q.Compare, cfg: PromptConfig) -> tuple[str, list[Image.Im
         "in photo 1 is at the same place in photo 2. Because the camera did not move, an object that "
         "stayed put appears at the same spot in both photos. Answer false if it is elsewhere in photo 2 "
         "or missing from photo 2.\n"
-        + _json([("reasoning", '"what you compared"'), ("images_same_or_not", "true")])
+        + _json(ANSWER_FIELDS["compare"])
     )
     return text, images
 
@@ -247,12 +309,7 @@ def _fallback(question: q.FallbackChoice, cfg: PromptConfig) -> tuple[str, list[
         "give it as match_query_id (else -1). Step 2: only if step 1 found nothing, ignore the "
         f"description and give the view that shows any {question.target_class} most clearly as "
         "object_image_id (else -1). If step 1 succeeded, object_image_id is -1.\n"
-        + _json([
-            ("reasoning", '"what you found in each step"'),
-            ("match_query_id", "12"),
-            ("object_image_id", "-1"),
-            ("extended_description", '"a red box in the lower-left part of the view"'),
-        ])
+        + _json(ANSWER_FIELDS["fallback"])
         + "\n" + ids_line
     )
     return text, images
@@ -275,7 +332,7 @@ def _good_views(question: q.GoodViews, cfg: PromptConfig) -> tuple[str, list[Ima
         + _GRID_NOTE + "\n"
         f"Choose up to {question.max_views} candidate views (3 is usually enough) that show this same "
         f"{question.target_class} most clearly and completely, best first.\n"
-        + _json([("reasoning_process", '"why these views"'), ("image_ids", "[2, 4, 5]")])
+        + _json(ANSWER_FIELDS["good_views"])
         + f"\nCandidate view ids: {valid_ids_text(question.image_ids)}."
     )
     return text, images
@@ -293,7 +350,7 @@ def _box_choice(question: q.BoxChoice, cfg: PromptConfig) -> tuple[str, list[Ima
         f"First decide which candidates really are a {question.target_class}; then, among those, pick the "
         "one that best fits the description (including where it is in the picture). Always give one "
         "number, the one you are most confident about.\n"
-        + _json([("reasoning", '"which candidates are of the class, and why you chose this one"'), ("object_id", "0")])
+        + _json(ANSWER_FIELDS["box_choice"])
         + f"\nValid numbers: 0 to {n - 1}."
     )
     return text, [image]
@@ -306,12 +363,7 @@ def _size_limit(question: q.SizeLimit, cfg: PromptConfig) -> tuple[str, list[Ima
         f"{question.target_class} a bulky kind of object (bed, sofa, wardrobe, cabinet, shelf, table and "
         "the like)? cut_off: does the object run past the picture's border or look incomplete? Set limit to "
         "true if either is true.\n"
-        + _json([
-            ("reasoning", '"whether the class is large, and whether the object is complete"'),
-            ("large", "false"),
-            ("cut_off", "false"),
-            ("limit", "false"),
-        ])
+        + _json(ANSWER_FIELDS["size_limit"])
     )
     return text, [image]
 
@@ -326,13 +378,7 @@ def _image_selection(question: q.ImageSelection, cfg: PromptConfig) -> tuple[str
         "Reason across the views about where the objects are, find the object the description means, "
         "and give the view that shows it most clearly, together with other views that helped. Use -1 "
         "only if no view shows the target class.\n"
-        + _json([
-            ("reasoning", '"how you located the target across views"'),
-            ("target_image_id", "5"),
-            ("reference_image_ids", "[4, 9]"),
-            ("extended_description", '"a black office chair"'),
-            ("extended_description_withposition", '"a black office chair at the left edge of the view"'),
-        ])
+        + _json(ANSWER_FIELDS["image_selection"])
         + "\n" + ids_line
     )
     return text, images
@@ -343,7 +389,7 @@ def _category(question: q.CategoryJudge, cfg: PromptConfig) -> tuple[str, list[I
     text = (
         f"Which of these object labels name the same kind of object as \"{question.target_class}\" "
         f"(synonyms or the same thing in other words)? Labels: {cands}.\n"
-        + _json([("reasoning", '"short"'), ("matching", '["<each matching label>"]')])
+        + _json(ANSWER_FIELDS["category_judge"])
         + "\nCopy matching labels exactly; give [] if none matches."
     )
     return text, []
