@@ -94,7 +94,13 @@ def register(app: typer.Typer) -> None:
                                              "past it the sample is recorded failed (0 = no limit)."),
         request_timeout: float = typer.Option(None, "--request-timeout", help="Seconds per VLM request, in "
                                               "total (default: the backend's, 60)."),
+        rpm: float = typer.Option(None, "--rpm", help="At most this many VLM requests per minute, all "
+                                  "workers and threads of the run together (client-side; default none)."),
+        tpm: float = typer.Option(None, "--tpm", help="At most this many VLM tokens (prompt + completion) per "
+                                  "minute for the whole run (estimated before a call, corrected after)."),
         executor: str = typer.Option("local", "--executor", help="local | ray"),
+        gpus_per_worker: float = typer.Option(0.0, "--gpus-per-worker", help="GPUs each Ray actor declares "
+                                              "(--executor ray; for GroundingDINO/SAM on GPUs)."),
         ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (ray executor)."),
         limit: int = typer.Option(None, "--limit", help="At most this many samples (file order)."),
         sample_ids: str = typer.Option(None, "--sample-ids", help="Comma-separated sample ids."),
@@ -141,6 +147,13 @@ def register(app: typer.Typer) -> None:
             fail(f"--sample-timeout must be >= 0 seconds, got {sample_timeout:g}")
         if request_timeout is not None and request_timeout <= 0:
             fail(f"--request-timeout must be > 0 seconds, got {request_timeout:g}")
+        for flag, value in (("--rpm", rpm), ("--tpm", tpm)):
+            if value is not None and not value > 0:
+                fail(f"{flag} must be > 0 per minute, got {value:g}")
+        if gpus_per_worker < 0:
+            fail(f"--gpus-per-worker must be >= 0, got {gpus_per_worker:g}")
+        if gpus_per_worker and executor != "ray":
+            fail("--gpus-per-worker: only with --executor ray (local workers see every GPU of the machine)")
         try:
             options = dict(parse_option(o) for o in method_option)
             options.update(ablation_options(no_memory, no_fallback, projection))
@@ -155,6 +168,7 @@ def register(app: typer.Typer) -> None:
             seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
             samples=ids, budget=budget, render_size=render_size, concurrency=concurrency,
             sample_timeout=sample_timeout or None, request_timeout=request_timeout,
+            rpm=rpm, tpm=tpm, gpus_per_worker=gpus_per_worker,
         )
         if perception_factory:
             cfg.perception_factory = perception_factory

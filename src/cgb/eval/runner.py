@@ -65,6 +65,12 @@ class RunConfig:
     """Wall-clock budget per sample in seconds (None = none); an overrun sample is recorded failed."""
     request_timeout: float | None = None
     """Seconds per VLM request (None = the backend's own timeout)."""
+    rpm: float | None = None
+    """VLM requests per minute for the whole run, all workers and threads together (None = no limit)."""
+    tpm: float | None = None
+    """VLM tokens (prompt + completion) per minute for the whole run (None = no limit)."""
+    gpus_per_worker: float = 0.0
+    """GPUs each Ray actor declares (the Ray executor; local workers see every GPU)."""
 
     @property
     def hash(self) -> str:
@@ -95,6 +101,9 @@ class RunConfig:
             "concurrency": self.concurrency,
             "sample_timeout": self.sample_timeout,
             "request_timeout": self.request_timeout,
+            "rpm": self.rpm,
+            "tpm": self.tpm,
+            "gpus_per_worker": self.gpus_per_worker,
             "limit": self.limit,
             "samples": self.samples,
             "code_version": code_version(),
@@ -182,16 +191,30 @@ def write_config(cfg: RunConfig) -> None:
     atomic_write(path, json.dumps(new, indent=2, sort_keys=True, default=str))
 
 
+RATE_FILE = "vlm-rate.sqlite"
+"""The run folder's rate-limit buckets (``--rpm`` / ``--tpm``), shared by its worker processes."""
+
+
+def rate_limit(cfg: RunConfig) -> Any:
+    """The run's ``RateLimit`` (buckets in ``RUN/vlm-rate.sqlite``), or None without ``--rpm``/``--tpm``."""
+    if cfg.rpm is None and cfg.tpm is None:
+        return None
+    from cgb.perception.ratelimit import RateLimit
+
+    return RateLimit(cfg.rpm, cfg.tpm, path=str((Path(cfg.out) / RATE_FILE).resolve()))
+
+
 def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
     h = cfg.hash
     bench = str(Path(cfg.bench).resolve())
+    rate = rate_limit(cfg)
     return [
         Task(
             bench=bench, sample=json.loads(s.to_json()), method=cfg.method,
             method_options=dict(cfg.method_options), perception=cfg.perception,
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
-            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout,
+            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout, rate=rate,
         )
         # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
         for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
@@ -220,7 +243,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
             outcome.seconds = time.time() - t0
             return outcome
         executor = executor or make_executor(cfg.executor, cfg.workers, address=cfg.ray_address,
-                                             concurrency=cfg.concurrency)
+                                             concurrency=cfg.concurrency, gpus_per_worker=cfg.gpus_per_worker)
         bar = _progress(len(todo), progress)
         hits = actions = 0.0
         rows = executor.run(make_tasks(cfg, todo))

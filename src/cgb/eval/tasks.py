@@ -73,6 +73,9 @@ class Task:
     """Seconds per VLM request (None = the backend's own); does not change results."""
     sample_timeout: float | None = None
     """Wall-clock budget of the episode in seconds (None = none); does not change results."""
+    rate: Any = None
+    """The run's client-side VLM rate limit (``cgb.perception.ratelimit.RateLimit``), shared by every
+    worker; does not change results."""
 
 
 def sample_seed(seed: int, sample_id: str) -> int:
@@ -217,9 +220,27 @@ def run_one(task: Task, cache: WorkerCache | None = None, live: dict[str, Any] |
     exists (an executor that gives up on a hung episode records its usage from there).
     """
     cache = cache or _CACHE
-    with limits.limited(request_timeout=task.request_timeout, sample_timeout=task.sample_timeout), \
-            cache.renderer_lease() as lease:
+    with limits.limited(request_timeout=task.request_timeout, sample_timeout=task.sample_timeout,
+                        rate=_bucket(task.rate)), cache.renderer_lease() as lease:
         return _run(task, cache, lease, {} if live is None else live)
+
+
+def _bucket(rate: Any) -> Any:
+    """The buckets of the run's rate limit, opened once per process; None without one.
+
+    A bucket file that cannot be opened is reported once; the episode goes on unlimited (its
+    429s are still retried with backoff) rather than failing.
+    """
+    if rate is None:
+        return None
+    from cgb.perception.openai_vlm import warn_once
+    from cgb.perception.ratelimit import open_bucket
+
+    try:
+        return open_bucket(rate)
+    except Exception as exc:  # sqlite3.Error, OSError, a Ray actor that is gone
+        warn_once(f"rate:{rate}", "VLM rate limit unusable (%s); requests go on without it", exc)
+        return None
 
 
 def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> dict[str, Any]:

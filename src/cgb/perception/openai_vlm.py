@@ -406,6 +406,7 @@ class OpenAIVLM:
                 used = prompt + completion
                 answer, malformed = parse_reply(question, self._scrub(text), max_chars=self.max_reply_chars)
                 if malformed is None:
+                    self._settle(bucket, estimate, used)
                     with self._lock:
                         self.response_formats[fmt] += 1
                     return answer, prompt, completion

@@ -27,6 +27,7 @@ past it.
 
 from __future__ import annotations
 
+import logging
 import math
 import sqlite3
 import threading
@@ -38,9 +39,12 @@ from typing import Any, Protocol
 
 from cgb.perception import limits
 
+log = logging.getLogger(__name__)
 REQUESTS, TOKENS = "requests", "tokens"
 #: Tokens an answer is assumed to take before its real usage is known (when max_tokens is unset).
 ANSWER_TOKENS = 300
+#: Longest sleep between two looks at the buckets, seconds.
+POLL_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -144,6 +148,7 @@ class SQLiteBucket:
         self.rates = limit.rates()
         self.path = Path(path)
         self.timeout = timeout
+        self._warned = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
         con = self._connect()
         try:
@@ -174,8 +179,19 @@ class SQLiteBucket:
         finally:
             con.close()
 
+    # A bucket file that breaks mid-run (locked past the busy timeout, disk full) must not fail
+    # samples: warn once and let requests through (the server's 429s are still retried).
+    def _broken(self, exc: Exception) -> None:
+        if not self._warned:
+            self._warned = True
+            log.warning("VLM rate limit %s unusable (%s); requests go on without it", self.path, exc)
+
     def take(self, costs: Mapping[str, float]) -> float:
-        return self._transact(lambda levels: take(levels, self.rates, costs, time.time()))
+        try:
+            return self._transact(lambda levels: take(levels, self.rates, costs, time.time()))
+        except sqlite3.Error as exc:
+            self._broken(exc)
+            return 0.0
 
     def adjust(self, kind: str, amount: float) -> None:
         def step(levels: Levels) -> tuple[Levels, None]:
@@ -184,7 +200,10 @@ class SQLiteBucket:
             level, t = levels[kind]
             return {kind: (min(self.rates[kind][1], level + amount), t)}, None
 
-        self._transact(step)
+        try:
+            self._transact(step)
+        except sqlite3.Error as exc:
+            self._broken(exc)
 
 
 class RayBucket:
@@ -237,8 +256,7 @@ def open_bucket(limit: RateLimit | None) -> Bucket | None:
         return bucket
 
 
-def wait_for(bucket: Bucket, costs: Mapping[str, float], where: str = "",
-             sleep: Any = time.sleep) -> float:
+def wait_for(bucket: Bucket, costs: Mapping[str, float], where: str = "") -> float:
     """Take ``costs`` from ``bucket``, sleeping while it is empty; seconds waited.
 
     Raises ``SampleTimeout`` when the wait would pass the sample's deadline.
@@ -254,8 +272,10 @@ def wait_for(bucket: Bucket, costs: Mapping[str, float], where: str = "",
             raise limits.SampleTimeout(
                 f"sample exceeded its time budget of {budget:g} s (waiting {wait:.1f} s for the rate limit"
                 + (f" before {where})" if where else ")"))
-        sleep(wait)
-        waited += wait
+        # Poll at least every POLL_S: calls in flight give back what their estimates overtook.
+        nap = min(wait, POLL_S)
+        time.sleep(nap)
+        waited += nap
 
 
 def image_tokens(width: int, height: int, detail: str) -> int:
