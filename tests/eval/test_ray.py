@@ -32,3 +32,70 @@ def test_ray_executor_runs_the_same_task_function(tmp_path):
 
     assert table(tmp_path / "ray") == table(tmp_path / "inline")
     assert all(r["worker"] for r in ResultStore(tmp_path / "ray" / "results.sqlite").rows())
+
+
+PROBE = '''
+import os
+from cgb.methods.base import Prediction, Trace
+
+
+class EnvProbe:
+    """Records, in its trace, where it runs and what a worker's environment holds."""
+
+    name = "envprobe"
+
+    def __init__(self, perception, **options):
+        pass
+
+    def run(self, env):
+        t = Trace()
+        from cgb.perception import limits
+
+        t.log("env", file=__file__, cuda=os.environ.get("CUDA_VISIBLE_DEVICES"),
+              lp=os.environ.get("LP_NUM_THREADS"), omp=os.environ.get("OMP_NUM_THREADS"),
+              rate=type(limits.current().rate).__name__)
+        return Prediction(None, t)
+'''
+
+
+@pytest.mark.slow
+def test_ray_actors_get_gpus_thread_settings_and_the_method_file(tmp_path, monkeypatch):
+    """A remote node has neither the driver's folder nor the GPUs Ray hides from actors that do
+    not declare them: the method file goes with the actors (moved away here after they start),
+    and the run's rate limit lives in a named actor rather than the driver's run folder."""
+    ray = pytest.importorskip("ray")
+    from cgb.eval.executors import RayExecutor, ray_env_vars
+
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert ray_env_vars(1) == {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
+    bench = make_bench(tmp_path / "bench")
+    src = tmp_path / "mine"
+    src.mkdir()
+    (src / "probe.py").write_text(PROBE)
+    method = f"{src / 'probe.py'}:EnvProbe"
+
+    class MovesTheFileAway(RayExecutor):
+        def _start(self, tasks):
+            started = super()._start(tasks)
+            src.rename(tmp_path / "gone")  # the actors hold their copy; the driver's path is gone
+            return started
+
+    ray.init(num_cpus=2, num_gpus=1, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": ":".join(__import__("sys").path)}})
+    try:
+        with pytest.raises(ValueError, match="has 1 GPUs"):
+            RayExecutor(1, gpus_per_worker=2)._actor_count()
+        cfg = RunConfig(bench=bench, out=tmp_path / "ray", method=method, executor="ray",
+                        perception_factory=FACTORY, workers=2, render_size=SIZE, gpus_per_worker=1, rpm=6000)
+        o = run(cfg, executor=MovesTheFileAway(2, concurrency=2, gpus_per_worker=1), progress=False)
+    finally:
+        ray.shutdown()
+    rows = ResultStore(tmp_path / "ray" / "results.sqlite").rows()
+    assert (o.done, o.failed) == (6, 0), [r.get("error") for r in rows]
+    assert {r["method"] for r in rows} == {method}  # rows keep the spec the run was started with
+    events = [r["trace"]["events"][0] for r in rows]
+    assert {e["cuda"] for e in events} == {"0"}  # one actor fits the one GPU; it sees it
+    assert {(e["lp"], e["omp"]) for e in events} == {("1", "1")}
+    assert {e["rate"] for e in events} == {"RayBucket"}  # --rpm: one named actor for every node
+    assert all(not e["file"].startswith(str(tmp_path)) and e["file"].endswith("probe.py") for e in events)

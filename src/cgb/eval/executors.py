@@ -16,22 +16,29 @@ alone in a worker (so a sample that kills its worker cannot take a retried
 sample down with it; workers take no new samples while retries wait), and a
 sample lost again is recorded failed ("worker process died").
 ``RayExecutor`` runs the same ``EpisodeRunner`` in Ray actors (optional extra
-``cgb[ray]``), ``concurrency`` episodes per actor; the benchmark root must be on
-a path every node can read.
+``cgb[ray]``), ``concurrency`` episodes per actor, each declaring
+``gpus_per_worker`` GPUs, with a local worker's thread settings and the user's
+``file.py:Class`` method (and the ``.py`` files beside it) sent along; the
+benchmark root must be on a path every node can read, and ``cgb`` installed on
+every node.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 import signal
 import sys
+import tempfile
 import threading
 import time
+import uuid
 from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
+from pathlib import Path
 from typing import Any, Protocol
 
 from cgb.eval.episodes import GRACE_S, EpisodeRunner
@@ -39,7 +46,7 @@ from cgb.eval.tasks import Task, failure_row
 
 __all__ = [
     "Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "limit_render_threads", "make_executor",
-    "render_threads_per_worker",
+    "ray_env_vars", "render_threads_per_worker",
 ]
 
 #: Workers dying with nothing in flight this many times in a row: they cannot start at all.
@@ -330,23 +337,79 @@ def _shutdown(pool: list[_Worker]) -> None:
         _close(w)
 
 
-class _RayWorker:
-    """The body of a Ray actor: an ``EpisodeRunner`` answering one task per call."""
+def ray_env_vars(cpus: float = 1) -> dict[str, str]:
+    """A Ray actor's thread settings, as a local worker gets them: one BLAS/OpenMP thread and the
+    software rasteriser on the actor's own cores (``cpus``); the driver's own values win."""
+    return {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
+            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", str(max(1, int(cpus))))}
 
-    def __init__(self, concurrency: int, grace: float) -> None:
+
+def method_file(method: str) -> tuple[Path, str] | None:
+    """(the file, the class) of a ``path/to/file.py:Class`` method spec; None for other specs."""
+    module, sep, cls = method.rpartition(":")
+    if not sep or not module.endswith(".py"):
+        return None
+    return Path(module), cls
+
+
+def method_sources(tasks: Sequence[Task]) -> tuple[dict[str, str], dict[str, bytes]]:
+    """What a Ray actor needs to import each task's ``file.py:Class`` method on a node without the
+    driver's folder: ({method spec: file name}, {file name: bytes}) of the file and the ``.py``
+    files beside it (its own helper modules)."""
+    names: dict[str, str] = {}
+    files: dict[str, bytes] = {}
+    for method in sorted({t.method for t in tasks}):
+        found = method_file(method)
+        if found is None or not found[0].is_file():
+            continue
+        for src in sorted(found[0].resolve().parent.glob("*.py")):
+            files.setdefault(src.name, src.read_bytes())
+        names[method] = found[0].name
+    return names, files
+
+
+class _RayWorker:
+    """The body of a Ray actor: an ``EpisodeRunner`` answering one task per call.
+
+    ``shipped`` maps a ``file.py:Class`` method spec to its file's name in ``files`` (the
+    method file and its neighbours, sent by the executor): a node that does not have the
+    driver's path writes them to a folder of its own and runs that copy; rows keep the spec
+    the run was started with.
+    """
+
+    def __init__(self, concurrency: int, grace: float, shipped: dict[str, str] | None = None,
+                 files: dict[str, bytes] | None = None) -> None:
         self.runner = EpisodeRunner(concurrency, grace=grace)
+        self.shipped = dict(shipped or {})
+        self._files = dict(files or {})
+        self._here: Path | None = None
         self._lock = threading.Lock()
         self._rows: dict[int, dict[str, Any]] = {}
         self._events: dict[int, threading.Event] = {}
+        self._methods: dict[int, str] = {}
+
+    def _local(self, task: Task) -> Task:
+        name = self.shipped.get(task.method)
+        found = method_file(task.method)
+        if name is None or found is None or found[0].is_file():
+            return task
+        with self._lock:
+            if self._here is None:  # this node lacks the driver's folder: write the shipped copy
+                self._here = Path(tempfile.mkdtemp(prefix="cgb-method-"))
+                for fname, data in self._files.items():
+                    (self._here / fname).write_bytes(data)
+        return dataclasses.replace(task, method=f"{self._here / name}:{found[1]}")
 
     def run(self, key: int, task: Task) -> dict[str, Any]:
         ev = threading.Event()
         with self._lock:
             self._events[key] = ev
-        self.runner.submit(key, task)
+            self._methods[key] = task.method
+        self.runner.submit(key, self._local(task))
         while not ev.is_set():
             with self._lock:  # one caller at a time collects; rows go to their callers
                 for k, row in self.runner.collect(timeout=0.2):
+                    row["method"] = self._methods.pop(k, row.get("method"))
                     self._rows[k] = row
                     self._events.pop(k).set()
         with self._lock:
@@ -354,20 +417,32 @@ class _RayWorker:
 
 
 class RayExecutor:
-    """Ray actors on a local or remote cluster (``address``), ``concurrency`` episodes each."""
+    """Ray actors on a local or remote cluster (``address``), ``concurrency`` episodes each.
+
+    Each actor declares one CPU and ``gpus_per_worker`` GPUs (Ray hides the GPUs an actor does
+    not declare, so HF models would silently run on CPU), gets the thread settings of a local
+    worker (``ray_env_vars``, in its ``runtime_env``) and, for a ``file.py:Class`` method, the file
+    and the ``.py`` files beside it, which a node without the driver's folder writes to a folder of
+    its own and imports (Ray takes a local ``working_dir`` only in ``ray.init``, and the cluster may
+    have been started without one). A run's ``--rpm`` / ``--tpm`` buckets move into a named actor
+    every node reaches.
+    """
 
     def __init__(self, workers: int = 2, *, address: str | None = None, concurrency: int = 1,
-                 grace: float = GRACE_S) -> None:
+                 grace: float = GRACE_S, gpus_per_worker: float = 0.0) -> None:
         try:
             import ray
         except ImportError:
             raise ImportError(
                 "the Ray executor needs the optional dependency: pip install 'cgb[ray]'"
             ) from None
+        if gpus_per_worker < 0:
+            raise ValueError(f"--gpus-per-worker must be >= 0, got {gpus_per_worker:g}")
         self._ray = ray
         self.workers = workers
         self.concurrency = concurrency
         self.grace = grace
+        self.gpus_per_worker = float(gpus_per_worker)
         if not ray.is_initialized():
             if address:
                 ray.init(address=address, log_to_driver=False)
@@ -376,16 +451,48 @@ class RayExecutor:
                 env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
                 ray.init(num_cpus=max(1, workers), runtime_env=env, log_to_driver=False,
                          include_dashboard=False)
-        self._actor = ray.remote(num_cpus=1, max_concurrency=concurrency, max_restarts=1)(_RayWorker)
+        self._actor = ray.remote(num_cpus=1, num_gpus=self.gpus_per_worker, max_concurrency=concurrency,
+                                 max_restarts=1)(_RayWorker)
+
+    def _actor_count(self) -> int:
+        """Actors to start: ``workers``, fewer when the cluster lacks the GPUs (no actor waits forever)."""
+        n = max(1, self.workers)
+        if self.gpus_per_worker > 0:
+            gpus = float(self._ray.cluster_resources().get("GPU", 0))
+            fit = int(gpus // self.gpus_per_worker)
+            if fit < 1:
+                raise ValueError(f"--gpus-per-worker {self.gpus_per_worker:g}: the Ray cluster has {gpus:g} GPUs")
+            n = min(n, fit)
+        return n
+
+    def _start(self, tasks: Sequence[Task]) -> tuple[list[Any], list[Task], Any]:
+        """(actors, tasks as the actors get them, the rate-limit actor or None)."""
+        ray = self._ray
+        shipped, files = method_sources(tasks)
+        bucket = None
+        rate = next((t.rate for t in tasks if getattr(t, "rate", None) is not None), None)
+        if rate is not None and rate.active and not rate.actor:
+            from cgb.perception.ratelimit import BucketActor
+
+            name = f"cgb-rate-{uuid.uuid4().hex[:12]}"
+            bucket = ray.remote(num_cpus=0)(BucketActor).options(name=name).remote(rate)
+            moved = dataclasses.replace(rate, path=None, actor=name)
+            tasks = [dataclasses.replace(t, rate=moved) for t in tasks]
+        env = {"env_vars": ray_env_vars(1)}
+        actors = [self._actor.options(runtime_env=env).remote(self.concurrency, self.grace, shipped, files)
+                  for _ in range(self._actor_count())]
+        return actors, list(tasks), bucket
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
         ray = self._ray
-        actors = [self._actor.remote(self.concurrency, self.grace) for _ in range(max(1, self.workers))]
-        pending = _Lanes(len(tasks), len(actors))
-        retried: set[int] = set()
-        refs: dict[Any, tuple[int, int]] = {}  # ref -> (task index, actor)
-        load = [0] * len(actors)
+        actors: list[Any] = []
+        bucket = None
         try:
+            actors, tasks, bucket = self._start(tasks)
+            pending = _Lanes(len(tasks), len(actors))
+            retried: set[int] = set()
+            refs: dict[Any, tuple[int, int]] = {}  # ref -> (task index, actor)
+            load = [0] * len(actors)
             while pending or refs:
                 while pending and min(load) < self.concurrency:
                     a = load.index(min(load))
@@ -406,16 +513,21 @@ class RayExecutor:
                         else:
                             yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
         finally:
-            for a in actors:  # ends their processes and whatever they still run
+            for a in actors + ([bucket] if bucket is not None else []):  # ends their processes
                 ray.kill(a, no_restart=True)
 
 
-def make_executor(kind: str, workers: int, *, address: str | None = None, concurrency: int = 1) -> Executor:
-    """``local`` (processes; ``workers`` 0 = inline) or ``ray``; ``concurrency`` episodes per process."""
+def make_executor(kind: str, workers: int, *, address: str | None = None, concurrency: int = 1,
+                  gpus_per_worker: float = 0.0) -> Executor:
+    """``local`` (processes; ``workers`` 0 = inline) or ``ray``; ``concurrency`` episodes per process;
+    ``gpus_per_worker`` GPUs per Ray actor (local workers see every GPU)."""
     if kind == "local":
+        if gpus_per_worker:
+            raise ValueError("--gpus-per-worker: only with --executor ray (local workers see every GPU)")
         if workers <= 0:
             return InlineExecutor(concurrency)
         return LocalExecutor(workers, concurrency=concurrency)
     if kind == "ray":
-        return RayExecutor(max(1, workers), address=address, concurrency=concurrency)
+        return RayExecutor(max(1, workers), address=address, concurrency=concurrency,
+                           gpus_per_worker=gpus_per_worker)
     raise ValueError(f"unknown executor {kind!r}; use 'local' or 'ray'")
