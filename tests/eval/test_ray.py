@@ -99,3 +99,21 @@ def test_ray_actors_get_gpus_thread_settings_and_the_method_file(tmp_path, monke
     assert {(e["lp"], e["omp"]) for e in events} == {("1", "1")}
     assert {e["rate"] for e in events} == {"RayBucket"}  # --rpm: one named actor for every node
     assert all(not e["file"].startswith(str(tmp_path)) and e["file"].endswith("probe.py") for e in events)
+
+
+def test_actor_settings_and_the_method_files_they_get(tmp_path, monkeypatch):
+    from cgb.eval.executors import method_sources, ray_env_vars
+    from cgb.eval.tasks import Task
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("LP_NUM_THREADS", "3")  # the user's value wins, as in local workers
+    assert ray_env_vars(2) == {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "3"}
+    (tmp_path / "mine.py").write_text("import helper\n")
+    (tmp_path / "helper.py").write_text("X = 1\n")
+    (tmp_path / "data.bin").write_bytes(b"\0" * 10)
+    spec = f"{tmp_path / 'mine.py'}:Mine"
+    tasks = [Task(bench="b", sample={}, method=spec), Task(bench="b", sample={}, method="mcg")]
+    names, files = method_sources(tasks)
+    assert names == {spec: "mine.py"}
+    assert files == {"helper.py": b"X = 1\n", "mine.py": b"import helper\n"}  # .py files only
+    assert method_sources([Task(bench="b", sample={}, method="pkg.mod:Cls")]) == ({}, {})

@@ -398,6 +398,7 @@ class _RayWorker:
                 self._here = Path(tempfile.mkdtemp(prefix="cgb-method-"))
                 for fname, data in self._files.items():
                     (self._here / fname).write_bytes(data)
+                sys.path.append(str(self._here))  # so the file's own `import helper` finds its neighbour
         return dataclasses.replace(task, method=f"{self._here / name}:{found[1]}")
 
     def run(self, key: int, task: Task) -> dict[str, Any]:
