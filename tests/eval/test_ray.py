@@ -49,11 +49,13 @@ class EnvProbe:
 
     def run(self, env):
         t = Trace()
-        from cgb.perception import limits
+        from cgb.perception import limits, ratelimit
 
+        bucket = limits.current().rate
+        waited = ratelimit.wait_for(bucket, {"requests": 1}) if bucket is not None else None
         t.log("env", file=__file__, cuda=os.environ.get("CUDA_VISIBLE_DEVICES"),
               lp=os.environ.get("LP_NUM_THREADS"), omp=os.environ.get("OMP_NUM_THREADS"),
-              rate=type(limits.current().rate).__name__)
+              rate=type(bucket).__name__, waited=waited)
         return Prediction(None, t)
 '''
 
@@ -98,6 +100,7 @@ def test_ray_actors_get_gpus_thread_settings_and_the_method_file(tmp_path, monke
     assert {e["cuda"] for e in events} == {"0"}  # one actor fits the one GPU; it sees it
     assert {(e["lp"], e["omp"]) for e in events} == {("1", "1")}
     assert {e["rate"] for e in events} == {"RayBucket"}  # --rpm: one named actor for every node
+    assert all(e["waited"] is not None for e in events)  # its buckets answered
     assert all(not e["file"].startswith(str(tmp_path)) and e["file"].endswith("probe.py") for e in events)
 
 

@@ -459,7 +459,12 @@ class RayExecutor:
         """Actors to start: ``workers``, fewer when the cluster lacks the GPUs (no actor waits forever)."""
         n = max(1, self.workers)
         if self.gpus_per_worker > 0:
-            gpus = float(self._ray.cluster_resources().get("GPU", 0))
+            gpus = 0.0
+            for _ in range(20):  # a cluster started a moment ago may not list its node's GPUs yet
+                gpus = float(self._ray.cluster_resources().get("GPU", 0))
+                if gpus >= self.gpus_per_worker * n:
+                    break
+                time.sleep(0.25)
             fit = int(gpus // self.gpus_per_worker)
             if fit < 1:
                 raise ValueError(f"--gpus-per-worker {self.gpus_per_worker:g}: the Ray cluster has {gpus:g} GPUs")
