@@ -73,6 +73,9 @@ class Task:
     """Seconds per VLM request (None = the backend's own); does not change results."""
     sample_timeout: float | None = None
     """Wall-clock budget of the episode in seconds (None = none); does not change results."""
+    rate: Any = None
+    """The run's client-side VLM rate limit (``cgb.perception.ratelimit.RateLimit``), shared by every
+    worker; does not change results."""
 
 
 def sample_seed(seed: int, sample_id: str) -> int:
@@ -194,6 +197,18 @@ class MeteredVLM:
             return {"vlm_calls": self.calls, "prompt_tokens": self.prompt_tokens + p,
                     "completion_tokens": self.completion_tokens + c, "cost_usd": self.cost_usd + usd}
 
+    def info(self) -> dict[str, Any]:
+        """What the backend reports about how it answered (``OpenAIVLM``: the response formats
+        it sent, why it fell back to a less constrained one); empty for backends without it."""
+        out: dict[str, Any] = {}
+        formats = getattr(self.inner, "response_formats", None)
+        if formats:
+            out["response_formats"] = dict(formats)
+        note = getattr(self.inner, "format_note", None)
+        if note:
+            out["format_note"] = str(note)
+        return out
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
 
@@ -205,9 +220,27 @@ def run_one(task: Task, cache: WorkerCache | None = None, live: dict[str, Any] |
     exists (an executor that gives up on a hung episode records its usage from there).
     """
     cache = cache or _CACHE
-    with limits.limited(request_timeout=task.request_timeout, sample_timeout=task.sample_timeout), \
-            cache.renderer_lease() as lease:
+    with limits.limited(request_timeout=task.request_timeout, sample_timeout=task.sample_timeout,
+                        rate=_bucket(task.rate)), cache.renderer_lease() as lease:
         return _run(task, cache, lease, {} if live is None else live)
+
+
+def _bucket(rate: Any) -> Any:
+    """The buckets of the run's rate limit, opened once per process; None without one.
+
+    A bucket file that cannot be opened is reported once; the episode goes on unlimited (its
+    429s are still retried with backoff) rather than failing.
+    """
+    if rate is None:
+        return None
+    from cgb.perception.openai_vlm import warn_once
+    from cgb.perception.ratelimit import open_bucket
+
+    try:
+        return open_bucket(rate)
+    except Exception as exc:  # sqlite3.Error, OSError, a Ray actor that is gone
+        warn_once(f"rate:{rate}", "VLM rate limit unusable (%s); requests go on without it", exc)
+        return None
 
 
 def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> dict[str, Any]:
@@ -278,6 +311,8 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
             completion_tokens=trace.completion_tokens + c,
             cost_usd=trace.cost_usd + usd,
         )
+        if info := meter.info():
+            row["trace"]["vlm"] = info  # e.g. {"response_formats": {"json_object": 2}, "format_note": ...}
         row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
     except Exception as e:  # the sample fails, the run goes on
         row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
@@ -287,6 +322,8 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
             row["abort"] = str(e)
     if meter is not None:
         timings["vlm_s"] = meter.seconds
+        if getattr(meter.inner, "rate_wait_s", 0.0):
+            timings["vlm_rate_wait_s"] = float(meter.inner.rate_wait_s)  # part of vlm_s
     if env is not None:
         traj = env.trajectory
         row.update(env.cost.to_dict())
