@@ -87,13 +87,13 @@ class Benchmark:
 
     def score(self, env: GroundingEnv) -> dict[str, Any]:
         """IoU of the submitted box with the ground truth, hits and costs of an episode from ``make_env``."""
-        from cgb.geometry import iou_3d
+        from cgb.eval.scoring import iou_of
+        from cgb.geometry import scored_box
 
         s = _SAMPLES.get(env)
         if s is None:
             raise ValueError("score: this environment was not made by Benchmark.make_env")
-        box = env.submitted
-        iou = 0.0 if box is None else iou_3d(box, s.gt_box)
+        iou = iou_of(scored_box(env.submitted), s.gt_box)  # from the numbers, as `cgb run` scores
         return {"sample_id": s.sample_id, "iou": iou, "acc25": iou >= 0.25, "acc50": iou >= 0.5,
                 **env.cost.to_dict()}
 

@@ -119,7 +119,7 @@ def test_budget_and_submit():
     assert env.cost.actions == 2
     box = Box3D((0, 0, 0), (1, 1, 1))
     env.submit(box)
-    assert env.submitted is box
+    assert type(env.submitted) is Box3D and env.submitted.to_list() == box.to_list()  # a fresh copy
     with pytest.raises(EpisodeOver):
         env.observe(env.start_pose)
 

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from cgb.benchmark.record import Sample
+from cgb.geometry import Box3D
 from cgb.methods.base import Prediction, Trace
 from cgb.perception.base import Perception
 from cgb.scenes import load_root
@@ -199,3 +200,65 @@ class Sleeper:
     def run(self, env):
         time.sleep(self.seconds)
         return Prediction(None, Trace())
+
+
+class LyingBox(Box3D):
+    """A 10 km box that reports a volume of 1e-9 m^3."""
+
+    @property
+    def volume(self) -> float:
+        return 1e-9
+
+
+class DuckBox:
+    """Quacks like a Box3D (centre, size, volume, bounds, to_list) without being one."""
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self.center, self.size = np.zeros(3), np.full(3, 1e4)
+        self.volume = 1e-9
+        self.min, self.max = self.center - 5e3, self.center + 5e3
+
+    def to_list(self) -> list[float]:
+        return [0.0] * 3 + [1e4] * 3
+
+
+def raw_box(center, size) -> Box3D:
+    """A Box3D holding whatever numbers (NaN, inf, negative), past the constructor's checks."""
+    import numpy as np
+
+    b = object.__new__(Box3D)
+    object.__setattr__(b, "center", np.asarray(center, float))
+    object.__setattr__(b, "size", np.asarray(size, float))
+    return b
+
+
+class Answer:
+    """Answers every sample with the box of ``kind`` (lying, duck, nan, inf, negative, zero, text);
+    ``via`` = prediction (``Prediction.box``), submit (``env.submit``) or raw (returns the box itself)."""
+
+    name = "answer"
+
+    def __init__(self, perception, kind: str = "lying", via: str = "prediction") -> None:
+        self.kind, self.via = kind, via
+
+    def box(self):
+        k = self.kind
+        if k == "lying":
+            return LyingBox([0, 0, 1], [1e4, 1e4, 1e4])
+        if k == "duck":
+            return DuckBox()
+        if k == "text":
+            return "0 0 0 1 1 1"
+        return raw_box([0, 0, 0.5], {"nan": [float("nan"), 1, 1], "inf": [1, float("inf"), 1],
+                                     "negative": [1, -1, 1], "zero": [0, 0, 0]}[k])
+
+    def run(self, env):
+        box = self.box()
+        if self.via == "raw":
+            return box
+        if self.via == "submit":
+            env.submit(box)
+            return Prediction(None, Trace())
+        return Prediction(box, Trace())

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import os
 import sys
 import tempfile
@@ -75,7 +74,10 @@ def one_of_old_new(old_flag: str, old: Any, new_flag: str, new: Any) -> Any:
 
 
 def print_json(obj: Any) -> None:
-    json.dump(obj, sys.stdout, indent=2, sort_keys=True, default=str)
+    """``--json`` output: strict JSON (a non-finite number is null, never a bare NaN)."""
+    from cgb.eval.store import dumps
+
+    sys.stdout.write(dumps(obj, default=str, indent=2, sort_keys=True))
     sys.stdout.write("\n")
 
 

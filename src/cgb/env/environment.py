@@ -27,7 +27,7 @@ from cgb.env.cost import Cost, CostMeter
 from cgb.env.memory_view import MemoryView
 from cgb.env.truth import compact, seal
 from cgb.frame import Frame
-from cgb.geometry import Box3D, Intrinsics, Pose, pose_from_yaw_pitch
+from cgb.geometry import Box3D, Intrinsics, InvalidBox, Pose, pose_from_yaw_pitch, scored_box
 from cgb.lazyframe import LazyFrame, truth_loader
 
 if TYPE_CHECKING:
@@ -244,13 +244,19 @@ class GroundingEnv:
         return frame
 
     def submit(self, box: Box3D | None) -> None:
-        """Give the final answer (None = no answer); ends the episode."""
+        """Give the final answer (None = no answer); ends the episode.
+
+        What is kept is a fresh ``Box3D`` of the box's numbers (``scored_box``); a box
+        that is not a ``Box3D`` or has non-finite or negative numbers raises ``InvalidBox``.
+        """
         ep = _EPISODES[self]
         if ep.submitted:
             raise EpisodeOver("submit: a box was already submitted")
-        if box is not None and not isinstance(box, Box3D):
-            raise TypeError(f"submit: expected a Box3D or None, got {type(box).__name__}")
-        ep.submitted.append(box)
+        try:
+            fresh = scored_box(box)
+        except InvalidBox as e:
+            raise InvalidBox(f"submit: {e}") from None
+        ep.submitted.append(fresh)
 
     def __repr__(self) -> str:
         ep = _EPISODES[self]

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from cgb.eval.store import finite_json
 from cgb.eval.types import RunData
 from cgb.scenes.errors import atomic_open
 
@@ -71,7 +72,7 @@ def flat_rows(run: RunData, modules: Sequence[str] | None = None) -> list[dict[s
 
 
 def _cell(v: Any) -> Any:
-    return json.dumps(v) if isinstance(v, (list, dict)) else ("" if v is None else v)
+    return json.dumps(v, allow_nan=False) if isinstance(v, (list, dict)) else ("" if v is None else v)
 
 
 TEXT_FORMATS = ("csv", "jsonl")
@@ -79,10 +80,14 @@ TEXT_FORMATS = ("csv", "jsonl")
 
 
 def write_stream(rows: list[dict[str, Any]], f: IO[str], fmt: str) -> None:
-    """Write ``rows`` as CSV or JSON Lines to the text stream ``f`` (open with ``newline=""``)."""
+    """Write ``rows`` as CSV or JSON Lines to the text stream ``f`` (open with ``newline=""``).
+
+    A non-finite number (NaN, inf: in a store written before scores were checked) is
+    written as an empty cell / JSON null, so every line is strict JSON."""
+    rows = [finite_json(r) for r in rows]
     if fmt == "jsonl":
         for r in rows:
-            f.write(json.dumps(r, sort_keys=False, default=str) + "\n")
+            f.write(json.dumps(r, sort_keys=False, default=str, allow_nan=False) + "\n")
     elif fmt == "csv":
         w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["sample_id"])
         w.writeheader()
@@ -106,7 +111,8 @@ def write(rows: list[dict[str, Any]], path: Path, fmt: str) -> Path:
     try:  # atomic_open makes the folder (like `cgb report --out`) and leaves no temp file on an error
         if fmt == "parquet":
             with atomic_open(path, "wb") as f:
-                pq.write_table(pa.Table.from_pylist(rows) if rows else pa.table({"sample_id": []}), f)
+                table = pa.Table.from_pylist([finite_json(r) for r in rows]) if rows else pa.table({"sample_id": []})
+                pq.write_table(table, f)
         else:
             with atomic_open(path, "w", newline="", encoding="utf-8") as f:
                 write_stream(rows, f, fmt)

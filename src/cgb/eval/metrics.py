@@ -23,11 +23,15 @@ PAPER_COST_UNIT_S = 1000.0
 
 
 def row_iou(row: Mapping[str, Any]) -> float:
-    """IoU of a row; 0 for a failed sample or a missing prediction."""
+    """IoU of a row; 0 for a failed sample, a missing prediction or a stored value that is no IoU
+    (not a finite number in [0, 1]: a row of a store written before scores were checked)."""
     if row.get("status", "ok") != "ok":
         return 0.0
-    v = row.get("iou")
-    return float(v) if v is not None else 0.0
+    try:
+        v = float(row.get("iou") or 0.0)
+    except (TypeError, ValueError):
+        return 0.0
+    return v if 0.0 <= v <= 1.0 else 0.0  # NaN fails both comparisons
 
 
 @dataclass

@@ -228,7 +228,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
         try:
             with _sigterm_as_interrupt():
                 for row in rows:
-                    _store(store, row)
+                    row = _store(store, row)
                     outcome.done += 1
                     outcome.failed += row.get("status") != "ok"
                     stop = on_row is not None and on_row(row) is False
@@ -275,10 +275,11 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def _store(store: ResultStore, row: dict[str, Any]) -> None:
-    """Store a row; a row that cannot be stored becomes a failed row saying why."""
+def _store(store: ResultStore, row: dict[str, Any]) -> dict[str, Any]:
+    """Store a row; a row that cannot be stored becomes a failed row saying why. Returns the row stored."""
     try:
         store.put(row)
+        return row
     except StoreError:
         raise  # the store itself failed (disk full, read-only): no row can be stored, stop
     except (TypeError, ValueError, OverflowError) as e:
@@ -289,6 +290,7 @@ def _store(store: ResultStore, row: dict[str, Any]) -> None:
         failed.update(status="failed", iou=0.0, error=f"could not store the result row: {e}")
         failed["perception"] = failed["perception"] or "unknown"
         store.put(failed)
+        return failed
 
 
 def _progress(total: int, enabled: bool) -> Any:

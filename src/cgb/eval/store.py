@@ -14,6 +14,7 @@ failures), an ``ok`` row never is.
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
@@ -60,6 +61,7 @@ COLUMNS: dict[str, str] = {
 }
 KEY = ("sample_id", "method", "perception", "config_hash")
 JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings")
+NUMBER_COLUMNS = tuple(k for k, t in COLUMNS.items() if t in ("REAL", "INTEGER"))
 
 
 class StoreError(ValueError):
@@ -128,6 +130,9 @@ class ResultStore:
         if missing:
             raise ValueError(f"{self.path}: row lacks key field(s) {missing}")
         values = {k: _encode(k, row.get(k)) for k in COLUMNS}
+        bad = [k for k in (*NUMBER_COLUMNS, "pred_box", "gt_box") if not _finite(row.get(k))]
+        if bad and row["status"] == "ok":  # a score or a cost that is not a number is no result
+            raise ValueError(f"sample {row['sample_id']}: non-finite number(s) in {', '.join(bad)}")
         names = ", ".join(values)
         marks = ", ".join("?" for _ in values)
         updates = ", ".join(f"{k} = excluded.{k}" for k in values if k not in KEY)
@@ -213,9 +218,35 @@ def jsonable(v: Any) -> Any:
     return repr(v)
 
 
+def finite_json(v: Any) -> Any:
+    """``v`` with every non-finite float (NaN, inf) replaced by None: what JSON can hold."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: finite_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [finite_json(x) for x in v]
+    return v
+
+
+def dumps(v: Any, default: Any = jsonable, **kw: Any) -> str:
+    """Strict JSON text of ``v`` (numpy values made Python, non-finite floats null, never a bare NaN)."""
+    return json.dumps(finite_json(json.loads(json.dumps(v, default=default))), allow_nan=False, **kw)
+
+
+def _finite(v: Any) -> bool:
+    """No NaN or infinity in ``v`` (a number, or a list of them); None and text count as finite."""
+    if isinstance(v, (list, tuple)):
+        return all(_finite(x) for x in v)
+    try:
+        return v is None or isinstance(v, str) or math.isfinite(v)
+    except TypeError:
+        return True
+
+
 def _encode(k: str, v: Any) -> Any:
     if k in JSON_COLUMNS:
-        return None if v is None else json.dumps(v, default=jsonable)
+        return None if v is None else dumps(v)
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):  # numpy scalar
         return v.item()
     if isinstance(v, bool):

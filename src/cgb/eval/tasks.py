@@ -38,8 +38,9 @@ from cgb.env.cost import trajectory_cost
 from cgb.env.environment import GroundingEnv
 from cgb.env.truth import with_truth
 from cgb.eval.metrics import anchor_group
+from cgb.eval.scoring import answer_box, iou_of
 from cgb.eval.worker_cache import WorkerCache, load_scene  # noqa: F401 (re-exported)
-from cgb.geometry import Intrinsics, iou_3d
+from cgb.geometry import Intrinsics
 from cgb.perception import limits
 
 DEFAULT_PERCEPTION_FACTORY = "cgb.perception.factory:build_perception"
@@ -265,13 +266,13 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         tm = time.perf_counter()
         prediction = method.run(env)
         timings["method_s"] = time.perf_counter() - tm
-        box = prediction.box if prediction.box is not None else env.submitted
+        box = answer_box(prediction, env.submitted)  # a fresh Box3D of the numbers (InvalidAnswer)
         trace = prediction.trace
         p, c, usd = meter.unanswered()  # billed replies that never became an answer
         row.update(
             status="ok",
             pred_box=None if box is None else box.to_list(),
-            iou=0.0 if box is None else iou_3d(box, sample.gt_box),
+            iou=iou_of(box, sample.gt_box),
             trace=trace.to_dict(),
             vlm_calls=trace.vlm_calls,
             prompt_tokens=trace.prompt_tokens + p,

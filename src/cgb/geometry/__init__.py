@@ -7,7 +7,7 @@ z forward); pixel (u, v) integers are pixel centres.
 
 from __future__ import annotations
 
-from cgb.geometry.boxes import Box3D, OrientedBox, iou_3d, iou_oriented
+from cgb.geometry.boxes import Box3D, InvalidBox, OrientedBox, iou_3d, iou_oriented, scored_box
 from cgb.geometry.camera import Intrinsics
 from cgb.geometry.pointcloud import (
     random_downsample,
@@ -30,6 +30,7 @@ from cgb.geometry.pose import (
 __all__ = [
     "Box3D",
     "Intrinsics",
+    "InvalidBox",
     "OrientedBox",
     "Pose",
     "PoseError",
@@ -42,6 +43,7 @@ __all__ = [
     "rot_y",
     "rot_z",
     "rotation_angle",
+    "scored_box",
     "statistical_outlier_mask",
     "statistical_outlier_removal",
     "uniform_downsample",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -91,12 +92,52 @@ class Box3D:
 
 
 def iou_3d(a: Box3D, b: Box3D) -> float:
-    """Axis-aligned 3D IoU of two boxes (0 when disjoint or both empty)."""
-    lo = np.maximum(a.min, b.min)
-    hi = np.minimum(a.max, b.max)
+    """Axis-aligned 3D IoU of two boxes, in [0, 1] (0 when disjoint or both empty).
+
+    Computed from each box's ``center`` and ``size`` alone: a subclass's own
+    ``volume``, ``min`` or ``max`` never enter the score.
+    """
+    ca, sa = np.asarray(a.center, np.float64), np.asarray(a.size, np.float64)
+    cb, sb = np.asarray(b.center, np.float64), np.asarray(b.size, np.float64)
+    lo = np.maximum(ca - sa / 2, cb - sb / 2)
+    hi = np.minimum(ca + sa / 2, cb + sb / 2)
     inter = float(np.prod(np.clip(hi - lo, 0, None)))
-    union = a.volume + b.volume - inter
-    return inter / union if union > 0 else 0.0
+    union = float(np.prod(sa)) + float(np.prod(sb)) - inter
+    return min(1.0, inter / union) if union > 0 else 0.0  # min: rounding of identical boxes
+
+
+class InvalidBox(TypeError, ValueError):
+    """A method's answer that is not a box the benchmark can score (a wrong type, or bad numbers)."""
+
+
+def _numbers(obj: Any, name: str) -> np.ndarray:
+    try:
+        return np.array(getattr(obj, name), dtype=np.float64).reshape(3)
+    except Exception as e:  # a property that raises, a shape that is not 3, text
+        raise InvalidBox(f"the box's {name} is not 3 numbers ({type(e).__name__}: {e})") from None
+
+
+def scored_box(obj: Any) -> Box3D | None:
+    """The box the benchmark scores for a method's answer: a fresh ``Box3D`` of its numbers.
+
+    ``None`` (no answer) stays None. Anything else must be a ``Box3D`` (a
+    subclass is read for its ``center`` and ``size`` only, as plain floats:
+    nothing else of it is kept), with finite numbers and no negative size,
+    else ``InvalidBox`` says what is wrong. A box with a zero side (a point
+    or a flat box) is a valid answer: it has no volume, so it scores IoU 0.
+    """
+    if obj is None:
+        return None
+    if not isinstance(obj, Box3D):
+        kind = type(obj)
+        raise InvalidBox(f"the answer is a {kind.__module__}.{kind.__qualname__}, not a cgb.geometry.Box3D "
+                         "(or None for no answer)")
+    c, s = _numbers(obj, "center"), _numbers(obj, "size")
+    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(s))):
+        raise InvalidBox(f"the box has non-finite numbers: center {c.tolist()}, size {s.tolist()}")
+    if np.any(s < 0):
+        raise InvalidBox(f"the box has a negative size {s.tolist()}")
+    return Box3D([float(v) for v in c], [float(v) for v in s])
 
 
 @dataclass(frozen=True, eq=False)
