@@ -240,8 +240,8 @@ class Answer:
 
     name = "answer"
 
-    def __init__(self, perception, kind: str = "lying", via: str = "prediction") -> None:
-        self.kind, self.via = kind, via
+    def __init__(self, perception, kind: str = "lying", via: str = "prediction", cost: float = 0.0) -> None:
+        self.kind, self.via, self.cost = kind, via, float(cost)
 
     def box(self):
         k = self.kind
@@ -261,4 +261,4 @@ class Answer:
         if self.via == "submit":
             env.submit(box)
             return Prediction(None, Trace())
-        return Prediction(box, Trace())
+        return Prediction(box, Trace(cost_usd=self.cost))

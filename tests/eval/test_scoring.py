@@ -89,6 +89,16 @@ def test_cli_run_with_nan_boxes_exits_non_zero_and_prints_why(bench, tmp_path):
     assert "non-finite numbers" in r.output and "6 of 6 samples failed: 6 InvalidAnswer" in r.output
 
 
+def test_a_row_with_a_non_finite_cost_is_stored_failed_and_counted(bench, tmp_path):
+    cfg = RunConfig(bench=bench, out=tmp_path / "run", method=METHOD, perception_factory=FACTORY, workers=0,
+                    render_size=SIZE, method_options={"kind": "zero", "cost": float("nan")})
+    seen: list[dict] = []
+    o = run(cfg, progress=False, on_row=seen.append)
+    assert (o.done, o.failed) == (6, 6) and all(r["status"] == "failed" for r in seen)
+    rows = ResultStore(tmp_path / "run" / "results.sqlite").rows()
+    assert all(r["status"] == "failed" and "non-finite number(s) in cost_usd" in r["error"] for r in rows)
+
+
 def _strict(text: str) -> object:
     def no_constant(c: str) -> None:
         raise ValueError(f"bare {c} in JSON")
