@@ -129,3 +129,28 @@ def test_out_dash_for_parquet_is_an_error(run_dir, tmp_path, monkeypatch):
     assert r.exit_code == 2 and r.stdout == "", r.output
     assert r.stderr.startswith("error: --out -: stdout cannot take parquet") and r.stderr.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", ["results.sqlite", "config.json", "results.sqlite-wal", "results.sqlite-shm",
+                                  "link"])
+def test_export_refuses_the_runs_own_files_untouched(run_dir, name):
+    import sqlite3
+
+    own = run_dir / "results.sqlite"
+    if name == "link":  # a symlink to the store is the store
+        (run_dir / "link").unlink(missing_ok=True)
+        (run_dir / "link").symlink_to(own)
+    target = run_dir / name
+    if name.endswith(("-wal", "-shm")):
+        target.write_bytes(b"")  # SQLite's side files, as a live run has them
+    before = target.read_bytes()
+    r = CliRunner().invoke(app, ["export", str(run_dir), "-o", str(target)])
+    assert r.exit_code == 2, r.output
+    line = r.output.strip()
+    assert "\n" not in line and "own" in line and str(target) in line, line
+    assert target.read_bytes() == before
+    db = sqlite3.connect(own)
+    try:
+        assert db.execute("SELECT COUNT(*) FROM results").fetchone()[0] == 6
+    finally:
+        db.close()  # before the next case: closing the last connection removes the -wal file

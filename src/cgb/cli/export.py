@@ -31,6 +31,7 @@ def register(app: typer.Typer) -> None:
             FORMATS,
             TEXT_FORMATS,
             ExportError,
+            check_not_run_file,
             flat_rows,
             write,
             write_stream,
@@ -46,6 +47,11 @@ def register(app: typer.Typer) -> None:
         target = out if out is not None else runs[0] / f"results.{fmt}"
         if not to_stdout and target.is_dir():
             fail(f"--out {target}: is a folder; give a file name")
+        try:
+            if not to_stdout:
+                check_not_run_file(target, runs)
+        except ExportError as e:
+            fail(str(e))
         try:
             data = [load_run(r) for r in runs]
         except (FileNotFoundError, ValueError) as e:

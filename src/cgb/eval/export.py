@@ -36,6 +36,27 @@ class ExportError(ValueError):
     """An export that cannot be written (unknown format, missing optional package)."""
 
 
+#: A run folder's own files: the results store with SQLite's side files, and the run's config.
+RUN_FILES = ("results.sqlite", "results.sqlite-wal", "results.sqlite-shm", "results.sqlite-journal",
+             "config.json")
+
+
+def check_not_run_file(target: Path, runs: Sequence[Path]) -> None:
+    """Refuse (``ExportError``) an export target that is one of the exported runs' own files
+    (by path, through symlinks, or as a hard link of it)."""
+    where = Path(target).resolve()
+    for run in runs:
+        folder = Path(run) if Path(run).is_dir() else Path(run).parent
+        for name in RUN_FILES:
+            own = folder / name
+            same = own.resolve() == where
+            if not same and own.exists() and where.exists():
+                same = own.samefile(where)
+            if same:
+                raise ExportError(f"--out {target}: is {folder}'s own {name}; writing there would destroy the "
+                                  "run; give another file name")
+
+
 def _box(prefix: str, value: Any) -> dict[str, float | None]:
     vals = list(value) if isinstance(value, (list, tuple)) and len(value) == 6 else [None] * 6
     return {f"{prefix}_{k}": (None if v is None else float(v)) for k, v in zip(_BOX, vals, strict=True)}
