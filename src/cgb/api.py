@@ -180,11 +180,12 @@ def _method_spec(method: Any) -> str:
 def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = None, samples: list[str] | None = None,
              limit: int | None = None, out: str | Path | None = None, workers: int = 0,
              method_options: dict[str, Any] | None = None, seed: int = 0, budget: int | None = None,
-             size: tuple[int, int] | None = None, progress: bool = False) -> Results:
+             size: tuple[int, int] | None = None, progress: bool = False, allow_mixed: bool = False) -> Results:
     """Run ``method`` (a class taking ``(perception, **options)``, or a ``cgb run --method`` name) on
     ``bench`` and return its results table. Checks the setup first (``cgb.eval.preflight``); ``out``
-    keeps the run folder (resumable; default: a temporary folder); ``workers=0`` runs in this process,
-    which a class defined in a notebook needs."""
+    keeps the run folder (resumable; default: a temporary folder; one holding results of another
+    benchmark, method source or code version raises ``MixedRun`` unless ``allow_mixed``);
+    ``workers=0`` runs in this process, which a class defined in a notebook needs."""
     from cgb.eval.export import flat_rows
     from cgb.eval.preflight import check_run
     from cgb.eval.report import load_run
@@ -197,7 +198,7 @@ def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = No
     folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="cgb-run-"))
     cfg = RunConfig(bench=b.path, out=folder, method=spec, method_options=dict(method_options or {}),
                     perception=_perception_config(perception), seed=seed, workers=workers, limit=limit,
-                    samples=samples, budget=budget, render_size=size)
+                    samples=samples, budget=budget, render_size=size, allow_mixed=allow_mixed)
     check_run(cfg, select(b.samples, samples, limit))
     run(cfg, progress=progress)
     data = load_run(folder)

@@ -13,6 +13,7 @@ the finished result rows.
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +61,7 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "vlm",
     from cgb.eval import report as R
     from cgb.eval.diagnostics import module_success_table
     from cgb.eval.html import write_html
+    from cgb.eval.identity import MixedRun
     from cgb.eval.runner import RunConfig, run
     from cgb.geometry import Intrinsics
     from cgb.perception.factory import PerceptionConfig
@@ -85,7 +87,12 @@ def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "vlm",
             bench=bench, out=out / "runs" / method, method=method,
             perception=PerceptionConfig(noise=noise), workers=workers,
         )
-        outcome = run(cfg, progress=progress)
+        try:
+            outcome = run(cfg, progress=progress)
+        except MixedRun as e:  # the demo's own folder, of an earlier benchmark or cgb: start it again
+            typer.echo(f"      {method}: the earlier results are of another {'; '.join(e.differences)}; running again")
+            shutil.rmtree(cfg.out)
+            outcome = run(cfg, progress=progress)
         typer.echo(f"      {method}: {outcome.done} run, {outcome.skipped} reused, {outcome.failed} failed "
                    f"({outcome.seconds:.0f} s)")
         runs.append(cfg.out)

@@ -113,6 +113,9 @@ def register(app: typer.Typer) -> None:
         memory_mode: str = typer.Option(None, "--memory", help="rendered | real: require the benchmark's memory "
                                         "to be of this kind (built with `cgb build --memory`)."),
         fail_fast: bool = typer.Option(False, "--fail-fast", help="Stop at the first failed sample."),
+        allow_mixed: bool = typer.Option(False, "--allow-mixed", help="Add to an OUT holding results of "
+                                         "another benchmark, method source or code version instead of "
+                                         "refusing (recorded in config.json and in every row)."),
         json_out: bool = typer.Option(False, "--json", help="Print the outcome as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
         no_progress: bool = typer.Option(False, "--no-progress", hidden=True, help="Old spelling of --quiet."),
@@ -154,7 +157,7 @@ def register(app: typer.Typer) -> None:
             bench=bench, out=out, method=method, method_options=options, perception=perception,
             seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
             samples=ids, budget=budget, render_size=render_size, concurrency=concurrency,
-            sample_timeout=sample_timeout or None, request_timeout=request_timeout,
+            sample_timeout=sample_timeout or None, request_timeout=request_timeout, allow_mixed=allow_mixed,
         )
         if perception_factory:
             cfg.perception_factory = perception_factory

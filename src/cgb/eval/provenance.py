@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +16,24 @@ from typing import Any
 
 BENCH_FILES = ("manifest.json", "samples.jsonl")
 """The files whose bytes define a benchmark's hash (its build settings and its test samples)."""
+
+VOLATILE_MANIFEST_KEYS = ("seconds",)
+"""``manifest.json`` fields that say how a build went, not what it built: left out of the hash, so
+that rebuilding the same benchmark (``cgb demo`` each time) keeps its hash and its runs resume."""
+
+
+def _defining_bytes(name: str, data: bytes) -> bytes:
+    """The bytes of a benchmark file that define it (the manifest without its timing)."""
+    if name != "manifest.json":
+        return data
+    try:
+        manifest = json.loads(data)
+    except ValueError:
+        return data
+    if not isinstance(manifest, dict):
+        return data
+    return json.dumps({k: v for k, v in manifest.items() if k not in VOLATILE_MANIFEST_KEYS},
+                      sort_keys=True).encode()
 
 
 def bench_hash(bench: str | Path) -> str:
@@ -25,7 +44,7 @@ def bench_hash(bench: str | Path) -> str:
         p = Path(bench) / name
         if p.is_file():
             found = True
-            h.update(name.encode() + b"\0" + p.read_bytes() + b"\0")
+            h.update(name.encode() + b"\0" + _defining_bytes(name, p.read_bytes()) + b"\0")
     return h.hexdigest()[:12] if found else ""
 
 
@@ -72,10 +91,14 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
         c = run.config
         perceptions = sorted({it.perception for it in items if it.run == run.path}) or \
             sorted({str(r.get("perception")) for r in run.rows if r.get("perception") not in (None, "unknown")})
+        from cgb.eval.identity import mixed_rows
+
+        mixed = mixed_rows(run.rows)
         lines.append(
             f"{run.path}: benchmark {c.get('bench', '?')} (hash {c.get('bench_hash') or '?'}), "
             f"code {c.get('code_version', '?')}, config {c.get('config_hash', '?')}, "
             f"perception {', '.join(perceptions) or '?'}, run {_date_range(run.rows)}"
+            + (f"; MIXED: {mixed}" if mixed else "")
         )
     return lines
 

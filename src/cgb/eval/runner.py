@@ -10,6 +10,7 @@ fail the same way) is stored and stops the run at once (``RunAborted``).
 
 from __future__ import annotations
 
+import functools
 import json
 import signal
 import subprocess
@@ -25,7 +26,7 @@ import cgb
 from cgb.benchmark.record import Sample
 from cgb.eval.executors import Executor, make_executor
 from cgb.eval.metrics import row_iou
-from cgb.eval.store import ResultStore, StoreError
+from cgb.eval.store import IDENTITY_COLUMNS, ResultStore, StoreError
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.eval.worker_cache import WorkerCache
 from cgb.scenes.errors import atomic_write
@@ -65,6 +66,9 @@ class RunConfig:
     """Wall-clock budget per sample in seconds (None = none); an overrun sample is recorded failed."""
     request_timeout: float | None = None
     """Seconds per VLM request (None = the backend's own timeout)."""
+    allow_mixed: bool = False
+    """Add to a run folder holding results of another benchmark, method version or code version
+    (``cgb.eval.identity``; recorded in ``config.json`` and in every row) instead of refusing."""
 
     @property
     def hash(self) -> str:
@@ -98,6 +102,7 @@ class RunConfig:
             "limit": self.limit,
             "samples": self.samples,
             "code_version": code_version(),
+            "allow_mixed": self.allow_mixed,
         }
 
 
@@ -126,8 +131,10 @@ class RunAborted(RuntimeError):
         self.outcome = outcome
 
 
+@functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """Package version plus the git commit of the source tree when there is one."""
+    """Package version plus the git commit of the source tree when there is one (once per process:
+    the code it names is the code this process imported)."""
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=Path(cgb.__file__).parent,
@@ -161,37 +168,50 @@ def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> l
     return samples[:limit] if limit is not None else samples
 
 
-def write_config(cfg: RunConfig) -> None:
-    """Write ``RUN/config.json``; refuse a run folder that holds another config."""
+def write_config(cfg: RunConfig) -> dict[str, Any]:
+    """Write ``RUN/config.json`` and return what it holds; refuse a run folder that holds another
+    config, or results of another benchmark, method version or code version (``MixedRun``, unless
+    ``cfg.allow_mixed``: then the earlier identities are kept in its ``mixed`` list)."""
+    from cgb.eval.identity import check_identity, mixed_history, run_identity
+    from cgb.eval.provenance import run_provenance
+    from cgb.eval.store import dumps
+
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
-    from cgb.eval.provenance import run_provenance
-
-    new = {**cfg.resolved(), **run_provenance(cfg)}  # provenance: not part of the config hash
+    # Provenance and identity are not part of the config hash: a mixed folder still resumes.
+    new = {**cfg.resolved(), **run_provenance(cfg), **run_identity(cfg.method)}
+    old: dict[str, Any] = {}
     if path.is_file():
         try:
             old = json.loads(path.read_text())
         except json.JSONDecodeError:
             old = {}
+        old = old if isinstance(old, dict) else {}
         if old.get("config_hash") not in (None, new["config_hash"]):
             raise ValueError(
                 f"{path}: the run folder holds config {old.get('config_hash')} "
                 f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
             )
-    atomic_write(path, json.dumps(new, indent=2, sort_keys=True, default=str))
+    new["mixed"] = mixed_history(old, check_identity(path, old, new, cfg.allow_mixed))
+    atomic_write(path, dumps(new, default=str, indent=2, sort_keys=True))
+    return new
 
 
-def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
+def make_tasks(cfg: RunConfig, samples: list[Sample], resolved: dict[str, Any] | None = None) -> list[Task]:
+    """One task per sample; ``resolved`` (``write_config``'s) gives the identity every row records."""
     h = cfg.hash
     bench = str(Path(cfg.bench).resolve())
+    resolved = resolved or {}
+    identity = {"bench_hash": resolved.get("bench_hash"), "method_version": resolved.get("method_version"),
+                "allow_mixed": cfg.allow_mixed}
     return [
         Task(
             bench=bench, sample=json.loads(s.to_json()), method=cfg.method,
             method_options=dict(cfg.method_options), perception=cfg.perception,
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
-            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout,
+            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout, identity=identity,
         )
         # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
         for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
@@ -210,7 +230,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
     root = WorkerCache().scene_root(str(Path(cfg.bench).resolve()))
     if not root.is_dir():  # fail once here rather than once per sample in the workers
         raise FileNotFoundError(f"{Path(cfg.bench) / 'manifest.json'}: scene root {root} not found")
-    write_config(cfg)
+    resolved = write_config(cfg)
     outcome = RunOutcome(selected=len(samples))
     with ResultStore(Path(cfg.out) / "results.sqlite") as store:
         done = store.completed(cfg.method, cfg.hash)
@@ -223,7 +243,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
                                              concurrency=cfg.concurrency)
         bar = _progress(len(todo), progress)
         hits = actions = 0.0
-        rows = executor.run(make_tasks(cfg, todo))
+        rows = executor.run(make_tasks(cfg, todo, resolved))
         abort: str | None = None
         try:
             with _sigterm_as_interrupt():
@@ -285,7 +305,7 @@ def _store(store: ResultStore, row: dict[str, Any]) -> dict[str, Any]:
     except (TypeError, ValueError, OverflowError) as e:
         keep = ("sample_id", "method", "perception", "config_hash", "scene_id", "current_scan",
                 "previous_scan", "relation", "coarse_type", "unique_target", "target_label",
-                "target_status", "anchor_status", "worker", "started", "finished")
+                "target_status", "anchor_status", "worker", "started", "finished", *IDENTITY_COLUMNS)
         failed = {k: row.get(k) for k in keep}
         failed.update(status="failed", iou=0.0, error=f"could not store the result row: {e}")
         failed["perception"] = failed["perception"] or "unknown"

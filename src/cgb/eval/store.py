@@ -58,9 +58,16 @@ COLUMNS: dict[str, str] = {
     "worker": "TEXT",
     "started": "REAL",  # unix seconds
     "finished": "REAL",
+    # What the row's result depends on beyond its config (cgb.eval.identity); NULL in older stores.
+    "bench_hash": "TEXT",
+    "method_version": "TEXT",  # digest of the user's method file, or "cgb <code version>"
+    "code_version": "TEXT",  # cgb version + git commit of the process that ran the sample
+    "packages": "TEXT",  # JSON {distribution: version}
+    "allow_mixed": "INTEGER",  # the run was allowed to add to a folder of another identity
 }
+IDENTITY_COLUMNS = ("bench_hash", "method_version", "code_version", "packages", "allow_mixed")
 KEY = ("sample_id", "method", "perception", "config_hash")
-JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings")
+JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings", "packages")
 NUMBER_COLUMNS = tuple(k for k, t in COLUMNS.items() if t in ("REAL", "INTEGER"))
 
 

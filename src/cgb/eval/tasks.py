@@ -37,6 +37,7 @@ from cgb.benchmark.record import Sample
 from cgb.env.cost import trajectory_cost
 from cgb.env.environment import GroundingEnv
 from cgb.env.truth import with_truth
+from cgb.eval.identity import row_identity
 from cgb.eval.metrics import anchor_group
 from cgb.eval.scoring import answer_box, iou_of
 from cgb.eval.worker_cache import WorkerCache, load_scene  # noqa: F401 (re-exported)
@@ -74,6 +75,8 @@ class Task:
     """Seconds per VLM request (None = the backend's own); does not change results."""
     sample_timeout: float | None = None
     """Wall-clock budget of the episode in seconds (None = none); does not change results."""
+    identity: dict[str, Any] = field(default_factory=dict)
+    """The run's benchmark hash, method version and --allow-mixed (``cgb.eval.identity``), for the row."""
 
 
 def sample_seed(seed: int, sample_id: str) -> int:
@@ -221,6 +224,7 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         "config_hash": task.config_hash,
         "worker": f"{socket.gethostname()}:{os.getpid()}",
         "started": t0,
+        **row_identity(task.identity),
     }
     env: GroundingEnv | None = None
     meter: MeteredVLM | None = None
@@ -354,6 +358,7 @@ def failure_row(task: Task, error: str, tb: str = "") -> dict[str, Any]:
         "rot_s": 0.0,
         "total_s": 0.0,
         "finished": time.time(),
+        **row_identity(task.identity),
     }
     try:
         row.update(_meta(Sample.from_dict(task.sample)))

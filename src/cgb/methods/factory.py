@@ -7,6 +7,7 @@ method that needs it. Methods are constructed as ``Class(perception, **options)`
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import sys
@@ -51,7 +52,9 @@ def resolve_method_class(name: str) -> type:
             path = Path(module_name)
             if not path.is_file():
                 raise MethodError(f"method {name!r}: file {path} not found")
-            mod_id = f"cgb_user_method_{abs(hash(str(path.resolve())))}"
+            # Keyed by the file's content too: a file edited since it was imported is imported again.
+            key = hashlib.sha256(str(path.resolve()).encode() + b"\0" + path.read_bytes()).hexdigest()[:16]
+            mod_id = f"cgb_user_method_{key}"
             if mod_id in sys.modules:
                 module = sys.modules[mod_id]
             else:
