@@ -98,7 +98,8 @@ INTERRUPT_AFTER = {"n": None, "seen": 0}
 
 
 class InterruptAfter:
-    """Behaves like ``lookaround`` but raises KeyboardInterrupt on the n-th sample (inline runs)."""
+    """Behaves like ``lookaround`` but presses Ctrl-C on the n-th sample (inline runs): SIGINT to the
+    main thread, as a terminal delivers it, then waits for the run to stop."""
 
     name = "lookaround"
 
@@ -110,8 +111,33 @@ class InterruptAfter:
     def run(self, env):
         INTERRUPT_AFTER["seen"] += 1
         if INTERRUPT_AFTER["n"] is not None and INTERRUPT_AFTER["seen"] > INTERRUPT_AFTER["n"]:
-            raise KeyboardInterrupt
+            import signal
+            import threading
+
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            time.sleep(1.0)  # the run stops meanwhile; this episode's row is dropped
+            return Prediction(None, Trace())
         return self.inner.run(env)
+
+
+class Quit:
+    """On queries containing ``word``: ``sys.exit(code)`` (how=exit) or raises KeyboardInterrupt
+    (how=interrupt); answers nothing on the others."""
+
+    name = "quit"
+
+    def __init__(self, perception, word: str = "farthest", how: str = "exit", code: object = None) -> None:
+        self.word, self.how, self.code = word, how, code
+
+    def run(self, env):
+        import sys
+
+        env.observe(env.start_pose)
+        if self.word in env.query:
+            if self.how == "exit":
+                sys.exit(self.code)
+            raise KeyboardInterrupt
+        return Prediction(None, Trace())
 
 
 class DieOn:

@@ -126,12 +126,15 @@ def _default_sigint() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_cli_killed_mid_run_then_resumed(tmp_path, sig):
+@pytest.mark.parametrize("sig, workers", [(signal.SIGINT, 2), (signal.SIGKILL, 2), (signal.SIGINT, 0)])
+def test_cli_killed_mid_run_then_resumed(tmp_path, sig, workers):
+    """A Ctrl-C stops the run (exit 130) in worker processes and inline (--workers 0, where
+    episodes run on threads: a KeyboardInterrupt in one of those is the method's, see
+    test_method_exits), and a kill loses no finished row."""
     bench = make_bench(tmp_path / "bench", repeat=3)  # 18 samples
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "cgb", "run", str(bench), "-m", "tests.eval.benchfix:Slow",
-           "-o", str(out), "-j", "2", "--size", "96x72", "--perception-factory", FACTORY,
+           "-o", str(out), "-j", str(workers), "--size", "96x72", "--perception-factory", FACTORY,
            "--quiet", "-O", "seconds=0.4"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -23,7 +23,7 @@ import traceback
 from typing import Any
 
 from cgb.eval import tasks as _tasks
-from cgb.eval.tasks import Task, failure_row, run_one
+from cgb.eval.tasks import Task, failure_row, failure_text, run_one
 from cgb.eval.worker_cache import WorkerCache
 
 GRACE_S = 10.0
@@ -34,8 +34,8 @@ class EpisodeRunner:
     """Runs tasks on threads of this process; ``collect`` returns rows as episodes finish.
 
     Callers keep at most ``concurrency`` episodes in flight (``free`` says how many more
-    fit). ``KeyboardInterrupt`` / ``SystemExit`` raised inside an episode re-raise in the
-    thread that calls ``collect``.
+    fit). ``KeyboardInterrupt`` / ``SystemExit`` raised inside an episode fail its sample
+    (a Ctrl-C of the user arrives in the main thread, never in an episode's thread).
     """
 
     def __init__(self, concurrency: int = 1, *, cache: WorkerCache | None = None, grace: float = GRACE_S) -> None:
@@ -71,10 +71,9 @@ class EpisodeRunner:
     def _work(self, token: int, task: Task, live: dict[str, Any]) -> None:
         try:
             row: Any = run_one(task, self.cache, live)
-        except (KeyboardInterrupt, SystemExit) as e:
-            row = e
-        except BaseException as e:  # run_one returns failed rows; this is a bug or MemoryError
-            row = failure_row(task, f"{type(e).__name__}: {e}", traceback.format_exc())
+        except BaseException as e:  # run_one returns failed rows; this is a bug, MemoryError, or an
+            # exit / interrupt raised where run_one does not catch it (its limits, its renderer lease)
+            row = failure_row(task, failure_text(e), traceback.format_exc())
         self._done.put((token, row))
 
     def collect(self, timeout: float | None = None) -> list[tuple[Any, dict[str, Any]]]:
@@ -97,8 +96,6 @@ class EpisodeRunner:
                 entry = self._running.pop(token, None)
             if entry is None:
                 continue  # given up earlier; its late row is dropped
-            if isinstance(row, BaseException):
-                raise row
             out.append((entry[0], row))
         out.extend(self._give_up_overdue())
         return out

@@ -7,7 +7,9 @@ many samples of one scene loads it once), builds the perception with the
 labels of S_c and S_p (the evaluator knows them; the method never sees them),
 runs the method in a ``GroundingEnv``, scores it and returns a row for
 ``ResultStore``. Any exception inside becomes a ``failed`` row with its
-message and traceback; only ``KeyboardInterrupt``/``SystemExit`` escape.
+message and traceback, ``SystemExit`` and ``KeyboardInterrupt`` too when the episode
+runs off the main thread (as every executor runs it): a Ctrl-C of the run arrives in
+the main thread only, so one raised in an episode is the method's and fails its sample.
 
 The episode runs under the task's limits (``cgb.perception.limits``: request
 timeout, sample deadline). The VLM is wrapped in a ``MeteredVLM`` that times
@@ -284,8 +286,10 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
             cost_usd=trace.cost_usd + usd,
         )
         row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
-    except Exception as e:  # the sample fails, the run goes on
-        row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+    except (Exception, KeyboardInterrupt, SystemExit) as e:  # the sample fails, the run goes on
+        if not isinstance(e, Exception) and threading.current_thread() is threading.main_thread():
+            raise  # a Ctrl-C (signals arrive in the main thread only) or an exit of the program itself
+        row.update(status="failed", iou=0.0, error=failure_text(e), traceback=traceback.format_exc())
         if meter is not None:  # what the calls made before the failure cost
             row.update(meter.usage())
         if getattr(e, "fatal", False):
@@ -303,6 +307,18 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
     timings["total_s"] = row["finished"] - t0
     row["timings"] = timings
     return row
+
+
+def failure_text(e: BaseException) -> str:
+    """The ``error`` of a failed row: ``Type: message``; what ``SystemExit`` and ``KeyboardInterrupt``
+    inside an episode mean (they end that sample, not the run)."""
+    if isinstance(e, SystemExit):
+        return (f"SystemExit: sys.exit({e.code!r}) was called inside the episode (by the method's code); "
+                "a method must return a Prediction, so this sample failed and the run goes on")
+    if isinstance(e, KeyboardInterrupt):
+        return ("KeyboardInterrupt: raised inside the episode (by the method's code, not a Ctrl-C of the "
+                "run, which stops the run); this sample failed and the run goes on")
+    return f"{type(e).__name__}: {e}"
 
 
 def frame_lookup(sample: Sample, env: GroundingEnv, memory: Any) -> Any:
