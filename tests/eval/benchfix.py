@@ -288,3 +288,28 @@ class Answer:
             env.submit(box)
             return Prediction(None, Trace())
         return Prediction(box, Trace(cost_usd=self.cost))
+
+
+class Spawner:
+    """Starts a long sleep and leaves it running (``how``: popen = subprocess.Popen sharing the run's
+    stdout/stderr, session = the same in a session of its own, fork = os.fork); appends its pid to
+    ``pidfile``. Answers nothing."""
+
+    name = "spawner"
+
+    def __init__(self, perception, pidfile: str = "", how: str = "popen") -> None:
+        self.pidfile, self.how = pidfile, how
+
+    def run(self, env):
+        import subprocess
+
+        if self.how == "fork":
+            pid = os.fork()
+            if pid == 0:  # the child: sleeps holding every descriptor of its parent
+                time.sleep(300)
+                os._exit(0)
+        else:
+            pid = subprocess.Popen(["sleep", "300"], start_new_session=self.how == "session").pid
+        with open(self.pidfile, "a") as f:
+            f.write(f"{pid}\n")
+        return Prediction(None, Trace())

@@ -14,7 +14,10 @@ of file, and a watchdog thread also polls the parent's pid. A worker that dies
 (segfault, OOM kill) is replaced; the samples it held are retried once, each
 alone in a worker (so a sample that kills its worker cannot take a retried
 sample down with it; workers take no new samples while retries wait), and a
-sample lost again is recorded failed ("worker process died").
+sample lost again is recorded failed ("worker process died"). Each worker leads a
+process group of its own, which ends with it: processes a method started and
+left running do not outlive the run holding its output pipes (``cgb.eval.reaper``;
+an inline run ends the children it started).
 ``RayExecutor`` runs the same ``EpisodeRunner`` in Ray actors (optional extra
 ``cgb[ray]``), ``concurrency`` episodes per actor; the benchmark root must be on
 a path every node can read.
@@ -35,6 +38,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
 
 from cgb.eval.episodes import GRACE_S, EpisodeRunner
+from cgb.eval.reaper import ChildReaper, end_children, end_group, end_own_group, lead_group
 from cgb.eval.tasks import Task, failure_row
 
 __all__ = [
@@ -74,7 +78,8 @@ class InlineExecutor:
         self.grace = grace
 
     def run(self, tasks: Sequence[Task]) -> Iterator[dict[str, Any]]:
-        yield from _run_with(EpisodeRunner(self.concurrency, grace=self.grace), tasks)
+        with ChildReaper():  # processes the method started and left running end with the run
+            yield from _run_with(EpisodeRunner(self.concurrency, grace=self.grace), tasks)
 
 
 def limit_render_threads(render_threads: int) -> None:
@@ -97,13 +102,14 @@ def _watch_parent(parent_pid: int, every: float = 0.5) -> None:
     while True:
         time.sleep(every)
         if os.getppid() != parent_pid:
-            os._exit(3)
+            _exit_worker(3)
 
 
 def _worker_main(tasks_in: Connection, rows_out: Connection, parent_pid: int, concurrency: int,
                  render_threads: int, grace: float) -> None:
     """A worker process: receive (key, task), run up to ``concurrency`` at once, send (key, row)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's business
+    lead_group()  # what a method starts joins this worker's group, which ends with the worker
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     limit_render_threads(render_threads)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="parent-watch").start()
@@ -115,7 +121,7 @@ def _worker_main(tasks_in: Connection, rows_out: Connection, parent_pid: int, co
             try:
                 msg = tasks_in.recv()
             except (EOFError, OSError):  # the parent died: nobody will read our rows
-                os._exit(0)
+                _exit_worker(0)
             if msg is None:
                 stop.set()
                 return
@@ -127,10 +133,19 @@ def _worker_main(tasks_in: Connection, rows_out: Connection, parent_pid: int, co
             try:
                 rows_out.send((key, row))
             except (BrokenPipeError, EOFError, OSError):
-                os._exit(0)
+                _exit_worker(0)
             except Exception as e:  # a row that cannot be pickled
                 rows_out.send((key, {**failure_row(row_task(row), f"result not sendable: {e}")}))
+    end_children()  # what methods started and left running
     os._exit(0)  # episode threads given up on must not keep the process alive
+
+
+def _exit_worker(code: int) -> None:
+    """The parent is gone: end what the methods started (children, and this worker's group, itself
+    included), then exit."""
+    end_children()
+    end_own_group()
+    os._exit(code)
 
 
 def _idle(stop: threading.Event) -> list:
@@ -255,6 +270,7 @@ class LocalExecutor:
                         else:
                             retry.append(i)
                     _close(w)
+                    end_group(w.proc.pid)  # with what its methods started
                     pool[k] = self._spawn(ctx) if pending or retry else None  # type: ignore[call-overload]
                 pool = [w for w in pool if w is not None]
         finally:
@@ -327,6 +343,7 @@ def _shutdown(pool: list[_Worker]) -> None:
         if w.proc.is_alive():
             w.proc.kill()
             w.proc.join(timeout=5)
+        end_group(w.proc.pid)  # what its methods started and left running (holding our pipes)
         _close(w)
 
 
