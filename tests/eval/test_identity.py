@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 import cgb
 from cgb.cli import app
-from cgb.eval import runner
+from cgb.eval import identity, runner
 from cgb.eval.identity import MixedRun, method_version
 from cgb.eval.provenance import bench_hash, report_provenance
 from cgb.eval.report import load_run
@@ -132,7 +132,7 @@ def test_a_resumed_run_after_a_code_change_is_refused(bench, tmp_path, monkeypat
     out = tmp_path / "run"
     assert run(_cfg(bench, out, limit=2), progress=False).done == 2
     before = runner.code_version()
-    monkeypatch.setattr(runner, "code_version", lambda: "0.1.0+elsewhere")
+    monkeypatch.setattr(identity, "code_version", lambda: "0.1.0+elsewhere")
     with pytest.raises(MixedRun, match=re.escape(f"code version {before}, now 0.1.0+elsewhere")):
         run(_cfg(bench, out), progress=False)
     assert run(_cfg(bench, out, allow_mixed=True), progress=False).done == 4

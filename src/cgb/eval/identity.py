@@ -4,7 +4,7 @@ A run folder holds the results of one identity: the benchmark's hash
 (``cgb.eval.provenance.bench_hash``), the method's version (``method_version``:
 a digest of the source file that defines a user's ``file.py:Class`` /
 ``module:Class``, cgb's own code version for the built-in methods) and the code
-version of cgb (``cgb.eval.runner.code_version``). ``check_identity`` compares
+version of cgb (``code_version``). ``check_identity`` compares
 the identity recorded in a run folder's ``config.json`` with a new run's and
 raises ``MixedRun`` (one line naming both) when they differ, unless the run
 allows mixing (``--allow-mixed``); then ``mixed_history`` keeps the earlier
@@ -20,6 +20,7 @@ import functools
 import hashlib
 import importlib.metadata
 import inspect
+import subprocess
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -45,10 +46,20 @@ def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:12]
 
 
-def _code_version() -> str:
-    from cgb.eval import runner  # the runner's, looked up on each call (tests may replace it)
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """Package version plus the git commit of the source tree when there is one (once per process:
+    the code it names is the code this process imported). Also ``cgb.eval.runner.code_version``."""
+    import cgb
 
-    return runner.code_version()
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(cgb.__file__).parent,
+            capture_output=True, text=True, timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"{cgb.__version__}+{sha}" if sha else cgb.__version__
 
 
 def method_version(spec: str) -> str:
@@ -67,7 +78,7 @@ def method_version(spec: str) -> str:
     if file and Path(file).is_file():
         path = Path(file).resolve()
         if path.is_relative_to(Path(cgb.__file__).resolve().parent):
-            return f"cgb {_code_version()}"
+            return f"cgb {code_version()}"
         return f"sha256:{_digest(path.read_bytes())} {path.name}"
     try:
         return f"sha256:{_digest(inspect.getsource(cls).encode())} (source of {cls.__qualname__})"
@@ -89,7 +100,7 @@ def package_versions() -> dict[str, str]:
 
 def run_identity(spec: str) -> dict[str, Any]:
     """The identity fields of a new run of method ``spec`` (the benchmark hash is provenance's)."""
-    return {"method_version": method_version(spec), "code_version": _code_version(),
+    return {"method_version": method_version(spec), "code_version": code_version(),
             "packages": package_versions()}
 
 
@@ -97,7 +108,7 @@ def row_identity(task_identity: Mapping[str, Any]) -> dict[str, Any]:
     """The identity columns of a row: the run's (benchmark hash, method version, --allow-mixed)
     and this process's code and package versions."""
     return {"bench_hash": task_identity.get("bench_hash"), "method_version": task_identity.get("method_version"),
-            "allow_mixed": bool(task_identity.get("allow_mixed")), "code_version": _code_version(),
+            "allow_mixed": bool(task_identity.get("allow_mixed")), "code_version": code_version(),
             "packages": package_versions()}
 
 

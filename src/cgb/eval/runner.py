@@ -10,10 +10,8 @@ fail the same way) is stored and stops the run at once (``RunAborted``).
 
 from __future__ import annotations
 
-import functools
 import json
 import signal
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -22,9 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cgb
 from cgb.benchmark.record import Sample
+from cgb.eval import identity
 from cgb.eval.executors import Executor, make_executor
+from cgb.eval.identity import code_version  # noqa: F401 (re-exported: runner.code_version)
 from cgb.eval.metrics import row_iou
 from cgb.eval.store import IDENTITY_COLUMNS, ResultStore, StoreError
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
@@ -101,7 +100,7 @@ class RunConfig:
             "request_timeout": self.request_timeout,
             "limit": self.limit,
             "samples": self.samples,
-            "code_version": code_version(),
+            "code_version": identity.code_version(),
             "allow_mixed": self.allow_mixed,
         }
 
@@ -131,20 +130,6 @@ class RunAborted(RuntimeError):
         self.outcome = outcome
 
 
-@functools.lru_cache(maxsize=1)
-def code_version() -> str:
-    """Package version plus the git commit of the source tree when there is one (once per process:
-    the code it names is the code this process imported)."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(cgb.__file__).parent,
-            capture_output=True, text=True, timeout=5,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        sha = ""
-    return f"{cgb.__version__}+{sha}" if sha else cgb.__version__
-
-
 def read_samples(bench: Path) -> list[Sample]:
     """``BENCH/samples.jsonl``; a bad line raises ``RecordError`` naming the file and line."""
     path = Path(bench) / "samples.jsonl"
@@ -172,7 +157,6 @@ def write_config(cfg: RunConfig) -> dict[str, Any]:
     """Write ``RUN/config.json`` and return what it holds; refuse a run folder that holds another
     config, or results of another benchmark, method version or code version (``MixedRun``, unless
     ``cfg.allow_mixed``: then the earlier identities are kept in its ``mixed`` list)."""
-    from cgb.eval.identity import check_identity, mixed_history, run_identity
     from cgb.eval.provenance import run_provenance
     from cgb.eval.store import dumps
 
@@ -180,7 +164,7 @@ def write_config(cfg: RunConfig) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
     # Provenance and identity are not part of the config hash: a mixed folder still resumes.
-    new = {**cfg.resolved(), **run_provenance(cfg), **run_identity(cfg.method)}
+    new = {**cfg.resolved(), **run_provenance(cfg), **identity.run_identity(cfg.method)}
     old: dict[str, Any] = {}
     if path.is_file():
         try:
@@ -193,7 +177,7 @@ def write_config(cfg: RunConfig) -> dict[str, Any]:
                 f"{path}: the run folder holds config {old.get('config_hash')} "
                 f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
             )
-    new["mixed"] = mixed_history(old, check_identity(path, old, new, cfg.allow_mixed))
+    new["mixed"] = identity.mixed_history(old, identity.check_identity(path, old, new, cfg.allow_mixed))
     atomic_write(path, dumps(new, default=str, indent=2, sort_keys=True))
     return new
 
@@ -203,15 +187,15 @@ def make_tasks(cfg: RunConfig, samples: list[Sample], resolved: dict[str, Any] |
     h = cfg.hash
     bench = str(Path(cfg.bench).resolve())
     resolved = resolved or {}
-    identity = {"bench_hash": resolved.get("bench_hash"), "method_version": resolved.get("method_version"),
-                "allow_mixed": cfg.allow_mixed}
+    ident = {"bench_hash": resolved.get("bench_hash"), "method_version": resolved.get("method_version"),
+             "allow_mixed": cfg.allow_mixed}
     return [
         Task(
             bench=bench, sample=json.loads(s.to_json()), method=cfg.method,
             method_options=dict(cfg.method_options), perception=cfg.perception,
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
-            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout, identity=identity,
+            request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout, identity=ident,
         )
         # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
         for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
