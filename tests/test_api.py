@@ -47,6 +47,20 @@ def test_benchmark_and_a_hand_driven_episode(bench):
         cgb.load_benchmark(Path(bench.path) / "nowhere")
 
 
+def test_score_of_a_hand_driven_episode_uses_the_box_numbers(bench):
+    from tests.eval.benchfix import DuckBox, LyingBox
+
+    gt = bench.sample("s0000").gt_box
+    env = bench.make_env("s0000")
+    env.submit(LyingBox(gt.center, [1e4, 1e4, 1e4]))  # reports a volume of 1e-9 m^3
+    score = bench.score(env)
+    assert score["iou"] == pytest.approx(gt.volume / 1e12) and not score["acc25"]
+    from cgb.geometry import InvalidBox
+
+    with pytest.raises(InvalidBox, match="not a cgb.geometry.Box3D"):
+        bench.make_env("s0000").submit(DuckBox())
+
+
 def test_evaluate_a_user_class_into_a_table(bench, tmp_path):
     res = cgb.evaluate(TwoLooks, bench, limit=4, out=tmp_path / "run", method_options={"turn": 0.3})
     assert len(res) == 4 and {r["status"] for r in res} == {"ok"}

@@ -46,7 +46,7 @@ def test_lookaround_boxes_the_largest_visible_instance(world):
     # First view pitched 20 deg down, then 17 steps of 20 deg (the pitch does not add up).
     assert env.cost.rot_s == pytest.approx(math.radians(20) + 17 * math.radians(20), rel=1e-6)
     assert env.cost.trans_s == pytest.approx(0.0, abs=1e-9)
-    assert pred.box is not None and env.submitted is pred.box
+    assert pred.box is not None and env.submitted.to_list() == pred.box.to_list()  # submit keeps a fresh copy
     chairs = [o for o in scan.objects.values() if o.category == "chair"]
     assert max(iou_3d(pred.box, c.box) for c in chairs) > 0.25
     assert pred.trace.vlm_calls >= 1
