@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -136,8 +137,8 @@ def test_a_resumed_run_after_a_code_change_is_refused(bench, tmp_path, monkeypat
     with pytest.raises(MixedRun, match=re.escape(f"code version {before}, now 0.1.0+elsewhere")):
         run(_cfg(bench, out), progress=False)
     assert run(_cfg(bench, out, allow_mixed=True), progress=False).done == 4
-    versions = sorted(r["code_version"] for r in _rows(out))
-    assert versions == [before] * 2 + ["0.1.0+elsewhere"] * 4
+    versions = Counter(r["code_version"] for r in _rows(out))
+    assert versions == {before: 2, "0.1.0+elsewhere": 4}
 
 
 def test_rows_carry_code_package_benchmark_and_method_versions(bench, tmp_path):
