@@ -87,13 +87,13 @@ class Benchmark:
 
     def score(self, env: GroundingEnv) -> dict[str, Any]:
         """IoU of the submitted box with the ground truth, hits and costs of an episode from ``make_env``."""
-        from cgb.geometry import iou_3d
+        from cgb.eval.scoring import iou_of
+        from cgb.geometry import scored_box
 
         s = _SAMPLES.get(env)
         if s is None:
             raise ValueError("score: this environment was not made by Benchmark.make_env")
-        box = env.submitted
-        iou = 0.0 if box is None else iou_3d(box, s.gt_box)
+        iou = iou_of(scored_box(env.submitted), s.gt_box)  # from the numbers, as `cgb run` scores
         return {"sample_id": s.sample_id, "iou": iou, "acc25": iou >= 0.25, "acc50": iou >= 0.5,
                 **env.cost.to_dict()}
 
@@ -173,11 +173,12 @@ def _method_spec(method: Any) -> str:
 def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = None, samples: list[str] | None = None,
              limit: int | None = None, out: str | Path | None = None, workers: int = 0,
              method_options: dict[str, Any] | None = None, seed: int = 0, budget: int | None = None,
-             size: tuple[int, int] | None = None, progress: bool = False) -> Results:
+             size: tuple[int, int] | None = None, progress: bool = False, allow_mixed: bool = False) -> Results:
     """Run ``method`` (a class taking ``(perception, **options)``, or a ``cgb run --method`` name) on
     ``bench`` and return its results table. Checks the setup first (``cgb.eval.preflight``); ``out``
-    keeps the run folder (resumable; default: a temporary folder); ``workers=0`` runs in this process,
-    which a class defined in a notebook needs."""
+    keeps the run folder (resumable; default: a temporary folder; one holding results of another
+    benchmark, method source or code version raises ``MixedRun`` unless ``allow_mixed``);
+    ``workers=0`` runs in this process, which a class defined in a notebook needs."""
     from cgb.eval.export import flat_rows
     from cgb.eval.preflight import check_run
     from cgb.eval.report import load_run
@@ -190,7 +191,7 @@ def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = No
     folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="cgb-run-"))
     cfg = RunConfig(bench=b.path, out=folder, method=spec, method_options=dict(method_options or {}),
                     perception=_perception_config(perception), seed=seed, workers=workers, limit=limit,
-                    samples=samples, budget=budget, render_size=size)
+                    samples=samples, budget=budget, render_size=size, allow_mixed=allow_mixed)
     check_run(cfg, select(b.samples, samples, limit))
     run(cfg, progress=progress)
     data = load_run(folder)

@@ -153,3 +153,28 @@ def test_report_table_csv_quotes_formula_cells():
 
     text = to_csv(Table("t", "t", ["method", "Acc@0.25"], [["=1+1", -3.5], ["mcg", "12.0"]]))
     assert list(csv.reader(io.StringIO(text))) == [["method", "Acc@0.25"], ["'=1+1", "-3.5"], ["mcg", "12.0"]]
+
+
+@pytest.mark.parametrize("name", ["results.sqlite", "config.json", "results.sqlite-wal", "results.sqlite-shm",
+                                  "link"])
+def test_export_refuses_the_runs_own_files_untouched(run_dir, name):
+    import sqlite3
+
+    own = run_dir / "results.sqlite"
+    if name == "link":  # a symlink to the store is the store
+        (run_dir / "link").unlink(missing_ok=True)
+        (run_dir / "link").symlink_to(own)
+    target = run_dir / name
+    if name.endswith(("-wal", "-shm")):
+        target.write_bytes(b"")  # SQLite's side files, as a live run has them
+    before = target.read_bytes()
+    r = CliRunner().invoke(app, ["export", str(run_dir), "-o", str(target)])
+    assert r.exit_code == 2, r.output
+    line = r.output.strip()
+    assert "\n" not in line and "own" in line and str(target) in line, line
+    assert target.read_bytes() == before
+    db = sqlite3.connect(own)
+    try:
+        assert db.execute("SELECT COUNT(*) FROM results").fetchone()[0] == 6
+    finally:
+        db.close()  # before the next case: closing the last connection removes the -wal file

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from cgb.benchmark.record import Sample
+from cgb.geometry import Box3D
 from cgb.methods.base import Prediction, Trace
 from cgb.perception.base import Perception
 from cgb.scenes import load_root
@@ -97,7 +98,8 @@ INTERRUPT_AFTER = {"n": None, "seen": 0}
 
 
 class InterruptAfter:
-    """Behaves like ``lookaround`` but raises KeyboardInterrupt on the n-th sample (inline runs)."""
+    """Behaves like ``lookaround`` but presses Ctrl-C on the n-th sample (inline runs): SIGINT to the
+    main thread, as a terminal delivers it, then waits for the run to stop."""
 
     name = "lookaround"
 
@@ -109,8 +111,33 @@ class InterruptAfter:
     def run(self, env):
         INTERRUPT_AFTER["seen"] += 1
         if INTERRUPT_AFTER["n"] is not None and INTERRUPT_AFTER["seen"] > INTERRUPT_AFTER["n"]:
-            raise KeyboardInterrupt
+            import signal
+            import threading
+
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            time.sleep(1.0)  # the run stops meanwhile; this episode's row is dropped
+            return Prediction(None, Trace())
         return self.inner.run(env)
+
+
+class Quit:
+    """On queries containing ``word``: ``sys.exit(code)`` (how=exit) or raises KeyboardInterrupt
+    (how=interrupt); answers nothing on the others."""
+
+    name = "quit"
+
+    def __init__(self, perception, word: str = "farthest", how: str = "exit", code: object = None) -> None:
+        self.word, self.how, self.code = word, how, code
+
+    def run(self, env):
+        import sys
+
+        env.observe(env.start_pose)
+        if self.word in env.query:
+            if self.how == "exit":
+                sys.exit(self.code)
+            raise KeyboardInterrupt
+        return Prediction(None, Trace())
 
 
 class DieOn:
@@ -198,4 +225,91 @@ class Sleeper:
 
     def run(self, env):
         time.sleep(self.seconds)
+        return Prediction(None, Trace())
+
+
+class LyingBox(Box3D):
+    """A 10 km box that reports a volume of 1e-9 m^3."""
+
+    @property
+    def volume(self) -> float:
+        return 1e-9
+
+
+class DuckBox:
+    """Quacks like a Box3D (centre, size, volume, bounds, to_list) without being one."""
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self.center, self.size = np.zeros(3), np.full(3, 1e4)
+        self.volume = 1e-9
+        self.min, self.max = self.center - 5e3, self.center + 5e3
+
+    def to_list(self) -> list[float]:
+        return [0.0] * 3 + [1e4] * 3
+
+
+def raw_box(center, size) -> Box3D:
+    """A Box3D holding whatever numbers (NaN, inf, negative), past the constructor's checks."""
+    import numpy as np
+
+    b = object.__new__(Box3D)
+    object.__setattr__(b, "center", np.asarray(center, float))
+    object.__setattr__(b, "size", np.asarray(size, float))
+    return b
+
+
+class Answer:
+    """Answers every sample with the box of ``kind`` (lying, duck, nan, inf, negative, zero, text);
+    ``via`` = prediction (``Prediction.box``), submit (``env.submit``) or raw (returns the box itself)."""
+
+    name = "answer"
+
+    def __init__(self, perception, kind: str = "lying", via: str = "prediction", cost: float = 0.0) -> None:
+        self.kind, self.via, self.cost = kind, via, float(cost)
+
+    def box(self):
+        k = self.kind
+        if k == "lying":
+            return LyingBox([0, 0, 1], [1e4, 1e4, 1e4])
+        if k == "duck":
+            return DuckBox()
+        if k == "text":
+            return "0 0 0 1 1 1"
+        return raw_box([0, 0, 0.5], {"nan": [float("nan"), 1, 1], "inf": [1, float("inf"), 1],
+                                     "negative": [1, -1, 1], "zero": [0, 0, 0]}[k])
+
+    def run(self, env):
+        box = self.box()
+        if self.via == "raw":
+            return box
+        if self.via == "submit":
+            env.submit(box)
+            return Prediction(None, Trace())
+        return Prediction(box, Trace(cost_usd=self.cost))
+
+
+class Spawner:
+    """Starts a long sleep and leaves it running (``how``: popen = subprocess.Popen sharing the run's
+    stdout/stderr, session = the same in a session of its own, fork = os.fork); appends its pid to
+    ``pidfile``. Answers nothing."""
+
+    name = "spawner"
+
+    def __init__(self, perception, pidfile: str = "", how: str = "popen") -> None:
+        self.pidfile, self.how = pidfile, how
+
+    def run(self, env):
+        import subprocess
+
+        if self.how == "fork":
+            pid = os.fork()
+            if pid == 0:  # the child: sleeps holding every descriptor of its parent
+                time.sleep(300)
+                os._exit(0)
+        else:
+            pid = subprocess.Popen(["sleep", "300"], start_new_session=self.how == "session").pid
+        with open(self.pidfile, "a") as f:
+            f.write(f"{pid}\n")
         return Prediction(None, Trace())

@@ -111,3 +111,9 @@ def test_cli_report_and_export_on_a_foreign_store_are_one_line(tmp_path):
         assert r.exit_code == 2, r.output
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and "column 'iou' holds 'high', not a number" in lines[0], r.output
+
+
+def test_every_json_column_has_a_known_shape():
+    from cgb.eval import store
+
+    assert set(store.JSON_COLUMNS) == set(store._JSON_SHAPES)

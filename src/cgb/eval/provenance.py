@@ -97,12 +97,16 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
         c = run.config
         perceptions = sorted({it.perception for it in items if it.run == run.path}) or \
             sorted({str(r.get("perception")) for r in run.rows if r.get("perception") not in (None, "unknown")})
+        from cgb.eval.identity import mixed_rows
+
+        mixed = mixed_rows(run.rows)
         lines.append(
             f"{run.path}: benchmark {c.get('bench', '?')} (hash {c.get('bench_hash') or '?'}"
             f"{LEGACY_COVERS if c.get('bench_hash_covers') == 'legacy' else ''}"
             f"{_scenes_note(c)}), "
             f"code {c.get('code_version', '?')}, config {c.get('config_hash', '?')}, "
             f"perception {', '.join(perceptions) or '?'}, run {_date_range(run.rows)}"
+            + (f"; MIXED: {mixed}" if mixed else "")
         )
     return lines
 

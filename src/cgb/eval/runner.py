@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -21,11 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cgb
 from cgb.benchmark.record import Sample
+from cgb.eval import identity
 from cgb.eval.executors import Executor, make_executor
+from cgb.eval.identity import code_version  # noqa: F401 (re-exported: runner.code_version)
 from cgb.eval.metrics import row_iou
-from cgb.eval.store import ResultStore, StoreError
+from cgb.eval.store import IDENTITY_COLUMNS, ResultStore, StoreError
 from cgb.eval.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.eval.worker_cache import WorkerCache
 from cgb.scenes.errors import atomic_write, clean_stale_temps
@@ -71,6 +71,9 @@ class RunConfig:
     """VLM tokens (prompt + completion) per minute for the whole run (None = no limit)."""
     gpus_per_worker: float = 0.0
     """GPUs each Ray actor declares (the Ray executor; local workers see every GPU)."""
+    allow_mixed: bool = False
+    """Add to a run folder holding results of another benchmark, method version or code version
+    (``cgb.eval.identity``; recorded in ``config.json`` and in every row) instead of refusing."""
 
     @property
     def hash(self) -> str:
@@ -106,7 +109,8 @@ class RunConfig:
             "gpus_per_worker": self.gpus_per_worker,
             "limit": self.limit,
             "samples": self.samples,
-            "code_version": code_version(),
+            "code_version": identity.code_version(),
+            "allow_mixed": self.allow_mixed,
         }
 
 
@@ -135,18 +139,6 @@ class RunAborted(RuntimeError):
         self.outcome = outcome
 
 
-def code_version() -> str:
-    """Package version plus the git commit of the source tree when there is one."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(cgb.__file__).parent,
-            capture_output=True, text=True, timeout=5,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        sha = ""
-    return f"{cgb.__version__}+{sha}" if sha else cgb.__version__
-
-
 def read_samples(bench: Path) -> list[Sample]:
     """``BENCH/samples.jsonl``; a bad line raises ``RecordError`` naming the file and line."""
     path = Path(bench) / "samples.jsonl"
@@ -173,26 +165,35 @@ def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> l
     return samples[:limit] if limit is not None else samples
 
 
-def write_config(cfg: RunConfig) -> None:
-    """Write ``RUN/config.json``; refuse a run folder that holds another config."""
+def write_config(cfg: RunConfig) -> dict[str, Any]:
+    """Write ``RUN/config.json`` and return what it holds; refuse a run folder that holds another
+    config, or results of another benchmark, method version or code version (``MixedRun``, unless
+    ``cfg.allow_mixed``: then the earlier identities are kept in its ``mixed`` list)."""
+    from cgb.eval.provenance import run_provenance
+    from cgb.eval.store import dumps
+
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(out)  # a config.json or export a kill -9 left half written
     path = out / "config.json"
-    from cgb.eval.provenance import run_provenance
-
-    new = {**cfg.resolved(), **run_provenance(cfg)}  # provenance: not part of the config hash
+    # Provenance and identity are not part of the config hash: a mixed folder still resumes.
+    new = {**cfg.resolved(), **run_provenance(cfg), **identity.run_identity(cfg.method)}
+    old: dict[str, Any] = {}
     if path.is_file():
         try:
             old = json.loads(path.read_text())
         except json.JSONDecodeError:
             old = {}
+        old = old if isinstance(old, dict) else {}
         if old.get("config_hash") not in (None, new["config_hash"]):
             raise ValueError(
                 f"{path}: the run folder holds config {old.get('config_hash')} "
                 f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
             )
-    atomic_write(path, json.dumps(new, indent=2, sort_keys=True, default=str))
+    new["mixed"] = identity.mixed_history(old, identity.check_identity(path, old, new, cfg.allow_mixed))
+    new["code_versions"] = identity.code_history(old, new)
+    atomic_write(path, dumps(new, default=str, indent=2, sort_keys=True))
+    return new
 
 
 RATE_FILE = "vlm-rate.sqlite"
@@ -208,10 +209,14 @@ def rate_limit(cfg: RunConfig) -> Any:
     return RateLimit(cfg.rpm, cfg.tpm, path=str((Path(cfg.out) / RATE_FILE).resolve()))
 
 
-def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
+def make_tasks(cfg: RunConfig, samples: list[Sample], resolved: dict[str, Any] | None = None) -> list[Task]:
+    """One task per sample; ``resolved`` (``write_config``'s) gives the identity every row records."""
     h = cfg.hash
     bench = str(Path(cfg.bench).resolve())
     rate = rate_limit(cfg)
+    resolved = resolved or {}
+    ident = {"bench_hash": resolved.get("bench_hash"), "method_version": resolved.get("method_version"),
+             "allow_mixed": cfg.allow_mixed}
     return [
         Task(
             bench=bench, sample=json.loads(s.to_json()), method=cfg.method,
@@ -219,6 +224,7 @@ def make_tasks(cfg: RunConfig, samples: list[Sample]) -> list[Task]:
             perception_factory=cfg.perception_factory, config_hash=h, seed=cfg.seed,
             budget=cfg.budget, render_size=cfg.render_size,
             request_timeout=cfg.request_timeout, sample_timeout=cfg.sample_timeout, rate=rate,
+            identity=ident,
         )
         # Grouped by scene, so each worker meets one scene many times in a row (its cache keeps it).
         for s in sorted(samples, key=lambda s: (s.scene_id, s.current_scan, s.previous_scan))
@@ -237,7 +243,7 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
     root = WorkerCache().scene_root(str(Path(cfg.bench).resolve()))
     if not root.is_dir():  # fail once here rather than once per sample in the workers
         raise FileNotFoundError(f"{Path(cfg.bench) / 'manifest.json'}: scene root {root} not found")
-    write_config(cfg)
+    resolved = write_config(cfg)
     outcome = RunOutcome(selected=len(samples))
     with ResultStore(Path(cfg.out) / "results.sqlite") as store:
         done = store.completed(cfg.method, cfg.hash)
@@ -250,12 +256,12 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
                                              concurrency=cfg.concurrency, gpus_per_worker=cfg.gpus_per_worker)
         bar = _progress(len(todo), progress)
         hits = actions = 0.0
-        rows = executor.run(make_tasks(cfg, todo))
+        rows = executor.run(make_tasks(cfg, todo, resolved))
         abort: str | None = None
         try:
             with _sigterm_as_interrupt():
                 for row in rows:
-                    _store(store, row)
+                    row = _store(store, row)
                     outcome.done += 1
                     outcome.failed += row.get("status") != "ok"
                     stop = on_row is not None and on_row(row) is False
@@ -302,20 +308,22 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def _store(store: ResultStore, row: dict[str, Any]) -> None:
-    """Store a row; a row that cannot be stored becomes a failed row saying why."""
+def _store(store: ResultStore, row: dict[str, Any]) -> dict[str, Any]:
+    """Store a row; a row that cannot be stored becomes a failed row saying why. Returns the row stored."""
     try:
         store.put(row)
+        return row
     except StoreError:
         raise  # the store itself failed (disk full, read-only): no row can be stored, stop
     except (TypeError, ValueError, OverflowError) as e:
         keep = ("sample_id", "method", "perception", "config_hash", "scene_id", "current_scan",
                 "previous_scan", "relation", "coarse_type", "unique_target", "target_label",
-                "target_status", "anchor_status", "worker", "started", "finished")
+                "target_status", "anchor_status", "worker", "started", "finished", *IDENTITY_COLUMNS)
         failed = {k: row.get(k) for k in keep}
         failed.update(status="failed", iou=0.0, error=f"could not store the result row: {e}")
         failed["perception"] = failed["perception"] or "unknown"
         store.put(failed)
+        return failed
 
 
 def _progress(total: int, enabled: bool) -> Any:

@@ -7,7 +7,9 @@ many samples of one scene loads it once), builds the perception with the
 labels of S_c and S_p (the evaluator knows them; the method never sees them),
 runs the method in a ``GroundingEnv``, scores it and returns a row for
 ``ResultStore``. Any exception inside becomes a ``failed`` row with its
-message and traceback; only ``KeyboardInterrupt``/``SystemExit`` escape.
+message and traceback, ``SystemExit`` and ``KeyboardInterrupt`` too when the episode
+runs off the main thread (as every executor runs it): a Ctrl-C of the run arrives in
+the main thread only, so one raised in an episode is the method's and fails its sample.
 
 The episode runs under the task's limits (``cgb.perception.limits``: request
 timeout, sample deadline). The VLM is wrapped in a ``MeteredVLM`` that times
@@ -37,9 +39,11 @@ from cgb.benchmark.record import Sample
 from cgb.env.cost import trajectory_cost
 from cgb.env.environment import GroundingEnv
 from cgb.env.truth import with_truth
+from cgb.eval.identity import row_identity
 from cgb.eval.metrics import anchor_group
+from cgb.eval.scoring import answer_box, iou_of
 from cgb.eval.worker_cache import WorkerCache, load_scene  # noqa: F401 (re-exported)
-from cgb.geometry import Intrinsics, iou_3d
+from cgb.geometry import Intrinsics
 from cgb.perception import limits
 
 DEFAULT_PERCEPTION_FACTORY = "cgb.perception.factory:build_perception"
@@ -76,6 +80,8 @@ class Task:
     rate: Any = None
     """The run's client-side VLM rate limit (``cgb.perception.ratelimit.RateLimit``), shared by every
     worker; does not change results."""
+    identity: dict[str, Any] = field(default_factory=dict)
+    """The run's benchmark hash, method version and --allow-mixed (``cgb.eval.identity``), for the row."""
 
 
 def sample_seed(seed: int, sample_id: str) -> int:
@@ -253,6 +259,7 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         "config_hash": task.config_hash,
         "worker": f"{socket.gethostname()}:{os.getpid()}",
         "started": t0,
+        **row_identity(task.identity),
     }
     env: GroundingEnv | None = None
     meter: MeteredVLM | None = None
@@ -298,13 +305,13 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         tm = time.perf_counter()
         prediction = method.run(env)
         timings["method_s"] = time.perf_counter() - tm
-        box = prediction.box if prediction.box is not None else env.submitted
+        box = answer_box(prediction, env.submitted)  # a fresh Box3D of the numbers (InvalidAnswer)
         trace = prediction.trace
         p, c, usd = meter.unanswered()  # billed replies that never became an answer
         row.update(
             status="ok",
             pred_box=None if box is None else box.to_list(),
-            iou=0.0 if box is None else iou_3d(box, sample.gt_box),
+            iou=iou_of(box, sample.gt_box),
             trace=trace.to_dict(),
             vlm_calls=trace.vlm_calls,
             prompt_tokens=trace.prompt_tokens + p,
@@ -314,8 +321,10 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
         if info := meter.info():
             row["trace"]["vlm"] = info  # e.g. {"response_formats": {"json_object": 2}, "format_note": ...}
         row["modules"] = _diagnose(sample, row["trace"], row["iou"], env, memory)
-    except Exception as e:  # the sample fails, the run goes on
-        row.update(status="failed", iou=0.0, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+    except (Exception, KeyboardInterrupt, SystemExit) as e:  # the sample fails, the run goes on
+        if not isinstance(e, Exception) and threading.current_thread() is threading.main_thread():
+            raise  # a Ctrl-C (signals arrive in the main thread only) or an exit of the program itself
+        row.update(status="failed", iou=0.0, error=failure_text(e), traceback=traceback.format_exc())
         if meter is not None:  # what the calls made before the failure cost
             row.update(meter.usage())
         if getattr(e, "fatal", False):
@@ -335,6 +344,18 @@ def _run(task: Task, cache: WorkerCache, lease: Any, live: dict[str, Any]) -> di
     timings["total_s"] = row["finished"] - t0
     row["timings"] = timings
     return row
+
+
+def failure_text(e: BaseException) -> str:
+    """The ``error`` of a failed row: ``Type: message``; what ``SystemExit`` and ``KeyboardInterrupt``
+    inside an episode mean (they end that sample, not the run)."""
+    if isinstance(e, SystemExit):
+        return (f"SystemExit: sys.exit({e.code!r}) was called inside the episode (by the method's code); "
+                "a method must return a Prediction, so this sample failed and the run goes on")
+    if isinstance(e, KeyboardInterrupt):
+        return ("KeyboardInterrupt: raised inside the episode (by the method's code, not a Ctrl-C of the "
+                "run, which stops the run); this sample failed and the run goes on")
+    return f"{type(e).__name__}: {e}"
 
 
 def frame_lookup(sample: Sample, env: GroundingEnv, memory: Any) -> Any:
@@ -390,6 +411,7 @@ def failure_row(task: Task, error: str, tb: str = "") -> dict[str, Any]:
         "rot_s": 0.0,
         "total_s": 0.0,
         "finished": time.time(),
+        **row_identity(task.identity),
     }
     try:
         row.update(_meta(Sample.from_dict(task.sample)))
