@@ -70,11 +70,12 @@ def make_bench(tmp: Path, scenes: int, samples: int, frames: int | None) -> Path
 
 def densify(bench: Path, frames: int) -> None:
     """Re-render each previous scan's memory along a denser path of about ``frames`` poses."""
-    from cgb.benchmark.memory import read_index, write_memory
     from cgb.benchmark.scene_loading import full_scan
     from cgb.benchmark.trajectory import scan_trajectory
-    from cgb.eval.runner import read_samples
-    from cgb.eval.worker_cache import WorkerCache
+    from cgb.memory.index import read_index
+    from cgb.memory.writer import write_memory
+    from cgb.run.runner import read_samples
+    from cgb.run.worker_cache import WorkerCache
 
     cache = WorkerCache()
     root = cache.scene_root(str(bench))
@@ -130,8 +131,8 @@ def child(bench: Path, method: str, n: int) -> None:
     # The factory runs in the copy of this module imported as benchmarks.episode, not in __main__.
     from benchmarks.episode import _TimedVLM as timed
 
-    from cgb.eval.runner import RunConfig, make_tasks, read_samples
-    from cgb.eval.tasks import run_one
+    from cgb.run.runner import RunConfig, make_tasks, read_samples
+    from cgb.run.tasks import run_one
 
     cfg = RunConfig(bench=bench, out=bench / "unused", method=method,
                     perception_factory="benchmarks.episode:timed_oracle")
@@ -277,8 +278,8 @@ def rate(bench: Path, out: Path, url: str | None, answers: Path, n: int, concurr
     """One run of ``n`` samples: its rate, counts, CPU per sample, and how the rows came in over time."""
     import shutil
 
-    from cgb.eval.runner import RunConfig, read_samples, run
-    from cgb.eval.store import ResultStore
+    from cgb.run.runner import RunConfig, read_samples, run
+    from cgb.run.store import ResultStore
 
     shutil.rmtree(out, ignore_errors=True)
     ids = [s.sample_id for s in read_samples(bench)[:n]]
@@ -339,7 +340,7 @@ def main() -> None:
             print(f"making a benchmark: {a.scenes} scenes, {size} samples, {SIZE[0]}x{SIZE[1]} ({load()})")
             bench = make_bench(tmp, a.scenes, size, a.frames or None)
             print(f"  done in {time.perf_counter() - t0:.0f} s")
-        from cgb.benchmark.memory import read_index
+        from cgb.memory.index import read_index
 
         counts = [read_index(d).count for d in sorted((bench / "memory").iterdir())]
         print(f"benchmark {bench}: memories of {min(counts)}-{max(counts)} frames")
@@ -362,7 +363,7 @@ def non_vlm_table(bench: Path, methods: list[str], n: int) -> None:
 
 
 def rates(bench: Path, tmp: Path, a: argparse.Namespace) -> None:
-    from cgb.eval.runner import read_samples
+    from cgb.run.runner import read_samples
 
     levels = [int(c) for c in a.concurrency.split(",")]
     n = min(a.rate_samples, len(read_samples(bench)))  # the benchmark may hold fewer

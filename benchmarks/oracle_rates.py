@@ -10,7 +10,7 @@ build``) with the oracle VLM, detector and segmenter of each preset, through
 the project's runner into ``DIR/<method>-<preset>[-low]`` (resumable: a second
 call reuses finished rows; delete the folder after changing the oracle). The
 module table comes from the rows' module diagnostics with
-``cgb.eval.diagnostics.module_table``, the same code ``cgb report --modules``
+``cgb.report.diagnostics.module_table``, the same code ``cgb report --modules``
 uses: the paper's chain (VP, then VCI, OD, SRI, MP each over the episodes
 where every earlier stage was right), with 95% Wilson intervals.
 
@@ -32,12 +32,18 @@ from pathlib import Path
 
 import numpy as np
 
-from cgb.eval.diagnostics import ABBREVIATIONS, PAPER_RATES, TABLE_ORDER, format_rate, module_table
-from cgb.eval.names import TITLES
-from cgb.eval.report import load_run
-from cgb.eval.runner import RunConfig, run
 from cgb.perception.factory import PerceptionConfig
 from cgb.perception.oracle.noise import PRESETS
+from cgb.report.diagnostics import (
+    ABBREVIATIONS,
+    PAPER_RATES,
+    TABLE_ORDER,
+    format_rate,
+    module_table,
+)
+from cgb.report.tables import load_run
+from cgb.run.names import TITLES
+from cgb.run.runner import RunConfig, run
 
 #: The fitted modules and the base rate of the ``vlm`` preset each is fitted with.
 FITTED = {"image_choice": "image_choice_error", "detection": "miss_rate", "box_choice": "box_choice_error"}

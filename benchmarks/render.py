@@ -142,9 +142,9 @@ def run_open3d(detail: int, n: int) -> dict:
 
 
 def run_memory(detail: int, n_frames: int) -> dict:
-    from cgb.benchmark.memory import write_memory
     from cgb.benchmark.trajectory import scan_trajectory
     from cgb.geometry import Intrinsics
+    from cgb.memory.writer import write_memory
 
     out = {}
     for name, d in (("synthetic room (detail 1)", 1), (f"synthetic room (detail {detail})", detail)):

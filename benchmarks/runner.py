@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from cgb.eval.executors import InlineExecutor
-from cgb.eval.runner import RunConfig, run
+from cgb.run.executors import InlineExecutor
+from cgb.run.runner import RunConfig, run
 
 
 def make_bench(tmp: Path, n_scenes: int, n_samples: int, size: tuple[int, int]) -> Path:
@@ -34,7 +34,7 @@ def make_bench(tmp: Path, n_scenes: int, n_samples: int, size: tuple[int, int]) 
     root, bench = tmp / "root", tmp / "bench"
     generate_root(root, n_scenes, 0)
     try:
-        import cgb.benchmark.memory  # noqa: F401
+        import cgb.memory.writer  # noqa: F401
     except ImportError:
         return _samples_only(root, bench, n_samples)
     from cgb.benchmark.build import build_benchmark
@@ -60,7 +60,7 @@ def _samples_only(root: Path, bench: Path, n_samples: int) -> Path:
 
 def timed(cfg: RunConfig, **kw) -> tuple[float, int, dict[str, float]]:
     """Wall seconds, rows stored, and per-phase sums over the rows (``timings``)."""
-    from cgb.eval.store import ResultStore
+    from cgb.run.store import ResultStore
 
     t0 = time.perf_counter()
     o = run(cfg, progress=False, **kw)

@@ -28,7 +28,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "src")]
 from tests.perception.fake_openai import FakeOpenAIServer, error_body  # noqa: E402
 from tests.perception.question_samples import example  # noqa: E402
 
-from cgb.perception import limits, ratelimit  # noqa: E402
+from cgb import limits  # noqa: E402
+from cgb.perception import ratelimit  # noqa: E402
 from cgb.perception.openai_vlm import OpenAIVLM  # noqa: E402
 from cgb.perception.questions import VLMError  # noqa: E402
 

@@ -8,7 +8,7 @@ import pytest
 
 import cgb
 from cgb.methods.base import Prediction, Trace
-from tests.eval.benchfix import make_bench
+from tests.run.benchfix import make_bench
 
 
 class TwoLooks:
@@ -48,7 +48,7 @@ def test_benchmark_and_a_hand_driven_episode(bench):
 
 
 def test_score_of_a_hand_driven_episode_uses_the_box_numbers(bench):
-    from tests.eval.benchfix import DuckBox, LyingBox
+    from tests.run.benchfix import DuckBox, LyingBox
 
     gt = bench.sample("s0000").gt_box
     env = bench.make_env("s0000")
@@ -78,7 +78,7 @@ def test_evaluate_a_user_class_into_a_table(bench, tmp_path):
 
 
 def test_evaluate_checks_the_setup_first(bench):
-    from cgb.eval.preflight import PreflightError
+    from cgb.run.preflight import PreflightError
 
     class Nameless:
         def __init__(self, perception):

@@ -13,7 +13,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from cgb.eval.store import ResultStore
+from cgb.run.store import ResultStore
 
 CHROMIUM_FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -35,7 +35,7 @@ def test_own_method_example_runs(tmp_path):
 
 def test_own_method_evaluates_through_the_python_api(tmp_path, monkeypatch):
     """The README's evaluate.py, as written, on a small built benchmark (only its path replaced)."""
-    from tests.eval.benchfix import make_bench
+    from tests.run.benchfix import make_bench
 
     code = README.split("# mymethod.py\n", 1)[1].split("```", 1)[0]
     (tmp_path / "mymethod.py").write_text(code)

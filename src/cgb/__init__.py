@@ -7,7 +7,7 @@ box the object a query describes in today's room while paying for every look.
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from cgb.version import __version__
 
 _API = ("load_benchmark", "evaluate", "Benchmark", "Results")
 __all__ = ["__version__", *_API]

@@ -27,16 +27,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cgb.benchmark.manifest import read_manifest
 from cgb.benchmark.record import Sample
 from cgb.env import GroundingEnv
+from cgb.env.sealed import seal_perception
+from cgb.geometry import Intrinsics, scored_box
+from cgb.perception.factory import PerceptionConfig, build_perception
+from cgb.report.export import flat_rows
+from cgb.report.tables import load_run, report_json, summaries
+from cgb.run.measures import iou_of
+from cgb.run.preflight import check_run
+from cgb.run.runner import RunConfig, read_samples, run, select
+from cgb.run.tasks import _labels, sample_seed
+from cgb.run.worker_cache import WorkerCache
 
 _SAMPLES: weakref.WeakKeyDictionary[GroundingEnv, Sample] = weakref.WeakKeyDictionary()
 
 
 def _perception_config(perception: Any) -> Any:
     """``None`` / ``"oracle"`` / ``"oracle/paper"`` / ``"openai:MODEL"`` / dict / PerceptionConfig."""
-    from cgb.perception.factory import PerceptionConfig
-
     if perception is None or isinstance(perception, PerceptionConfig):
         return (perception or PerceptionConfig()).validate()
     if isinstance(perception, dict):
@@ -64,11 +73,6 @@ class Benchmark:
     def make_env(self, sample_id: str, perception: Any = None, *, budget: int | None = None,
                  size: tuple[int, int] | None = None, seed: int = 0) -> GroundingEnv:
         """An episode of one sample, as ``cgb run`` sets it up; ``env.perception`` is its perception."""
-        from cgb.env.sealed import seal_perception
-        from cgb.eval.tasks import _labels, sample_seed
-        from cgb.geometry import Intrinsics
-        from cgb.perception.factory import build_perception
-
         s = self.sample(sample_id)
         cache = _cache()
         bench = str(self.path)
@@ -87,9 +91,6 @@ class Benchmark:
 
     def score(self, env: GroundingEnv) -> dict[str, Any]:
         """IoU of the submitted box with the ground truth, hits and costs of an episode from ``make_env``."""
-        from cgb.eval.scoring import iou_of
-        from cgb.geometry import scored_box
-
         s = _SAMPLES.get(env)
         if s is None:
             raise ValueError("score: this environment was not made by Benchmark.make_env")
@@ -102,8 +103,6 @@ _WORKER_CACHE: list[Any] = []
 
 
 def _cache() -> Any:
-    from cgb.eval.worker_cache import WorkerCache
-
     if not _WORKER_CACHE:
         _WORKER_CACHE.append(WorkerCache())
     return _WORKER_CACHE[0]
@@ -111,9 +110,6 @@ def _cache() -> Any:
 
 def load_benchmark(path: str | Path) -> Benchmark:
     """Read a benchmark root: ``manifest.json`` and ``samples.jsonl`` (errors name the file and line)."""
-    from cgb.benchmark.manifest import read_manifest
-    from cgb.eval.runner import read_samples
-
     p = Path(path)
     manifest = read_manifest(p)
     return Benchmark(p.resolve(), manifest, read_samples(p))
@@ -149,8 +145,6 @@ class Results(Sequence[dict[str, Any]]):
 
     def summary(self) -> dict[str, Any]:
         """Acc@0.25 / Acc@0.5 (%) overall, unique, multiple, and costs per sample and in the paper's unit."""
-        from cgb.eval.report import load_run, report_json, summaries
-
         data = load_run(self.run)
         (doc,) = report_json(summaries([data]), [data])["methods"][:1] or [{}]
         return doc
@@ -175,15 +169,10 @@ def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = No
              method_options: dict[str, Any] | None = None, seed: int = 0, budget: int | None = None,
              size: tuple[int, int] | None = None, progress: bool = False, allow_mixed: bool = False) -> Results:
     """Run ``method`` (a class taking ``(perception, **options)``, or a ``cgb run --method`` name) on
-    ``bench`` and return its results table. Checks the setup first (``cgb.eval.preflight``); ``out``
+    ``bench`` and return its results table. Checks the setup first (``cgb.run.preflight``); ``out``
     keeps the run folder (resumable; default: a temporary folder; one holding results of another
     benchmark, method source or code version raises ``MixedRun`` unless ``allow_mixed``);
     ``workers=0`` runs in this process, which a class defined in a notebook needs."""
-    from cgb.eval.export import flat_rows
-    from cgb.eval.preflight import check_run
-    from cgb.eval.report import load_run
-    from cgb.eval.runner import RunConfig, run, select
-
     b = bench if isinstance(bench, Benchmark) else load_benchmark(bench)
     spec = _method_spec(method)
     if spec.startswith("__main__:") and workers:

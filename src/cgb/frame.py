@@ -15,7 +15,7 @@ class Frame:
 
     ``truth`` is the instance-id image, carried only on the evaluator's side
     (the renderer, the memory store, benchmark building). Frames handed to a
-    method are sealed (``cgb.env.truth.seal``): ``truth`` is None and the
+    method are sealed (``cgb.truth.seal``): ``truth`` is None and the
     image is filed with the evaluator's channel, which only the oracle
     perception and the evaluator's diagnostics read.
     """

@@ -2,7 +2,7 @@
 
 A ``LazyFrame`` is a ``Frame`` (pose, camera, ids known) whose ``rgb``,
 ``depth`` and ``truth`` come from a *source* when read: a memory folder
-decoding its files (``cgb.benchmark.memory_store``) or a renderer drawing the
+decoding its files (``cgb.memory.reader``) or a renderer drawing the
 pose again (``cgb.render.lazy``). The source sits in a table of this module,
 not in the frame's attributes, so a method handed a frame without its instance
 image cannot reach it. Sources put what they produce in a ``ByteLRU``, so an

@@ -8,9 +8,9 @@ from typer.testing import CliRunner
 
 from cgb.benchmark.build import MANIFEST, Manifest, build_benchmark, parse_per_relation, parse_size
 from cgb.benchmark.descriptions import read_descriptions_csv
-from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.samples import read_samples
 from cgb.geometry import Intrinsics
+from cgb.memory.reader import MemoryStore
 from cgb.scenes.synthetic.generator import generate_root
 
 SMALL = Intrinsics.scannet().scaled(160, 120)
@@ -120,7 +120,7 @@ def test_resume_after_interrupt_is_deterministic(root, built, tmp_path, monkeypa
 
 @pytest.mark.slow
 def test_scan_whose_memory_fails_is_replaced(root, built, tmp_path, monkeypatch):
-    import cgb.benchmark.memory as memory
+    import cgb.benchmark.build as memory
 
     broken = next(k for k, v in built[1].memory["roles"].items() if v == ["previous"])
     real = memory.trajectory_for

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from cgb.benchmark.digests import DIGESTS, BenchmarkDamaged, defining_files, identity, verify
 from cgb.cli import app
-from cgb.eval.provenance import bench_hash, bench_identity
+from cgb.run.provenance import bench_hash, bench_identity
 
 
 @pytest.fixture
@@ -175,10 +175,10 @@ def test_defining_files_skip_manifest_and_digests(bench):
 def test_provenance_records_what_the_hash_covers(bench, tmp_path):
     from types import SimpleNamespace
 
-    from tests.eval.benchfix import make_bench
+    from tests.run.benchfix import make_bench
 
-    from cgb.eval.provenance import LEGACY_COVERS, report_provenance, run_provenance
-    from cgb.eval.runner import DEFAULT_PERCEPTION_FACTORY
+    from cgb.run.provenance import LEGACY_COVERS, report_provenance, run_provenance
+    from cgb.run.runner import DEFAULT_PERCEPTION_FACTORY
 
     cfg = SimpleNamespace(bench=bench, method="lookaround", method_options={}, perception=None,
                           perception_factory=DEFAULT_PERCEPTION_FACTORY)

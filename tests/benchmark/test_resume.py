@@ -9,9 +9,7 @@ import pytest
 from tests.conftest import make_history
 from typer.testing import CliRunner
 
-from cgb.benchmark import memory as mem
 from cgb.benchmark.build import MANIFEST, build_benchmark
-from cgb.benchmark.memory import MemoryStore, folder_conflicts, write_memory
 from cgb.benchmark.resume import (
     BUILD_SETTINGS,
     BuildConflict,
@@ -21,6 +19,9 @@ from cgb.benchmark.resume import (
     differences,
 )
 from cgb.geometry import Intrinsics, pose_from_yaw_pitch
+from cgb.memory import writer as mem
+from cgb.memory.reader import MemoryStore
+from cgb.memory.writer import folder_conflicts, write_memory
 from cgb.render.testing import box_room
 from cgb.scenes.rscan.writer import write_root
 

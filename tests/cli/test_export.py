@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from cgb.eval.runner import RunConfig, run
-from tests.eval.benchfix import FACTORY, SIZE, make_bench
+from cgb.run.runner import RunConfig, run
+from tests.run.benchfix import FACTORY, SIZE, make_bench
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def run_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("export")
     bench = make_bench(tmp / "bench")
     out = tmp / "run"
-    run(RunConfig(bench=bench, out=out, method="tests.eval.benchfix:FailOn", method_options={"word": "lamp"},
+    run(RunConfig(bench=bench, out=out, method="tests.run.benchfix:FailOn", method_options={"word": "lamp"},
                   perception_factory=FACTORY, workers=0, render_size=SIZE), progress=False)
     return out
 
@@ -136,7 +136,7 @@ FORMULAS = ["=HYPERLINK(\"http://x\")", "+cmd|' /C calc'!A0", "-2+3", "@SUM(A1:A
 
 def test_csv_cells_that_start_a_formula_are_quoted_but_numbers_are_not(tmp_path):
     """OWASP CSV injection: a leading single quote makes a spreadsheet show the text, not run it."""
-    from cgb.eval.export import write
+    from cgb.report.export import write
 
     rows = [{"sample_id": f, "name": "ok", "iou": -0.25, "note": "-0.5"} for f in FORMULAS]
     write(rows, tmp_path / "r.csv", "csv")
@@ -148,8 +148,8 @@ def test_csv_cells_that_start_a_formula_are_quoted_but_numbers_are_not(tmp_path)
 
 
 def test_report_table_csv_quotes_formula_cells():
-    from cgb.eval.report import to_csv
-    from cgb.eval.types import Table
+    from cgb.report.tables import to_csv
+    from cgb.report.types import Table
 
     text = to_csv(Table("t", "t", ["method", "Acc@0.25"], [["=1+1", -3.5], ["mcg", "12.0"]]))
     assert list(csv.reader(io.StringIO(text))) == [["method", "Acc@0.25"], ["'=1+1", "-3.5"], ["mcg", "12.0"]]

@@ -12,9 +12,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from cgb.eval.preflight import failure_kind, failure_line, failure_where, looks_like_path
-from cgb.eval.store import ResultStore
-from tests.eval.benchfix import FACTORY, make_bench
+from cgb.run.preflight import failure_kind, failure_line, failure_where, looks_like_path
+from cgb.run.store import ResultStore
+from tests.run.benchfix import FACTORY, make_bench
 
 NO_KEY = {"OPENAI_API_KEY": ""}
 
@@ -148,7 +148,7 @@ def test_benchmark_with_a_missing_memory_folder(bench, tmp_path):
 
 def test_failures_are_printed_when_they_happen_and_counted(bench, tmp_path):
     out = tmp_path / "o"
-    r = _run(bench, out, "-m", "tests.eval.benchfix:FailOn", "-O", "word=lamp")
+    r = _run(bench, out, "-m", "tests.run.benchfix:FailOn", "-O", "word=lamp")
     assert r.exit_code == 1, r.output
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
     first = [ln for ln in err if ln.startswith("error: sample")]
@@ -161,7 +161,7 @@ def test_failures_are_printed_when_they_happen_and_counted(bench, tmp_path):
 
 def test_fail_fast_stops_at_the_first_failure(bench, tmp_path):
     out = tmp_path / "o"
-    r = _run(bench, out, "-m", "tests.eval.benchfix:FailOn", "-O", "word=the", "--fail-fast", "--json")
+    r = _run(bench, out, "-m", "tests.run.benchfix:FailOn", "-O", "word=the", "--fail-fast", "--json")
     assert r.exit_code == 1, r.output
     d = json.loads(r.stdout)
     assert d["stopped"] and d["done"] == 1 and d["failed"] == 1 and d["errors"] == {"RuntimeError": 1}
@@ -169,7 +169,7 @@ def test_fail_fast_stops_at_the_first_failure(bench, tmp_path):
 
 
 def test_failure_descriptions():
-    tb = ('Traceback (most recent call last):\n  File "/x/src/cgb/eval/tasks.py", line 170, in run_one\n'
+    tb = ('Traceback (most recent call last):\n  File "/x/src/cgb/run/tasks.py", line 170, in run_one\n'
           '  File "/x/src/cgb/perception/openai_vlm.py", line 140, in ask\nVLMError: no key\n')
     row = {"sample_id": "s1", "status": "failed", "error": "VLMError: no key", "traceback": tb}
     assert failure_kind(row) == "VLMError"

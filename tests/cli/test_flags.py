@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from tests.eval.benchfix import make_bench
+from tests.run.benchfix import make_bench
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,7 +59,7 @@ def test_bad_numbers_and_choices_are_one_line(args, flag, tmp_path, monkeypatch)
 
 
 def test_limit_minus_one_no_longer_drops_the_last_sample(tmp_path):
-    from cgb.eval.runner import read_samples, select
+    from cgb.run.runner import read_samples, select
 
     bench = make_bench(tmp_path / "b", memory_frames=0)
     samples = read_samples(bench)
@@ -115,7 +115,7 @@ def test_old_spellings_work_with_a_deprecation_line(tmp_path):
 
     bench = make_bench(tmp_path / "b")
     base = ["run", str(bench), "-m", "lookaround", "-j", "0", "--size", "96x72", "-O", "views=2", "--json",
-            "--perception-factory", "tests.eval.benchfix:oracle_perception"]
+            "--perception-factory", "tests.run.benchfix:oracle_perception"]
     r = CliRunner().invoke(app, [*base, "-o", str(tmp_path / "r1"), "--samples", "s0000,s0001", "--no-progress"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["selected"] == 2

@@ -10,11 +10,11 @@ import pytest
 from typer.testing import CliRunner
 
 from cgb.cli import app
-from cgb.eval.store import ResultStore, StoreError
+from cgb.run.store import ResultStore, StoreError
 from cgb.scenes.rscan.writer import write_root
 from tests.conftest import make_history
-from tests.eval.benchfix import make_bench
 from tests.faults import full_dir, readonly_dir
+from tests.run.benchfix import make_bench
 
 RUN = ["-m", "lookaround", "-j", "0", "--size", "96x72", "--quiet", "-O", "views=2"]
 
@@ -112,7 +112,7 @@ def test_full_output_folders(tmp_path, scene_root, bench, emulate):
 
 def test_build_stops_when_the_disk_fills_instead_of_dropping_scans(tmp_path, scene_root, monkeypatch):
     """A full disk is no scan's fault: the build must not go on without that scan's memory."""
-    import cgb.benchmark.memory as memory
+    import cgb.memory.writer as memory
 
     real = memory.save_frame
     calls = {"n": 0}

@@ -7,10 +7,10 @@ import pytest
 
 from cgb.benchmark.record import Sample
 from cgb.env import BudgetExceeded, EpisodeOver, GroundingEnv, default_start_pose
-from cgb.env.truth import truth_of
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose
 from cgb.scenes.model import Mesh, ObjectInstance, Scan
+from cgb.truth import truth_of
 
 K = Intrinsics.scannet().scaled(32, 24)
 

@@ -1,6 +1,6 @@
 """A user's method that tries every way we could think of to reach ground truth, and fails.
 
-It runs through the real evaluator (``cgb.eval.runner`` inline, the oracle
+It runs through the real evaluator (``cgb.run.runner`` inline, the oracle
 perception, memory frames on disk) and probes what it is handed: frames,
 the environment, its memory, the perception bundle. Ground truth is: the
 instance layer (integer images of the frame's size), the label map (object id
@@ -21,21 +21,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.eval.benchfix import FACTORY, SIZE, make_bench, oracle_perception
+from tests.run.benchfix import FACTORY, SIZE, make_bench, oracle_perception
 
-from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.record import Sample
-from cgb.env.truth import truth_of
-from cgb.eval.runner import RunConfig, run
-from cgb.eval.store import ResultStore
-from cgb.eval.worker_cache import WorkerCache
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics
+from cgb.memory.reader import MemoryStore
 from cgb.methods.base import Prediction, Trace
 from cgb.perception.base import Perception
 from cgb.render import Renderer
+from cgb.run.runner import RunConfig, run
+from cgb.run.store import ResultStore
+from cgb.run.worker_cache import WorkerCache
 from cgb.scenes import load_root
 from cgb.scenes.model import Mesh, ObjectInstance, Scan, SceneHistory
+from cgb.truth import truth_of
 
 FORBIDDEN_TYPES = (Scan, SceneHistory, ObjectInstance, Mesh, Sample, Renderer, MemoryStore, WorkerCache)
 SECRET_WORDS = ("instance.png", "samples.jsonl", "descriptions.csv", "manifest.json", "3RScan.json")
@@ -218,7 +218,7 @@ def test_a_cheating_method_finds_nothing(bench, tmp_path):
 def test_evaluator_still_sees_the_truth_of_handed_frames(bench):
     """Observations are sealed for the method but the evaluator's channel has their instance layer."""
     from cgb.env import GroundingEnv
-    from cgb.env.truth import with_truth
+    from cgb.truth import with_truth
 
     (history,) = load_root(bench / "root")
     cur = history.reference

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from tests.benchmark.small_build import built_bench, cached_build  # noqa: F401 - re-exported for probes
-from tests.eval.benchfix import FACTORY, SIZE, make_bench
+from tests.run.benchfix import FACTORY, SIZE, make_bench
 
 
 @dataclass
@@ -81,7 +81,7 @@ def _cached(key: str, make) -> Path:
 
 
 def tiny_bench(dst: Path) -> Path:
-    """A private copy of ``tests.eval.benchfix.make_bench`` (6 samples, 4 memory frames, no digests)."""
+    """A private copy of ``tests.run.benchfix.make_bench`` (6 samples, 4 memory frames, no digests)."""
     src = _cached("tiny", lambda base: make_bench(base / "bench"))
     shutil.copytree(src, dst / "bench")
     return dst / "bench"

@@ -120,7 +120,7 @@ def run_on_edited_samples_same_size(tmp_path: Path) -> None:
 
 def benchmark_without_digests(tmp_path: Path) -> None:
     """A benchmark built before digests: it still has an identity that says what it covers; verify exit 2."""
-    from cgb.eval.provenance import bench_identity
+    from cgb.run.provenance import bench_identity
 
     bench = tiny_bench(tmp_path)
     ident = bench_identity(bench)
@@ -130,7 +130,7 @@ def benchmark_without_digests(tmp_path: Path) -> None:
 
 def rebuild_keeps_identity(tmp_path: Path) -> None:
     """A resumed build of the same settings changes no byte: the identity stays and verify passes."""
-    from cgb.eval.provenance import bench_hash
+    from cgb.run.provenance import bench_hash
 
     bench = built_bench(tmp_path, copy_root=True)
     before = bench_hash(bench)

@@ -16,7 +16,6 @@ from dataclasses import replace
 from pathlib import Path
 from unittest import mock
 
-from tests.eval.benchfix import SIZE, make_bench
 from tests.perception.fake_openai import (
     FakeOpenAIServer,
     by_kind,
@@ -26,6 +25,7 @@ from tests.perception.fake_openai import (
     without_json_schema,
 )
 from tests.perception.question_samples import example
+from tests.run.benchfix import SIZE, make_bench
 
 SECRET = "sk-probe-SECRET-0123456789abcdef"
 OK = '{"object_id": 1}'
@@ -96,14 +96,14 @@ def malformed_megabytes_of_junk(tmp_path: Path) -> None:
 
 def malformed_run_reports_failures(tmp_path: Path) -> None:
     """A run whose every reply is malformed says '6 run (0 failed)', and a rerun asks nothing."""
-    from cgb.eval.runner import RunConfig, run
-    from cgb.eval.store import ResultStore
+    from cgb.run.runner import RunConfig, run
+    from cgb.run.store import ResultStore
 
     bench = make_bench(tmp_path / "bench")
     with _key(), FakeOpenAIServer(scripted("Sorry, I cannot help with that.")) as server:
-        cfg = RunConfig(bench=bench, out=tmp_path / "run", method="tests.eval.benchfix:AskTwice",
+        cfg = RunConfig(bench=bench, out=tmp_path / "run", method="tests.run.benchfix:AskTwice",
                         perception={"base_url": server.base_url, "cache": str(tmp_path / "vlm.sqlite")},
-                        perception_factory="tests.eval.benchfix:openai_perception", render_size=SIZE, workers=0)
+                        perception_factory="tests.run.benchfix:openai_perception", render_size=SIZE, workers=0)
         o = run(cfg, progress=False)
         assert (o.done, o.failed) == (6, 6), f"{o.done} run ({o.failed} failed)"
         errors = {r["error"] for r in ResultStore(tmp_path / "run" / "results.sqlite").rows()}
@@ -213,7 +213,7 @@ def backoff_in_lockstep(tmp_path: Path) -> None:
 
 def rate_limit_shared(tmp_path: Path) -> None:
     """Threads of a run with --rpm send a burst larger than the bucket (no client-side limit)."""
-    from cgb.perception import limits
+    from cgb import limits
     from cgb.perception.ratelimit import RateLimit, open_bucket
 
     bucket = open_bucket(RateLimit(rpm=1200, path=str(tmp_path / "vlm-rate.sqlite"), burst_s=0.25))  # 20/s, 5
@@ -240,7 +240,8 @@ def rate_limit_shared(tmp_path: Path) -> None:
 
 def rate_wait_past_deadline(tmp_path: Path) -> None:
     """Waiting for the rate limit sleeps past the sample's time budget."""
-    from cgb.perception import limits, ratelimit
+    from cgb import limits
+    from cgb.perception import ratelimit
 
     bucket = ratelimit.SQLiteBucket(ratelimit.RateLimit(rpm=1), tmp_path / "rate.sqlite")
     ratelimit.wait_for(bucket, {"requests": 1})

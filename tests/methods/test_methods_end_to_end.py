@@ -7,12 +7,12 @@ import re
 
 import pytest
 
-from cgb.benchmark.memory import MemoryStore
 from cgb.benchmark.samples import read_samples
-from cgb.eval.runner import RunConfig, run
-from cgb.eval.store import ResultStore
+from cgb.memory.reader import MemoryStore
 from cgb.perception.factory import PerceptionConfig
 from cgb.perception.lenient_json import parse_json_object
+from cgb.run.runner import RunConfig, run
+from cgb.run.store import ResultStore
 from tests.perception.fake_openai import FakeOpenAIServer, kind_of, request_text
 
 METHODS = ("wg", "crg", "mog", "crop3d", "mcg", "cag")
@@ -128,7 +128,7 @@ CAG_ABLATIONS = [
 @pytest.mark.slow
 def test_cag_ablations_run_and_are_labelled_rows(tiny_bench, tmp_path):
     """Every CAG ablation runs under the oracle, is recorded under its own name, and reports as its own row."""
-    from cgb.eval import report as R
+    from cgb.report import tables as R
 
     sample = read_samples(tiny_bench / "samples.jsonl")[0]
     runs = []

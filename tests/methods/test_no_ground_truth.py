@@ -1,4 +1,8 @@
-"""Methods never touch ground truth: no ``truth`` attribute, no scene or sample access."""
+"""Methods never touch ground truth: no ``truth`` attribute, no scene or sample access.
+
+What a method's modules may import is checked for the whole package by ``tests/test_layering.py``
+(``METHODS_NEVER``: scenes, renderer, memory files, the truth channel, samples, the evaluator).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,8 @@ import pytest
 import cgb.methods
 
 METHOD_FILES = sorted(Path(cgb.methods.__file__).parent.rglob("*.py"))
-FORBIDDEN_IMPORTS = ("cgb.scenes", "cgb.render", "cgb.benchmark.samples", "cgb.benchmark.build", "cgb.eval")
+FORBIDDEN_IMPORTS = ("cgb.scenes", "cgb.render", "cgb.memory", "cgb.truth", "cgb.benchmark.samples",
+                     "cgb.benchmark.build", "cgb.run", "cgb.report")
 
 
 @pytest.mark.parametrize("path", METHOD_FILES, ids=lambda p: p.name)

@@ -91,8 +91,8 @@ def test_a_memory_without_token_is_computed_directly():
 def test_episodes_on_one_memory_share_its_map_in_a_run(tiny_bench, tmp_path, monkeypatch, method):
     """The agents hand the stored memory's view (with its token) to ``of_memory``, not a list copy."""
     from cgb.benchmark.samples import read_samples
-    from cgb.eval.runner import RunConfig, run
     from cgb.perception.factory import PerceptionConfig
+    from cgb.run.runner import RunConfig, run
 
     samples = read_samples(tiny_bench / "samples.jsonl")
     scans = {s.previous_scan for s in samples}

@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from cgb.perception import limits
+from cgb import limits
 from cgb.perception.backoff import Backoff, retry_after
 from cgb.perception.openai_vlm import OpenAIVLM
 from cgb.perception.questions import VLMError

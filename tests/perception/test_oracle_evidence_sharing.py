@@ -9,12 +9,13 @@ import weakref
 import numpy as np
 import pytest
 
-from cgb.benchmark import memory_store as ms
-from cgb.benchmark.memory import MemoryStore, write_memory
 from cgb.env.memory_view import MemoryView
 from cgb.env.preview import preview
 from cgb.geometry import Intrinsics, pose_from_yaw_pitch
 from cgb.lazyframe import content_key
+from cgb.memory import reader as ms
+from cgb.memory.reader import MemoryStore
+from cgb.memory.writer import write_memory
 from cgb.perception.oracle import evidence as ev_mod
 from cgb.perception.oracle.evidence import frame_evidence
 from cgb.render.testing import box_room

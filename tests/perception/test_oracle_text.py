@@ -26,7 +26,7 @@ def test_relation_vocabulary_matches_the_benchmark_records():
 #: What the oracle and the query parser may import from cgb: no scenes (but the label
 #: table), no benchmark (relations, descriptions, samples), no renderer, no methods.
 ALLOWED_CGB = ("cgb.frame", "cgb.geometry", "cgb.perception", "cgb.scenes.categories",
-               "cgb.env.truth",  # the evaluator's channel for the instance layer of handed frames
+               "cgb.truth",  # the evaluator's channel for the instance layer of handed frames
                "cgb.lazyframe",  # frames read on demand (imports only cgb.frame and cgb.geometry)
                "cgb.once")  # a cache (imports nothing of cgb)
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from cgb.perception import limits, ratelimit
+from cgb import limits
+from cgb.perception import ratelimit
 from cgb.perception.openai_vlm import OpenAIVLM
 from cgb.perception.ratelimit import RateLimit, SQLiteBucket, estimate_tokens, image_tokens, take
 from tests.perception.fake_openai import FakeOpenAIServer, scripted

@@ -151,17 +151,17 @@ def test_modes_and_json_mode() -> None:
 
 
 def test_rows_record_the_response_format_and_the_fallback(tmp_path) -> None:
-    from cgb.eval.runner import RunConfig, run
-    from cgb.eval.store import ResultStore
-    from tests.eval.benchfix import SIZE, make_bench
+    from cgb.run.runner import RunConfig, run
+    from cgb.run.store import ResultStore
     from tests.perception.fake_openai import by_kind
+    from tests.run.benchfix import SIZE, make_bench
 
     replies = {"query_classification": '{"verifiable": false}', "relation_parsing": '{"reasoning": "near"}'}
     with FakeOpenAIServer(without_json_schema(by_kind(replies))) as server:
         cfg = RunConfig(bench=make_bench(tmp_path / "bench"), out=tmp_path / "run",
-                        method="tests.eval.benchfix:AskTwice", render_size=SIZE, workers=0,
+                        method="tests.run.benchfix:AskTwice", render_size=SIZE, workers=0,
                         perception={"base_url": server.base_url, "cache": None},
-                        perception_factory="tests.eval.benchfix:openai_perception")
+                        perception_factory="tests.run.benchfix:openai_perception")
         o = run(cfg, progress=False)
     assert (o.done, o.failed) == (6, 0)
     assert len(server.requests) == 13  # one refused request in this process, then 12 answered

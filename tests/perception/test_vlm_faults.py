@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from cgb.perception import limits
+from cgb import limits
 from cgb.perception.cache import ResponseCache
 from cgb.perception.openai_vlm import OpenAIVLM, VLMAuthError
 from cgb.perception.questions import VLMError
@@ -284,17 +284,17 @@ def test_a_key_echoed_in_an_answer_reaches_no_cache_answer_or_trace(tmp_path: Pa
 def test_a_run_whose_replies_are_all_malformed_fails_every_sample_and_reruns(tmp_path: Path) -> None:
     """'6 run (0 failed)' with every answer invalid was the old outcome; now each sample is a
     recorded failure naming the malformed reply, and a rerun against the fixed server asks again."""
-    from cgb.eval.runner import RunConfig, run
-    from cgb.eval.store import ResultStore
-    from tests.eval.benchfix import SIZE, make_bench
+    from cgb.run.runner import RunConfig, run
+    from cgb.run.store import ResultStore
+    from tests.run.benchfix import SIZE, make_bench
 
     bench = make_bench(tmp_path / "bench")
     db = tmp_path / "vlm.sqlite"
 
     def cfg(url: str) -> RunConfig:
-        return RunConfig(bench=bench, out=tmp_path / "run", method="tests.eval.benchfix:AskTwice",
+        return RunConfig(bench=bench, out=tmp_path / "run", method="tests.run.benchfix:AskTwice",
                          perception={"base_url": url, "cache": str(db)}, render_size=SIZE, workers=0,
-                         perception_factory="tests.eval.benchfix:openai_perception")
+                         perception_factory="tests.run.benchfix:openai_perception")
 
     replies = {"query_classification": '{"verifiable": false}', "relation_parsing": '{"reasoning": "near"}'}
     with FakeOpenAIServer(scripted('{"foo": "bar"}')) as server:

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from cgb.env.environment import GroundingEnv
-from cgb.env.truth import truth_of
 from cgb.geometry import Intrinsics
 from cgb.lazyframe import ByteLRU
 from cgb.render import Renderer, lazy
 from cgb.render.testing import box_room
+from cgb.truth import truth_of
 
 K = Intrinsics.scannet().scaled(96, 72)
 
@@ -112,7 +112,7 @@ def test_an_instance_image_that_does_not_code_small_is_cached_with_the_pixels(sm
 
 
 def test_the_evaluators_copy_with_truth_does_not_read_colour_or_depth(small_cache, monkeypatch):
-    from cgb.env.truth import with_truth
+    from cgb.truth import with_truth
 
     r = Renderer(box_room(), K)
     env = GroundingEnv("the box", memory=lambda: None, renderer=r, intrinsics=K)

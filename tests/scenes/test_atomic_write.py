@@ -107,7 +107,7 @@ def test_a_killed_writers_temp_file_is_cleaned_and_nothing_else(tmp_path):
 
 def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
     """kill -9 during a report leaves a temp file; the next ``write_report`` into the folder removes it."""
-    from cgb.eval.report import write_report
+    from cgb.report.tables import write_report
 
     out = tmp_path / "report"
     out.mkdir()
@@ -120,13 +120,13 @@ def test_the_next_report_cleans_what_a_killed_report_left(tmp_path):
 def test_builds_runs_and_memory_writes_clean_their_folders_too(tmp_path):
     """The next build (its root and each memory folder it writes) and the next run (its folder) remove
     what a killed writer left there."""
-    from cgb.benchmark.memory import write_memory
     from cgb.benchmark.resume import start_build
     from cgb.env import default_start_pose
-    from cgb.eval.runner import RunConfig, write_config
     from cgb.geometry import Intrinsics
+    from cgb.memory.writer import write_memory
+    from cgb.run.runner import RunConfig, write_config
     from tests.conftest import make_history
-    from tests.eval.benchfix import make_bench
+    from tests.run.benchfix import make_bench
 
     bench = make_bench(tmp_path / "bench", memory_frames=0)
     run_dir, mem = tmp_path / "run", tmp_path / "mem"

@@ -27,6 +27,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shutil
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -60,12 +61,18 @@ from cgb.benchmark.samples import (
     write_samples,
     write_samples_csv,
 )
+from cgb.benchmark.scene_loading import full_scan, load_scenes
+from cgb.benchmark.trajectory import trajectory_for
 from cgb.benchmark.utterances import STYLES
 from cgb.geometry import Intrinsics
+from cgb.memory.writer import folder_conflicts, write_memory
+from cgb.render.threads import limit_render_threads, render_threads_per_worker
 from cgb.scenes.categories import UNKNOWN, CategoryTable, default_table, recategorize
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import STATUS_SOURCES, ChangeStatus, Scan, SceneHistory
+from cgb.scenes.rscan.reader import read_scan
 from cgb.scenes.synthetic.realism import root_realism
+from cgb.version import __version__
 
 MANIFEST = "manifest.json"
 CATEGORIES_FILE = "categories.tsv"
@@ -153,10 +160,6 @@ def _count_frames(d: Path) -> int:
 
 def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, seed: int, progress: bool,
                  overwrite: bool = False) -> int:
-    import shutil
-
-    from cgb.benchmark.memory import folder_conflicts, trajectory_for, write_memory
-
     poses = trajectory_for(scan, seed)
     conflicts = folder_conflicts(out_dir, scan, poses, intrinsics, mode)
     if conflicts and not overwrite:
@@ -171,8 +174,6 @@ def _render_scan(scan: Scan, out_dir: Path, intrinsics: Intrinsics, mode: str, s
 def _memory_task(root: str, scan_id: str, scene_id: str, to_standard: list, out_dir: str,
                  intrinsics: dict, mode: str, seed: int, overwrite: bool) -> tuple[str, int, float]:
     """Pool task: read one scan from the root and write its memory frames."""
-    from cgb.scenes.rscan.reader import read_scan
-
     t0 = time.perf_counter()
     scan = read_scan(root, scan_id, np.asarray(to_standard, dtype=np.float64), scene_id=scene_id)
     n = _render_scan(scan, Path(out_dir), Intrinsics.from_dict(intrinsics), mode, seed, False, overwrite)
@@ -246,8 +247,6 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
     output folder), ``KeyboardInterrupt`` and other non-``Exception`` errors
     still stop the build.
     """
-    from cgb.benchmark.scene_loading import full_scan
-
     frames: dict[str, int] = {}
     failed: dict[str, str] = {}
     if workers <= 1 or len(jobs) <= 1:
@@ -261,8 +260,6 @@ def _render_memory(root: Path, jobs: list[Scan], mem_dir: Path, intrinsics: Intr
                 failed[scan.id] = f"{type(e).__name__}: {e}"
         return frames, failed
     ctx = get_context("spawn")  # fresh interpreters: no inherited GL state
-    from cgb.eval.executors import limit_render_threads, render_threads_per_worker
-
     pool_kw = {"initializer": limit_render_threads, "initargs": (render_threads_per_worker(workers),)}
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, **pool_kw) as pool, \
             _bar(len(jobs), "memory", progress) as bar:
@@ -374,9 +371,6 @@ def build_benchmark(
     status and samples follow it, and ``diagnostics.status_disagreements`` counts,
     per rescan, the objects where the two disagree.
     """
-    import cgb
-    from cgb.benchmark.scene_loading import load_scenes
-
     t0 = time.perf_counter()
     root, out = Path(root), Path(out)
     if memory not in MEMORY_MODES:
@@ -455,7 +449,7 @@ def build_benchmark(
     unknown = Counter(o.label for sc in scenes for s in sc.scans for o in s.objects.values()
                       if o.category == UNKNOWN)
     manifest = Manifest(
-        schema_version=SCHEMA_VERSION, seed=seed, code_version=cgb.__version__,
+        schema_version=SCHEMA_VERSION, seed=seed, code_version=__version__,
         category_version=table.version, root=os.path.relpath(root.resolve(), out.resolve()),
         config={"n_samples": n_samples, "per_relation": per_relation, "workers": workers,
                 "memory": memory, "min_scenes_per_class": min_scenes, "max_distractors": max_distractors,

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cgb.benchmark.manifest import read_manifest
 from cgb.scenes.errors import atomic_write
 
 DIGESTS = "digests.json"
@@ -108,8 +109,6 @@ def write_digests(bench: str | Path, workers: int | None = None) -> dict[str, An
 
 def manifest_record(bench: Path) -> dict[str, Any] | None:
     """The manifest's ``digests`` field (None: built before digests); ``DigestsUnreadable`` otherwise."""
-    from cgb.benchmark.manifest import read_manifest
-
     m = read_manifest(bench)
     rec = m.get("digests")
     if rec is None:

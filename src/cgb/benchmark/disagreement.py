@@ -25,8 +25,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from cgb.benchmark.trajectory import trajectory_for
 from cgb.geometry import Intrinsics
 from cgb.geometry.registration import icp_point_to_plane
+from cgb.render.renderer import Renderer
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
 STRUCTURE_FOR_ICP = ("wall", "floor")
@@ -89,9 +91,6 @@ def registration_correction(scene: SceneHistory, rescan_id: str, *, max_points: 
 def measure(scene: SceneHistory, rescan_id: str, *, n_poses: int = 8, size: tuple[int, int] = (160, 120),
             seed: int = 0) -> Disagreement:
     """The static-surface disagreement of ``rescan_id`` with the reference (see the module docstring)."""
-    from cgb.benchmark.trajectory import trajectory_for
-    from cgb.render.renderer import Renderer
-
     ref, res = scene.reference, scene.scan(rescan_id)
     status = scene.status(rescan_id, ref.id)
     static = np.array(sorted(oid for oid, st in status.items() if st == ChangeStatus.STATIC), np.int64)

@@ -44,7 +44,7 @@ from cgb.benchmark.samples import previous_scan_of
 from cgb.benchmark.sr3d_format import decode_int_list, decode_list, stimulus_id
 from cgb.benchmark.utterances import ALL_WORDS
 from cgb.csvsafe import unquote_formula
-from cgb.scenes.categories import normalize_label
+from cgb.scenes.categories import lookup, normalize_label
 from cgb.scenes.model import Scan, SceneHistory
 
 REQUIRED = ("scan_id", "target_id", "utterance")
@@ -127,8 +127,6 @@ def _field(decode, row: dict[str, str], name: str):
 
 
 def _same(name: str, category: str) -> bool:
-    from cgb.scenes.categories import lookup
-
     return name == category or lookup(name) == category
 
 

@@ -18,8 +18,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from cgb.benchmark.record import RELATIONS
 from cgb.geometry import Box3D
 from cgb.geometry.boxes import clip_convex, polygon_area
+from cgb.scenes.categories import CAN_SUPPORT, CANNOT_BE_SUPPORTED
 
 #: Closest / farthest must win by this many metres over the runner-up.
 PROXIMITY_MARGIN = 0.2
@@ -200,8 +202,6 @@ def vertical_relation(
     supported_by needs an anchor that can support and a target that can be
     supported; supporting the mirror (``cgb.scenes.categories`` lists).
     """
-    from cgb.scenes.categories import CAN_SUPPORT, CANNOT_BE_SUPPORTED
-
     def ok_support(top: str | None, bottom: str | None) -> bool:
         if top is None or bottom is None:
             return True
@@ -356,8 +356,6 @@ def resolve(relation: str, candidates: dict[int, np.ndarray], anchors: list[np.n
     predicate holds (no priority, no class rules). Between: the one candidate
     whose verdict is True, None if another is True or ambiguous.
     """
-    from cgb.benchmark.record import RELATIONS
-
     if relation not in RELATIONS:
         raise ValueError(f"resolve: unknown relation {relation!r}")
     need = 2 if relation == "between" else 1

@@ -13,7 +13,7 @@ that record (or, for roots built before ``build.json`` existed, with
   (memory frames when the seed, root, memory mode or camera differ; the old
   manifest always, so an interrupted rebuild never looks finished).
 
-Memory folders are also checked one by one (``cgb.benchmark.memory.folder_conflicts``)
+Memory folders are also checked one by one (``cgb.memory.writer.folder_conflicts``)
 against the frames the build is about to write: camera, image size, mode and pose.
 """
 

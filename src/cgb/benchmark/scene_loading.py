@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cgb.scenes.errors import DatasetError
 from cgb.scenes.model import Mesh, Scan, SceneHistory
+from cgb.scenes.rscan.reader import iter_scenes, load_scene, read_scan, scene_index
 
 LEAN_SOURCE = "cgb.benchmark:lean"
 """``Mesh.source`` of a lean scan's token mesh."""
@@ -45,7 +47,6 @@ def full_scan(root: str | Path, scan: Scan) -> Scan:
     """The scan with its mesh (re-read from ``root`` when it is lean)."""
     if not is_lean(scan):
         return scan
-    from cgb.scenes.rscan.reader import read_scan
 
     return read_scan(root, scan.id, np.asarray(scan.to_standard, dtype=np.float64), scene_id=scan.scene_id)
 
@@ -53,9 +54,6 @@ def full_scan(root: str | Path, scan: Scan) -> Scan:
 def _load_task(root: str, reference_id: str) -> tuple[SceneHistory | None, list[str]]:
     """Pool task: one lean scene and the problems met while reading it."""
     import warnings
-
-    from cgb.scenes.errors import DatasetError
-    from cgb.scenes.rscan.reader import load_scene
 
     report: list = []
     with warnings.catch_warnings():
@@ -78,7 +76,6 @@ def load_scenes(root: str | Path, *, workers: int = 1, progress: bool = True) ->
 
     from tqdm import tqdm
 
-    from cgb.scenes.rscan.reader import iter_scenes, scene_index
 
     root = Path(root)
     index_problems: list = []  # unusable 3RScan.json entries; iter_scenes lists them again itself

@@ -20,6 +20,8 @@ import ast
 import re
 from collections.abc import Sequence
 
+from cgb.benchmark.utterances import tokens
+
 #: Sr3D's columns, in its order.
 SR3D_COLUMNS = (
     "assignmentid", "scan_id", "stimulus_id", "instance_type", "target_id", "distractor_ids",
@@ -100,8 +102,6 @@ def sr3d_row(i: int, *, scan_id: str, stimulus: str, instance_type: str, target_
              distractor_ids: Sequence[int], utterance: str, anchor_ids: Sequence[int], relation: str,
              coarse_type: str, anchors_types: Sequence[str]) -> dict[str, str]:
     """One row of Sr3D's columns, in Sr3D's encodings (``tokens`` from the utterance)."""
-    from cgb.benchmark.utterances import tokens
-
     return {
         "assignmentid": str(i), "scan_id": scan_id, "stimulus_id": stimulus, "instance_type": instance_type,
         "target_id": str(target_id), "distractor_ids": encode_list(distractor_ids), "utterance": utterance,

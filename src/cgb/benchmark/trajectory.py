@@ -31,6 +31,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from cgb.geometry import Pose, pose_from_yaw_pitch
 from cgb.scenes.model import Scan
+from cgb.scenes.rscan.sequence import read_sequence
 
 CELL = 0.05
 """Occupancy grid cell size, metres."""
@@ -245,8 +246,6 @@ def scan_trajectory(scan: Scan, *, seed: int = 0, spacing: float = 0.25, turn_de
 
 def sequence_trajectory(scan: Scan) -> list[Pose]:
     """The scan's own recorded camera poses (3RScan ``sequence/``), in T_s, by frame index."""
-    from cgb.scenes.rscan.sequence import read_sequence
-
     return [pose for _, pose in read_sequence(scan, skip_bad=True)]
 
 

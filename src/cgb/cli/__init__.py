@@ -23,9 +23,9 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        import cgb
+        from cgb.version import __version__
 
-        typer.echo(f"cgb {cgb.__version__}")
+        typer.echo(f"cgb {__version__}")
         raise typer.Exit()
 
 

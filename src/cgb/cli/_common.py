@@ -75,7 +75,7 @@ def one_of_old_new(old_flag: str, old: Any, new_flag: str, new: Any) -> Any:
 
 def print_json(obj: Any) -> None:
     """``--json`` output: strict JSON (a non-finite number is null, never a bare NaN)."""
-    from cgb.eval.store import dumps
+    from cgb.run.store import dumps
 
     sys.stdout.write(dumps(obj, default=str, indent=2, sort_keys=True))
     sys.stdout.write("\n")

@@ -58,13 +58,13 @@ def scene_summary_line(root: Path) -> str:
 def run_demo(out: Path, plan: DemoPlan, *, workers: int = 2, noise: str = "vlm", progress: bool = True) -> Path:
     """Run every stage into ``out``; returns the HTML report's path."""
     from cgb.benchmark.build import build_benchmark
-    from cgb.eval import report as R
-    from cgb.eval.diagnostics import module_success_table
-    from cgb.eval.html import write_html
-    from cgb.eval.identity import MixedRun
-    from cgb.eval.runner import RunConfig, run
     from cgb.geometry import Intrinsics
     from cgb.perception.factory import PerceptionConfig
+    from cgb.report import tables as R
+    from cgb.report.diagnostics import module_success_table
+    from cgb.report.html import write_html
+    from cgb.run.identity import MixedRun
+    from cgb.run.runner import RunConfig, run
     from cgb.scenes.synthetic.generator import demo_root
 
     t0 = time.time()

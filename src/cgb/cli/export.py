@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
         With --out - the rows go to stdout (csv or jsonl; the status line then
         goes to stderr), e.g. cgb export RUN -o - | head.
         """
-        from cgb.eval.export import (
+        from cgb.report.export import (
             FORMATS,
             TEXT_FORMATS,
             ExportError,
@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
             write,
             write_stream,
         )
-        from cgb.eval.report import load_run
+        from cgb.report.tables import load_run
 
         choice("--format", fmt, FORMATS)
         if out is None and len(runs) > 1:

@@ -34,9 +34,11 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     ) -> None:
         """Write frame-XXXXXX.{color.jpg,depth.png,instance.png,pose.txt}, intrinsics.txt and index.json."""
-        from cgb.benchmark.memory import MODES, trajectory_for, write_memory
+        from cgb.benchmark.trajectory import trajectory_for
         from cgb.cli.render import find_scan
         from cgb.geometry import Intrinsics
+        from cgb.memory.index import MODES
+        from cgb.memory.writer import write_memory
 
         not_stdout("--out", out, "a folder", "a folder name")
         mode = one_of_old_new("--mode", mode_old, "--memory", memory) or "rendered"

@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         Costs appear in both units: the mean per sample, and in brackets the
         paper's unit (total over the samples / 1000), which its Table 1 uses.
         """
-        from cgb.eval import report as R
+        from cgb.report import tables as R
 
         try:
             data = [R.load_run(r) for r in runs]
@@ -46,10 +46,10 @@ def register(app: typer.Typer) -> None:
             check_out_dir(runs[0] / "report", "report folder", "; pass --out DIR")
         tables = R.build_tables(items)
         if modules:
-            from cgb.eval.diagnostics import module_success_table, module_time_table
+            from cgb.report.diagnostics import module_success_table, module_time_table
 
             tables += [module_success_table(items), module_time_table(items)]
-        from cgb.eval.provenance import mixed_benchmarks, report_provenance
+        from cgb.run.provenance import mixed_benchmarks, report_provenance
 
         warning = mixed_benchmarks(data)
         if warning:
@@ -71,7 +71,7 @@ def register(app: typer.Typer) -> None:
             files = R.write_report(items, target, tables, plots=plots, maps=maps, map_samples=ids,
                                    runs=data)
             if html_out:
-                from cgb.eval.html import write_html
+                from cgb.report.html import write_html
 
                 page = write_html(
                     items, data, Path(target), tables, episodes=episodes,

@@ -137,9 +137,9 @@ def register(app: typer.Typer) -> None:
         Exit codes: 0 all samples ok, 1 some samples failed (counted by error
         kind), 2 a setup error (one line naming the flag or file), 130 interrupted.
         """
-        from cgb.eval.preflight import PreflightError, check_run
-        from cgb.eval.runner import RunAborted, RunConfig, read_samples, run, select
         from cgb.methods.factory import MethodError
+        from cgb.run.preflight import PreflightError, check_run
+        from cgb.run.runner import RunAborted, RunConfig, read_samples, run, select
 
         quiet = bool(one_of_old_new("--no-progress", no_progress, "--quiet", quiet))
         ids = _parse_ids(one_of_old_new("--samples", samples_old, "--sample-ids", sample_ids))
@@ -228,7 +228,7 @@ class FailureWatch:
         self.kinds: Counter[str] = Counter()
 
     def __call__(self, row: dict[str, Any]) -> bool:
-        from cgb.eval.preflight import failure_kind, failure_line
+        from cgb.run.preflight import failure_kind, failure_line
 
         if row.get("status") == "ok" or row.get("abort"):  # an aborting row is reported by the run's own error
             return True

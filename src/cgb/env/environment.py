@@ -7,9 +7,9 @@ Nothing reachable from the environment leads to the scan, its objects, the
 target, the sample, the renderer, the benchmark's folders or the instance
 layer: the environment object has no attributes of its own (``__slots__``);
 its state sits in a table of this module keyed by the environment, frames
-are handed out sealed (``cgb.env.truth``: no ``truth``, the instance image
+are handed out sealed (``cgb.truth``: no ``truth``, the instance image
 filed for the oracle and the evaluator), and scoring happens outside
-(``cgb.eval.tasks``). The cost meter and the budget are out of the method's
+(``cgb.run.tasks``). The cost meter and the budget are out of the method's
 reach too, so it cannot rewrite what it paid.
 """
 
@@ -25,14 +25,14 @@ import numpy as np
 
 from cgb.env.cost import Cost, CostMeter
 from cgb.env.memory_view import MemoryView
-from cgb.env.truth import compact, seal
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, InvalidBox, Pose, pose_from_yaw_pitch, scored_box
 from cgb.lazyframe import LazyFrame, truth_loader
+from cgb.truth import compact, seal
 
 if TYPE_CHECKING:
-    from cgb.benchmark.memory import MemoryStore
     from cgb.benchmark.record import Sample
+    from cgb.memory.reader import MemoryStore
     from cgb.perception.base import Perception
     from cgb.render import Renderer
 

@@ -1,10 +1,10 @@
 """``MemoryView``: the memory of S_p as a method sees it, sealed frames and poses only.
 
-The memory store behind it (``cgb.benchmark.memory.MemoryStore``) knows its
+The memory store behind it (``cgb.memory.reader.MemoryStore``) knows its
 folder on disk, and so the benchmark root, its samples and the scene root; it
 also reads each frame's instance image. The view keeps the store in a table
 of this module, hands out frames without ``truth`` (filed for the oracle and
-the evaluator, ``cgb.env.truth``) and exposes nothing that names a path.
+the evaluator, ``cgb.truth``) and exposes nothing that names a path.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from cgb.env.truth import seal
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose
+from cgb.truth import seal
 
 KEEP = 16
 """Sealed frames held strongly (the most recent), so that re-reading one returns the same object."""

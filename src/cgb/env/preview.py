@@ -5,7 +5,7 @@ space from all their depth needs neither full images nor their decoding: the
 preview keeps every ``PREVIEW_STRIDE``-th pixel in each direction (the middle
 pixel of each block, never a blend, so depth and instance ids stay exact) with
 the matching camera. A memory frame's preview comes from its folder's
-thumbnails (``cgb.benchmark.memory_store``) and decodes nothing else; any
+thumbnails (``cgb.memory.reader``) and decodes nothing else; any
 other frame is subsampled. The preview is sealed like its source: if the
 evaluator's channel holds the source's instance image, it holds the preview's
 too (the oracle can judge it), and a method still reads none.
@@ -15,15 +15,11 @@ from __future__ import annotations
 
 import weakref
 
-from cgb.benchmark.memory_store import (
-    PREVIEW_STRIDE,
-    MemoryFrame,
-    preview_intrinsics,
-    subsample,
-    truth_loader,
-)
-from cgb.env.truth import file_truth, has_truth, truth_of
 from cgb.frame import Frame
+from cgb.lazyframe import truth_loader
+from cgb.memory.index import PREVIEW_STRIDE, preview_intrinsics, subsample
+from cgb.memory.reader import MemoryFrame
+from cgb.truth import file_truth, has_truth, truth_of
 
 __all__ = ["PREVIEW_STRIDE", "preview", "preview_intrinsics", "subsample"]
 

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cgb.benchmark.record import RELATION_PHRASES
+from cgb.benchmark.relations import resolve
 from cgb.frame import Frame
 from cgb.methods import projection as proj
 from cgb.methods.base import Prediction, Trace
@@ -76,8 +77,6 @@ def merge_instances(clouds: list[np.ndarray], distance: float = MERGE_DISTANCE) 
 
 
 def _default_grounder(relation: str, candidates: dict[int, np.ndarray], anchors: list[np.ndarray]) -> int | None:
-    from cgb.benchmark.relations import resolve
-
     return resolve(relation, candidates, anchors)
 
 

@@ -27,7 +27,7 @@ and ``Retry-After`` (``cgb.perception.backoff``); the client's own retries are
 off. Every request is bounded in total time (``cgb.perception.transport``) by
 ``timeout`` or the run's ``--request-timeout``; no retry starts and no wait for
 the run's rate limit (``--rpm``/``--tpm``, ``cgb.perception.ratelimit``) lasts
-past the sample's deadline (``cgb.perception.limits``). A refused key (401/403)
+past the sample's deadline (``cgb.limits``). A refused key (401/403)
 or a missing one raises ``VLMAuthError``, which stops a run; other request
 errors raise ``VLMError``.
 
@@ -54,8 +54,9 @@ from typing import Any, Literal
 
 from PIL import Image
 
+from cgb import limits
 from cgb.once import OnceLRU
-from cgb.perception import limits, ratelimit
+from cgb.perception import ratelimit
 from cgb.perception.backoff import Backoff, retry_after
 from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, image_hash
 from cgb.perception.parsing import parse_reply
@@ -77,7 +78,7 @@ class VLMAuthError(VLMError):
     """The server refused the API key, or there is none: every later call would fail too."""
 
     fatal = True
-    """Runners stop the whole run on it (``cgb.eval``)."""
+    """Runners stop the whole run on it (``cgb.run``)."""
 
 
 class _BadReply(Exception):

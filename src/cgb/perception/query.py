@@ -42,6 +42,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+from cgb.scenes import categories  # label knowledge only: no scene data
+
 #: Fine relation names the parser returns (ReferIt3D / Sr3D minus allocentric).
 RELATIONS = ("closest", "farthest", "above", "below", "supported_by", "supporting", "between")
 
@@ -111,17 +113,8 @@ _NOT_NAME = MODIFIERS | LINKING | LEADING
 _COMPLEMENTS = re.compile(r"\s+(?:it|them|itself|themselves)$")
 
 
-def _load_vocabulary() -> tuple[Callable[[str], str | None] | None, frozenset[str]]:
-    try:
-        from cgb.scenes import categories  # label knowledge only: no scene data
-    except ModuleNotFoundError as e:  # pragma: no cover - depends on the checkout
-        if e.name != "cgb.scenes.categories":
-            raise
-        return None, frozenset()
-    return categories.lookup, frozenset(categories.categories())
-
-
-_LOOKUP, _CATEGORIES = _load_vocabulary()
+_LOOKUP: Callable[[str], str | None] | None = categories.lookup
+_CATEGORIES = frozenset(categories.categories())
 
 
 @lru_cache(maxsize=8192)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from cgb.perception import limits
+from cgb import limits
 
 log = logging.getLogger(__name__)
 REQUESTS, TOKENS = "requests", "tokens"

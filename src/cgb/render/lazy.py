@@ -7,7 +7,7 @@ kept view puts its pixels in one byte-bounded cache per process
 (``CGB_RENDER_CACHE_MB``, default 256); a view whose pixels fell out is drawn
 again from its pose when next looked at. The renderer is deterministic, so the
 pixels are bit-identical; a redraw costs one render and needs the renderer
-alive (an episode holds a lease on it, ``cgb.eval.worker_cache``).
+alive (an episode holds a lease on it, ``cgb.run.worker_cache``).
 
 The instance image is not cached with the pixels: each view keeps it run-length
 coded (tens of kB at 1296x968, an image of a few dozen flat regions), so the
@@ -20,16 +20,25 @@ than 16-bit pixels is cached with them instead.
 from __future__ import annotations
 
 import itertools
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
+from cgb.frame import Frame
 from cgb.geometry import Pose
 from cgb.lazyframe import ByteLRU, LazyFrame, budget_from_env
 
-if TYPE_CHECKING:
-    from cgb.frame import Frame
-    from cgb.render.renderer import Renderer
+
+class Drawer(Protocol):
+    """What a lazily kept view needs of its renderer (``cgb.render.renderer.Renderer``)."""
+
+    @property
+    def scan(self) -> Any: ...
+
+    @property
+    def released(self) -> bool: ...
+
+    def render(self, pose: Pose, frame_id: int = -1) -> Frame: ...
 
 DRAWN = ByteLRU(budget_from_env("CGB_RENDER_CACHE_MB", 256))
 """The process's cache of rendered pixels (instance ids kept in 16 bits when they fit)."""
@@ -64,7 +73,7 @@ class Runs:
 class _Drawn:
     """One view: its renderer and pose, where its pixels sit in the cache, its instance image coded."""
 
-    def __init__(self, renderer: Renderer, pose: Pose) -> None:
+    def __init__(self, renderer: Drawer, pose: Pose) -> None:
         self.renderer, self.pose, self.token = renderer, pose, next(_TOKENS)
         self.runs: Runs | None = None
         self._coded = False  # coding was tried (a redraw gives the same image: not again)
@@ -100,7 +109,7 @@ class _Drawn:
         return a.astype(np.int32) if name == "truth" and a.dtype != np.int32 else a
 
 
-def render_lazy(renderer: Renderer, pose: Pose, frame_id: int = -1) -> RenderedFrame:
+def render_lazy(renderer: Drawer, pose: Pose, frame_id: int = -1) -> RenderedFrame:
     """Render ``pose`` now and return the view as a ``RenderedFrame`` (with its instance image)."""
     f = renderer.render(pose, frame_id)
     source = _Drawn(renderer, f.pose)

@@ -28,10 +28,11 @@ from collections.abc import Iterable, Sequence
 import moderngl
 import numpy as np
 
+from cgb import limits
 from cgb.frame import Frame
 from cgb.geometry import Intrinsics, Pose, PoseError
-from cgb.perception import limits
 from cgb.render.context import get_context, gl_lock
+from cgb.render.lazy import render_lazy
 from cgb.scenes.model import Scan
 
 #: Near clipping plane in metres: small enough that a camera 5 cm from a wall sees it.
@@ -297,8 +298,6 @@ class Renderer:
 
     def render_lazy(self, pose: Pose | np.ndarray, frame_id: int = -1) -> Frame:
         """``render``, kept as a view whose pixels may be dropped and drawn again (``cgb.render.lazy``)."""
-        from cgb.render.lazy import render_lazy
-
         return render_lazy(self, _as_pose(pose), frame_id)
 
     @property

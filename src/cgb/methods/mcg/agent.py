@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from cgb.methods.base import Prediction, Trace, frame_key
+from cgb.methods.baselines import wandering_route
 from cgb.methods.grounder import analyse_query, split_grounder_options
 from cgb.methods.mcg.context import Episode, MCGConfig
 from cgb.methods.mcg.multiview import project_target
@@ -19,8 +20,6 @@ if TYPE_CHECKING:
 
 def _wandering_order(env: GroundingEnv) -> list:
     """The Wandering route: start at the sequence pose nearest the start, then onwards, wrapping."""
-    from cgb.methods.baselines import wandering_route
-
     return wandering_route(env.start_pose, list(env.sequence_poses))
 
 

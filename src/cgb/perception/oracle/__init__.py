@@ -74,9 +74,9 @@ from cgb.perception.oracle.evidence import FrameEvidence, Seen, frame_evidence, 
 from cgb.perception.oracle.judgement import Choice, Observation, Views, judge, relation_score
 from cgb.perception.oracle.noise import PRESETS, Difficulty, NoiseModel, resolve_noise
 from cgb.perception.oracle.text import is_large_category
-from cgb.perception.oracle.truth import require_truth
 from cgb.perception.oracle.vision import OracleDetector, OracleSegmenter, instance_in_box
 from cgb.perception.query import normalize_category, parse_query, same_category
+from cgb.truth import require_truth
 
 __all__ = [
     "PRESETS",

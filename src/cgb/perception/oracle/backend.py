@@ -21,9 +21,9 @@ from cgb.perception.oracle import text
 from cgb.perception.oracle.evidence import frame_evidence, shown_scale
 from cgb.perception.oracle.judgement import Choice, Observation, Views, judge, same_place
 from cgb.perception.oracle.noise import NoiseModel, frame_key, question_rng, resolve_noise
-from cgb.perception.oracle.truth import require_truth
 from cgb.perception.oracle.vision import instance_in_box, seen_difficulty
 from cgb.perception.query import ParsedQuery, parse_query, same_category
+from cgb.truth import require_truth
 
 SAME_POSITION_M = 0.15
 """Compare: centres of the visible surfaces closer than this are the same position."""

@@ -40,8 +40,8 @@ import numpy as np
 from cgb.frame import Frame
 from cgb.lazyframe import content_key
 from cgb.once import OnceLRU
-from cgb.perception.oracle.truth import require_truth
 from cgb.perception.stitching import plan_layout
+from cgb.truth import require_truth
 
 MIN_PIXELS = 16
 """Instances with fewer mask pixels are not evidence at all."""

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 from cgb.perception import questions as q
 from cgb.perception.query import ParsedQuery, normalize_category, parse_query, same_category
+from cgb.scenes.categories import LARGE_CATEGORIES  # label knowledge only
 
 #: Relation -> the search direction of MCG's relation parsing.
 DIRECTION_OF: dict[str, str] = {
@@ -50,10 +51,6 @@ _UNPARSED = "the query names no target class; expected e.g. 'the <target> that i
 
 
 def _benchmark_large() -> frozenset[str]:
-    try:
-        from cgb.scenes.categories import LARGE_CATEGORIES  # label knowledge only
-    except ImportError:  # pragma: no cover - depends on the checkout
-        return frozenset()
     return frozenset(LARGE_CATEGORIES)
 
 

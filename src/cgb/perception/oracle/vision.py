@@ -35,8 +35,8 @@ from cgb.perception.oracle.noise import (
     question_rng,
     resolve_noise,
 )
-from cgb.perception.oracle.truth import require_truth
 from cgb.perception.query import normalize_category
+from cgb.truth import require_truth
 
 TRUE_SCORE = 0.9
 """Confidence of a true detection."""

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from cgb.geometry.boxes import OrientedBox
+from cgb.scenes.categories import category_of
 from cgb.scenes.errors import DatasetError
 from cgb.scenes.model import (
     Mesh,
@@ -91,10 +92,6 @@ __all__ = [
 
 
 def _category(label: str) -> str:
-    try:
-        from cgb.scenes.categories import category_of
-    except ImportError:
-        return label.strip().lower()
     return category_of(label)
 
 

@@ -26,6 +26,8 @@ import numpy as np
 from cgb.geometry import OrientedBox
 from cgb.scenes.categories import category_of
 from cgb.scenes.model import ChangeStatus, Mesh, ObjectInstance, Scan, SceneHistory
+from cgb.scenes.rscan.standardize import standardizing_transform
+from cgb.scenes.rscan.writer import write_root
 from cgb.scenes.synthetic.changes import Changes, make_rescan, nudge_statics
 from cgb.scenes.synthetic.layout import Layout, Placed
 from cgb.scenes.synthetic.realism import ScanModel, scan_model
@@ -219,8 +221,6 @@ def _restandardize(ref: Scan, scans: list[Scan], motions: dict, truth: dict) -> 
     millimetres; moving to it now makes the scene in memory equal to the one read
     back from disk. Registration errors and motions are conjugated into it.
     """
-    from cgb.scenes.rscan.standardize import standardizing_transform
-
     native = ref.mesh.transformed(np.linalg.inv(ref.to_standard))
     c = standardizing_transform(native.vertices, native.faces) @ np.linalg.inv(ref.to_standard)
     c_inv = np.linalg.inv(c)
@@ -250,8 +250,6 @@ def generate_root(out: Path, n_scenes: int, seed: int, **kw: object) -> list[str
 
     Returns the reference scan ids. The files depend only on the arguments.
     """
-    from cgb.scenes.rscan.writer import write_root
-
     scenes = generate_scenes(n_scenes, seed, **kw)  # type: ignore[arg-type]
     write_root(Path(out), scenes)
     return [s.id for s in scenes]

@@ -1,1 +1,0 @@
-"""Evaluation: metrics, the resumable runner, the results store and reports."""

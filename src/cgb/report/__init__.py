@@ -1,0 +1,1 @@
+"""Reporting runs: metrics, module diagnostics, tables, plots, the HTML report and exports."""

@@ -1,0 +1,206 @@
+"""The package's layering: which top-level parts of ``cgb`` may import which, and no import circle.
+
+Every import of a ``cgb`` module counts, at module level, under ``TYPE_CHECKING`` and inside
+functions alike: a lazy import is still an arrow. Parts are listed from the ground up; a part may
+import only parts of lower floors (and itself), so no arrow runs back up and no two parts lean on
+each other. Within a part, modules form no circle either. ``cgb.methods`` has stricter rules of
+its own on top (it never reaches what holds ground truth): a method's code must not be able to
+import its way to the scene, the renderer, the memory files, the truth channel or the evaluator.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterable
+from pathlib import Path
+
+import pytest
+
+import cgb
+
+SRC = Path(cgb.__file__).resolve().parent.parent
+
+FLOORS: list[set[str]] = [
+    {"geometry", "csvsafe", "once", "limits", "loading", "version"},
+    {"frame"},
+    {"lazyframe"},
+    {"truth"},  # the evaluator's channel for the instance layer: below env and perception alike
+    {"scenes"},
+    {"perception", "render"},  # neither knows the other
+    {"memory"},  # the memory format: below the benchmark that writes it and the env that reads it
+    {"benchmark"},
+    {"env"},
+    {"methods"},
+    {"run"},
+    {"report"},
+    {"api"},
+    {"cli"},
+    {"__main__"},
+]
+"""Top-level parts of ``cgb`` (a sub-package or a module), from the ground floor up."""
+
+ROOT = "cgb"
+"""The package face (``cgb/__init__.py``): it loads ``cgb.api`` on first use of an API name."""
+
+METHODS_NEVER = ("cgb.scenes", "cgb.render", "cgb.memory", "cgb.truth", "cgb.benchmark.samples",
+                 "cgb.benchmark.build", "cgb.benchmark.scene_loading", "cgb.run", "cgb.report", "cgb.api",
+                 "cgb.cli")
+"""What no module of ``cgb.methods`` imports: scenes, renderer, memory files, truth, the evaluator."""
+
+
+def modules(src: Path = SRC) -> dict[str, Path]:
+    """``cgb.x.y`` -> its file, for every module and package of the tree under ``src``."""
+    out = {}
+    for p in sorted((src / ROOT).rglob("*.py")):
+        parts = p.relative_to(src).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = p
+    return out
+
+
+def imports(name: str, path: Path, known: Iterable[str]) -> list[tuple[str, int]]:
+    """(imported cgb module, line) of every import in the file; ``from pkg import mod`` names ``pkg.mod``."""
+    known = set(known)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([node.module] if node.module else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+        else:
+            continue
+        out += [(t, node.lineno) for t in targets if t == ROOT or t.startswith(ROOT + ".")]
+    return out
+
+
+def part(module: str) -> str:
+    """The top-level part of a module (``cgb.run.tasks`` -> ``run``; the face itself -> ``cgb``)."""
+    return module.split(".")[1] if "." in module else ROOT
+
+
+def floor_of(p: str, floors: list[set[str]] = FLOORS) -> int:
+    for i, names in enumerate(floors):
+        if p in names:
+            return i
+    raise AssertionError(f"cgb.{p} is on no floor of FLOORS: add it to the layering")
+
+
+def resolve(target: str, known: set[str]) -> str:
+    """The module an import names (``cgb.geometry.Box3D`` -> ``cgb.geometry``)."""
+    while target not in known and "." in target:
+        target = target.rpartition(".")[0]
+    return target
+
+
+def graph(src: Path = SRC) -> dict[str, dict[str, int]]:
+    """module -> {module it imports: line of the first such import}."""
+    mods = modules(src)
+    g: dict[str, dict[str, int]] = {}
+    for name, path in mods.items():
+        deps = g.setdefault(name, {})
+        for target, line in imports(name, path, mods):
+            t = resolve(target, set(mods))
+            if t != name:
+                deps.setdefault(t, line)
+    return g
+
+
+def arrows_back_up(g: dict[str, dict[str, int]], floors: list[set[str]] = FLOORS) -> list[str]:
+    """Imports from a part to a part of its own floor or a higher one (the face may load anything)."""
+    bad = []
+    for a, deps in g.items():
+        pa = part(a)
+        if pa == ROOT:
+            continue
+        for b, line in deps.items():
+            pb = part(b)
+            if pb == pa:
+                continue
+            if pb == ROOT:
+                bad.append(f"{a}:{line} imports the package face cgb (import what it needs from its module)")
+            elif floor_of(pb, floors) >= floor_of(pa, floors):
+                bad.append(f"{a}:{line} imports {b}: cgb.{pb} is not below cgb.{pa}")
+    return bad
+
+
+def circles(g: dict[str, dict[str, int]]) -> list[list[str]]:
+    """Strongly connected sets of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in g.get(v, {}):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_every_part_is_on_a_floor():
+    for name in modules():
+        floor_of(part(name)) if part(name) != ROOT else None
+
+
+def test_no_arrow_runs_back_up():
+    bad = arrows_back_up(graph())
+    assert not bad, "imports against the layering:\n" + "\n".join(bad)
+
+
+def test_no_import_circle():
+    found = circles(graph())
+    assert not found, "import circles: " + "; ".join(" <-> ".join(c) for c in found)
+
+
+def test_methods_never_reach_truth_scenes_or_the_evaluator():
+    g = graph()
+    bad = [f"{a}:{line} imports {b}" for a, deps in g.items() if a.startswith("cgb.methods")
+           for b, line in deps.items() if b.startswith(METHODS_NEVER)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_checks_can_fail(tmp_path):
+    """A tree with a circle, an arrow back up and a method importing the scenes fails each check."""
+    pkg = tmp_path / "cgb"
+    for sub in ("geometry", "methods", "scenes"):
+        (pkg / sub).mkdir(parents=True)
+        (pkg / sub / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "geometry" / "a.py").write_text("from cgb.geometry import b\n")
+    (pkg / "geometry" / "b.py").write_text("def f():\n    from cgb.geometry.a import x\n    from cgb.scenes import c\n")
+    (pkg / "scenes" / "c.py").write_text("")
+    (pkg / "methods" / "m.py").write_text("from cgb.scenes.c import y\n")
+    g = graph(tmp_path)
+    assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"]]
+    assert arrows_back_up(g) == ["cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry"]
+    with pytest.raises(AssertionError, match="no floor"):
+        arrows_back_up({"cgb.nowhere.x": {"cgb.geometry": 1}})
+    assert any(b.startswith(METHODS_NEVER) for b in g["cgb.methods.m"])
