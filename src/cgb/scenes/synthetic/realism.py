@@ -234,7 +234,8 @@ def root_notes(root: str | Path) -> dict | None:
 
 
 def root_realism(root: str | Path) -> str:
-    """``clean``, ``scan`` (``scan*`` when options changed it) or ``real`` (no generator notes)."""
+    """``clean``, ``scan`` (``scan*`` when options changed it) or ``real``: no generator notes, so a
+    3RScan root (or a synthetic root written before the scan model, whose scans were exact copies)."""
     doc = root_notes(root)
     if doc is None:
         return "real"
