@@ -107,6 +107,13 @@ def graph(src: Path = SRC) -> dict[str, dict[str, int]]:
             t = resolve(target, set(mods))
             if t != name:
                 deps.setdefault(t, line)
+            # Importing a.b.c runs a/b/__init__.py first: an arrow to every package above the target,
+            # but for the packages this module is itself inside (those are already being imported).
+            up = t.rpartition(".")[0]
+            while up in mods and up != ROOT:
+                if not name.startswith(up + "."):
+                    deps.setdefault(up, line)
+                up = up.rpartition(".")[0]
     return g
 
 
@@ -200,7 +207,16 @@ def test_the_checks_can_fail(tmp_path):
     (pkg / "methods" / "m.py").write_text("from cgb.scenes.c import y\n")
     g = graph(tmp_path)
     assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"]]
-    assert arrows_back_up(g) == ["cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry"]
+    assert sorted(arrows_back_up(g)) == ["cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry",
+                                         "cgb.geometry.b:3 imports cgb.scenes: cgb.scenes is not below cgb.geometry"]
     with pytest.raises(AssertionError, match="no floor"):
         arrows_back_up({"cgb.nowhere.x": {"cgb.geometry": 1}})
     assert any(b.startswith(METHODS_NEVER) for b in g["cgb.methods.m"])
+    # A circle through a package's __init__: importing cgb.scenes.sub.r runs sub/__init__.py, which
+    # imports gen, which imports w, which imported r (the scan model's file name once did this).
+    (pkg / "scenes" / "sub").mkdir()
+    (pkg / "scenes" / "sub" / "__init__.py").write_text("from cgb.scenes.sub.gen import g\n")
+    (pkg / "scenes" / "sub" / "gen.py").write_text("from cgb.scenes.w import write\n")
+    (pkg / "scenes" / "sub" / "r.py").write_text("NAME = 'x'\n")
+    (pkg / "scenes" / "w.py").write_text("from cgb.scenes.sub.r import NAME\n")
+    assert ["cgb.scenes.sub", "cgb.scenes.sub.gen", "cgb.scenes.w"] in circles(graph(tmp_path))

@@ -77,6 +77,10 @@ from cgb.scenes.rscan.sequence import (
 from cgb.scenes.rscan.standardize import standardizing_transform, z_yaw
 
 INDEX_FILE = "3RScan.json"
+SYNTHETIC_FILE = "synthetic.json"
+"""Written beside ``3RScan.json`` by the synthetic generator: its scan model and, per rescan, the
+true registration error and the unannotated nudges. Not part of 3RScan; this reader and methods
+never read it (``cgb inspect`` and provenance do, through ``cgb.scenes.synthetic.realism``)."""
 OBJECTS_FILE = "objects.json"
 MESH_FILE = "mesh.refined.v2.obj"
 LABELS_FILE = "labels.instances.annotated.v2.ply"

@@ -34,11 +34,11 @@ from cgb.scenes.rscan.reader import (
     MESH_FILE,
     OBJECTS_FILE,
     SEMSEG_FILE,
+    SYNTHETIC_FILE,
     is_identity,
     validate_scan_id,
 )
 from cgb.scenes.rscan.standardize import z_yaw
-from cgb.scenes.synthetic.realism import SYNTHETIC_FILE
 
 MTL_FILE = "mesh.refined.mtl"
 

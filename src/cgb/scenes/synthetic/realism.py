@@ -44,11 +44,9 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from cgb.scenes.rscan.reader import SYNTHETIC_FILE
+
 REALISM_LEVELS = ("clean", "scan")
-SYNTHETIC_FILE = "synthetic.json"
-"""Written beside ``3RScan.json`` by the synthetic generator: its scan model and, per rescan, the
-true registration error and the unannotated nudges. Not part of 3RScan; the reader and methods
-never read it (``cgb inspect`` and provenance do)."""
 
 
 @dataclass(frozen=True)
