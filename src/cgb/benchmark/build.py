@@ -24,6 +24,7 @@ listed in the manifest and returned.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import os
@@ -45,6 +46,7 @@ from cgb.benchmark.descriptions import (
     write_descriptions_csv,
 )
 from cgb.benchmark.digests import write_digests
+from cgb.benchmark.protocol import SamplingProtocol
 from cgb.benchmark.queries import import_queries, imported_composition
 from cgb.benchmark.record import RELATIONS, SCHEMA_VERSION
 from cgb.benchmark.resume import (
@@ -55,6 +57,7 @@ from cgb.benchmark.resume import (
     start_build,
 )
 from cgb.benchmark.samples import (
+    in_split,
     quotas,
     sample_mix,
     select_samples,
@@ -127,17 +130,20 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def parse_per_relation(text: str) -> dict[str, int] | int:
-    """"12" -> 12 for each relation; "closest=10,between=5" -> {"closest": 10, "between": 5}."""
+def parse_per_relation(text: str, groups: tuple[str, ...] = RELATIONS) -> dict[str, int] | int:
+    """"12" -> 12 for each relation; "closest=10,between=5" -> {"closest": 10, "between": 5}.
+
+    ``groups``: the names a quota may use (the fine relations, or the relation types of a
+    protocol whose quota is per type)."""
     text = text.strip()
     if text.isdigit():
         return int(text)
     out: dict[str, int] = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         name, sep, num = part.partition("=")
-        if not sep or name.strip() not in RELATIONS or not num.strip().isdigit():
+        if not sep or name.strip() not in groups or not num.strip().isdigit():
             raise ValueError(f"per-relation quota must be N or relation=N,...; bad part {part!r} "
-                             f"(relations: {', '.join(RELATIONS)})")
+                             f"(relations: {', '.join(groups)})")
         out[name.strip()] = int(num)
     return out
 
@@ -298,7 +304,7 @@ def _without(scenes: list[SceneHistory], excluded: set[str]) -> list[SceneHistor
         if sc.reference.id in excluded:
             continue
         keep = [r for r in sc.rescans if r.id not in excluded]
-        out.append(sc if len(keep) == len(sc.rescans) else SceneHistory(sc.reference, keep, sc.annotated, sc.motions, sc.truth))
+        out.append(sc if len(keep) == len(sc.rescans) else dataclasses.replace(sc, rescans=keep))
     return out
 
 
@@ -351,6 +357,7 @@ def build_benchmark(
     queries: str | Path | None = None,
     previous_scans: str | Path | None = None,
     change_status: str = "annotated",
+    protocol: SamplingProtocol | None = None,
 ) -> Manifest:
     """Build (or resume) a benchmark root from a scene root; see the module docstring.
 
@@ -369,8 +376,11 @@ def build_benchmark(
     whether an object changed (``annotated``: the dataset's 3RScan.json lists, as the
     authors' sampler; ``geometric``: box geometry); target classes, descriptions'
     status and samples follow it, and ``diagnostics.status_disagreements`` counts,
-    per rescan, the objects where the two disagree.
+    per rescan, the objects where the two disagree. ``protocol`` says how samples
+    are drawn (``cgb.benchmark.protocol``: cgb's default, or the paper's reading:
+    validation scenes, S_p per sample, a quota per relation type).
     """
+    protocol = protocol or SamplingProtocol()
     t0 = time.perf_counter()
     root, out = Path(root), Path(out)
     if memory not in MEMORY_MODES:
@@ -384,7 +394,8 @@ def build_benchmark(
     requested = {"n_samples": n_samples, "per_relation": per_relation, "min_scenes_per_class": min_scenes_per_class,
                  "max_distractors": max_distractors, "max_anchor_distance": max_anchor_distance,
                  "templates": templates, "queries": _file_hash(queries),
-                 "previous_scans": _file_hash(previous_scans), "change_status": change_status}
+                 "previous_scans": _file_hash(previous_scans), "change_status": change_status,
+                 "protocol": protocol.to_dict()}
     settings = build_settings(schema_version=SCHEMA_VERSION, seed=seed, category_version=table.version,
                               root=os.path.relpath(root.resolve(), out.resolve()), config=requested,
                               mode=memory, intrinsics=intrinsics)
@@ -394,10 +405,15 @@ def build_benchmark(
         scenes, bad = load_scenes(root, workers=workers, progress=progress)
     if not scenes:
         raise ValueError(f"{root}: no readable scenes")
+    if queries is None and not any(in_split(sc, protocol.split) for sc in scenes):
+        have = Counter(sc.split or "(none)" for sc in scenes)
+        raise ValueError(f"{root}: no scene of split {protocol.split!r} (3RScan.json 'type'; the root has "
+                         + ", ".join(f"{k} {v}" for k, v in sorted(have.items())) + "); choose another --split")
     if memory == "real" and not any(s.sequence_dir is not None for sc in scenes for s in sc.scans):
         raise ValueError(f"{root}: memory 'real' needs scans with a sequence/ folder and none has one "
                          "(synthetic roots have none); use memory 'rendered'")
-    if queries is None and sum(quotas(per_relation, n_samples).values()) > 0 and not any(sc.rescans for sc in scenes):
+    if queries is None and sum(quotas(per_relation, n_samples, protocol.groups).values()) > 0 and \
+            not any(sc.rescans for sc in scenes):
         raise ValueError(f"{root}: no scene has a readable rescan, and every test sample needs one "
                          f"(a reference scan and a rescan of it){_first_problem(bad)}")
     min_scenes = min(4, len(scenes)) if min_scenes_per_class is None else int(min_scenes_per_class)
@@ -426,7 +442,7 @@ def build_benchmark(
         else:
             samples, plan = select_samples(_without(scenes, set(failed)), descs, per_relation=per_relation,
                                            total=n_samples, max_anchor_distance=max_anchor_distance, seed=seed,
-                                           status_source=change_status)
+                                           status_source=change_status, protocol=protocol)
         roles = _roles(samples)
         jobs = [by_id[k] for k in roles if k not in frames]
         if memory == "real":
@@ -456,7 +472,8 @@ def build_benchmark(
                 "max_anchor_distance": max_anchor_distance, "templates": templates,
                 "queries": str(queries) if queries is not None else None,
                 "previous_scans": str(previous_scans) if previous_scans is not None else None,
-                "change_status": change_status, "realism": root_realism(root)},
+                "change_status": change_status, "realism": root_realism(root),
+                "protocol": protocol.describe() if queries is None else "queries", "sampling": protocol.to_dict()},
         counts={
             "scenes": len(scenes), "scans": len(by_id), "descriptions": len(descs),
             "descriptions_by_relation": {r: sum(d.relation == r for d in descs) for r in RELATIONS},

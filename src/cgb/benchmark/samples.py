@@ -27,6 +27,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 from cgb.benchmark.descriptions import Description
+from cgb.benchmark.protocol import SamplingProtocol
 from cgb.benchmark.record import RELATIONS, RecordError, Sample, not_utf8
 from cgb.benchmark.relations import min_distance
 from cgb.benchmark.sr3d_format import SR3D_COLUMNS, sr3d_row
@@ -34,51 +35,70 @@ from cgb.csvsafe import safe_row
 from cgb.scenes.errors import atomic_write
 from cgb.scenes.model import ChangeStatus, SceneHistory
 
+CGB = SamplingProtocol()
+"""cgb's own sampling (``cgb.benchmark.protocol``): every scene, one S_p per scene, the fine relations."""
 
-def quotas(per_relation: dict[str, int] | int | None, total: int) -> dict[str, int]:
-    """Requested samples per relation: a dict as given, an int for each, or ``total`` balanced."""
+
+def quotas(per_relation: dict[str, int] | int | None, total: int,
+           groups: tuple[str, ...] = RELATIONS) -> dict[str, int]:
+    """Requested samples per quota group (the fine relations, or the protocol's ``groups``):
+    a dict as given, an int for each, or ``total`` balanced."""
     if isinstance(per_relation, dict):
-        bad = set(per_relation) - set(RELATIONS)
+        bad = set(per_relation) - set(groups)
         if bad:
-            raise ValueError(f"per_relation: unknown relations {sorted(bad)}")
-        return {r: int(per_relation.get(r, 0)) for r in RELATIONS}
+            raise ValueError(f"per_relation: unknown relations {sorted(bad)} (expected {', '.join(groups)})")
+        return {r: int(per_relation.get(r, 0)) for r in groups}
     if isinstance(per_relation, int):
-        return {r: per_relation for r in RELATIONS}
-    base, extra = divmod(int(total), len(RELATIONS))
-    return {r: base + (1 if i < extra else 0) for i, r in enumerate(RELATIONS)}
+        return {r: per_relation for r in groups}
+    base, extra = divmod(int(total), len(groups))
+    return {r: base + (1 if i < extra else 0) for i, r in enumerate(groups)}
 
 
-def previous_scan_of(scene: SceneHistory, seed: int) -> str | None:
-    """The rescan used as S_p for a scene (None without rescans); depends on (seed, scene) only."""
+def previous_scan_of(scene: SceneHistory, seed: int, key: str = "") -> str | None:
+    """The rescan used as S_p (None without rescans): one per scene, or per sample when ``key``
+    (a description's identity) is given; depends on (seed, scene, key) only."""
     if not scene.rescans:
         return None
     ids = sorted(s.id for s in scene.rescans)
-    return random.Random(f"{seed}|previous|{scene.id}").choice(ids)
+    return random.Random(f"{seed}|previous|{scene.id}" + (f"|{key}" if key else "")).choice(ids)
 
 
 def _changed(status: str) -> bool:
     return status != ChangeStatus.STATIC.value
 
 
+def in_split(scene: SceneHistory, split: str) -> bool:
+    """True when the scene's 3RScan.json ``type`` is ``split`` (``all``: always)."""
+    return split == "all" or scene.split == split
+
+
 def candidates(
     scenes: list[SceneHistory], descriptions: list[Description], *, max_anchor_distance: float = 1.5, seed: int = 0,
-    status_source: str = "annotated",
+    status_source: str = "annotated", protocol: SamplingProtocol = CGB,
 ) -> list[Sample]:
     """Every admissible sample (all relations), in a deterministic order, ids unset.
 
     Target and anchor status (S_p -> S_c) come from ``status_source`` (``SceneHistory.status``).
+    ``protocol`` chooses the scenes (split), S_p (per scene or per sample) and the targets
+    (any, or annotated moves only).
     """
     by_scan: dict[str, list[Description]] = defaultdict(list)
     for d in descriptions:
         by_scan[d.scan_id].append(d)
     out: list[Sample] = []
     for scene in sorted(scenes, key=lambda s: s.id):
-        prev = previous_scan_of(scene, seed)
-        if prev is None:
+        if not scene.rescans or not in_split(scene, protocol.split):
             continue
         cur = scene.reference
-        status = scene.status(prev, cur.id, status_source)
+        statuses: dict[str, dict] = {}
         for d in sorted(by_scan.get(cur.id, []), key=lambda d: d.key):
+            prev = previous_scan_of(scene, seed, repr(d.key) if protocol.previous == "sample" else "")
+            assert prev is not None
+            if prev not in statuses:
+                statuses[prev] = scene.status(prev, cur.id, status_source)
+            status = statuses[prev]
+            if protocol.targets == "moved" and status.get(d.target_id) != ChangeStatus.MOVED:
+                continue
             target = cur.objects.get(d.target_id)
             anchors = [cur.objects.get(a) for a in d.anchor_ids]
             if target is None or any(a is None for a in anchors):
@@ -120,7 +140,8 @@ def _water_fill(total: int, caps: dict[str, int]) -> dict[str, int]:
 
 
 def plan_composition(avail: dict[str, dict[str, int]], total: int,
-                     per_relation: dict[str, int] | int | None = None) -> dict:
+                     per_relation: dict[str, int] | int | None = None,
+                     groups: tuple[str, ...] = RELATIONS) -> dict:
     """How many unique and multiple samples to draw per relation.
 
     ``avail`` gives the candidates per relation and kind. Relations get a
@@ -132,25 +153,25 @@ def plan_composition(avail: dict[str, dict[str, int]], total: int,
     "short": ...}`` (``short``: relations and kinds that ran short, with the
     number missing).
     """
-    requested = quotas(per_relation, total)
-    caps = {r: avail[r]["unique"] + avail[r]["multiple"] for r in RELATIONS}
+    requested = quotas(per_relation, total, groups)
+    caps = {r: avail[r]["unique"] + avail[r]["multiple"] for r in groups}
     if per_relation is None:
         q = _water_fill(total, caps)
     else:
-        q = {r: min(requested[r], caps[r]) for r in RELATIONS}
+        q = {r: min(requested[r], caps[r]) for r in groups}
     n = sum(q.values())
-    lo = {r: max(0, q[r] - avail[r]["multiple"]) for r in RELATIONS}
-    hi = {r: min(q[r], avail[r]["unique"]) for r in RELATIONS}
+    lo = {r: max(0, q[r] - avail[r]["multiple"]) for r in groups}
+    hi = {r: min(q[r], avail[r]["unique"]) for r in groups}
     want_u = unique_count(sum(requested.values()))
     u_target = min(max(unique_count(n), sum(lo.values())), sum(hi.values()))
     x = dict(lo)
     for _ in range(u_target - sum(lo.values())):
-        room = [r for r in RELATIONS if x[r] < hi[r]]
-        r = min(room, key=lambda r: (x[r] / q[r], RELATIONS.index(r)))
+        room = [r for r in groups if x[r] < hi[r]]
+        r = min(room, key=lambda r: (x[r] / q[r], groups.index(r)))
         x[r] += 1
-    want = {r: {"unique": x[r], "multiple": q[r] - x[r]} for r in RELATIONS}
+    want = {r: {"unique": x[r], "multiple": q[r] - x[r]} for r in groups}
     short: dict[str, dict[str, int]] = {}
-    for r in RELATIONS:
+    for r in groups:
         if q[r] < requested[r]:
             short.setdefault(r, {})["samples"] = requested[r] - q[r]
     got_u = sum(x.values())
@@ -161,7 +182,7 @@ def plan_composition(avail: dict[str, dict[str, int]], total: int,
     return {
         "requested": {"samples": sum(requested.values()), "unique": want_u,
                       "multiple": sum(requested.values()) - want_u, "per_relation": requested},
-        "available": {r: dict(avail[r]) for r in RELATIONS},
+        "available": {r: dict(avail[r]) for r in groups},
         "want": want, "short": short,
     }
 
@@ -175,24 +196,28 @@ def select_samples(
     max_anchor_distance: float = 1.5,
     seed: int = 0,
     status_source: str = "annotated",
+    protocol: SamplingProtocol = CGB,
 ) -> tuple[list[Sample], dict]:
     """Test samples and their composition plan (``plan_composition``); deterministic.
 
-    Within each (relation, unique/multiple) cell the samples are a seeded
-    random draw: target and anchor are static or changed as they come.
+    Within each (quota group, unique/multiple) cell the samples are a seeded
+    random draw: target and anchor are static or changed as they come. The
+    quota groups are the fine relations, or with ``protocol.quota == "type"`` the
+    four relation types (then a type's samples mix its relations as they come).
     """
     pools: dict[tuple[str, str], list[Sample]] = defaultdict(list)
     for s in candidates(scenes, descriptions, max_anchor_distance=max_anchor_distance, seed=seed,
-                        status_source=status_source):
-        pools[(s.relation, "unique" if s.unique else "multiple")].append(s)
-    avail = {r: {k: len(pools[(r, k)]) for k in KINDS} for r in RELATIONS}
-    plan = plan_composition(avail, total, per_relation)
+                        status_source=status_source, protocol=protocol):
+        pools[(protocol.group(s.relation), "unique" if s.unique else "multiple")].append(s)
+    groups = protocol.groups
+    avail = {g: {k: len(pools[(g, k)]) for k in KINDS} for g in groups}
+    plan = plan_composition(avail, total, per_relation, groups)
     rng = random.Random(f"{seed}|samples")
     out: list[Sample] = []
-    for r in RELATIONS:
+    for g in groups:
         for k in KINDS:
-            for s in rng.sample(pools[(r, k)], plan["want"][r][k]):
-                s.sample_id = f"{len(out):04d}-{r}-{s.current_scan}-{s.target_id}"
+            for s in rng.sample(pools[(g, k)], plan["want"][g][k]):
+                s.sample_id = f"{len(out):04d}-{s.relation}-{s.current_scan}-{s.target_id}"
                 out.append(s)
     return out, plan
 

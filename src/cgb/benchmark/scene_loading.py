@@ -36,7 +36,7 @@ def lean_scan(scan: Scan) -> Scan:
 
 def lean_scene(scene: SceneHistory) -> SceneHistory:
     return SceneHistory(lean_scan(scene.reference), [lean_scan(s) for s in scene.rescans], scene.annotated,
-                        scene.motions, scene.truth)
+                        scene.motions, scene.truth, scene.split)
 
 
 def is_lean(scan: Scan) -> bool:

@@ -43,10 +43,21 @@ def register(app: typer.Typer) -> None:
                                           help="What says an object changed: annotated (3RScan.json's rigid / "
                                                "nonrigid / removed lists, as the authors sample; the default) or "
                                                "geometric (its box moved or resized by more than 5 cm)."),
+        protocol: str = typer.Option("cgb", "--protocol",
+                                     help="How samples are drawn: cgb (every scene, one S_p per scene, an even "
+                                          "quota over the 7 relations; the default) or paper (validation "
+                                          "scenes, S_p per sample, a quota per relation type); "
+                                          "docs/protocol.md."),
+        split: str = typer.Option(None, "--split", help="Scenes of this 3RScan.json type: all | train | "
+                                  "validation | test (default: the protocol's: all for cgb, validation for paper; "
+                                  "the authors' released sampler used train)."),
+        targets: str = typer.Option(None, "--targets", help="any (targets static or changed as they come; the "
+                                    "default) | moved (only targets annotated as moved, as the authors' sampler)."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as JSON."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
         """Build the benchmark from ROOT into --out (resumable)."""
+        from cgb.benchmark.protocol import PROTOCOLS, SPLITS, TARGETS, preset
         from cgb.benchmark.build import (
             MEMORY_MODES,
             build_benchmark,
@@ -74,6 +85,10 @@ def register(app: typer.Typer) -> None:
         if templates not in STYLES:
             fail(f"--templates must be one of {', '.join(STYLES)}, not {templates!r}")
         choice("--change-status", change_status, STATUS_SOURCES)
+        choice("--protocol", protocol, PROTOCOLS)
+        choice("--split", split, SPLITS)
+        choice("--targets", targets, TARGETS)
+        sampling = preset(protocol, split=split, targets=targets)
         intr = Intrinsics.scannet()
         if memory_size:
             try:
@@ -81,7 +96,7 @@ def register(app: typer.Typer) -> None:
             except ValueError as e:
                 fail(str(e))
         try:
-            quota = parse_per_relation(per_relation) if per_relation else None
+            quota = parse_per_relation(per_relation, sampling.groups) if per_relation else None
         except ValueError as e:
             fail(f"--per-relation: {e}")
         for rel, n in ({"each": quota} if isinstance(quota, int) else quota or {}).items():
@@ -93,7 +108,7 @@ def register(app: typer.Typer) -> None:
                                 memory=memory, min_scenes_per_class=min_scenes, intrinsics=intr,
                                 progress=not quiet, overwrite=overwrite, categories=categories,
                                 templates=templates, queries=queries, previous_scans=previous_scans,
-                                change_status=change_status)
+                                change_status=change_status, protocol=sampling)
         except (DatasetError, ValueError) as e:
             fail(str(e))
         bad_rows = m.problems.get("bad_queries") or []
@@ -110,7 +125,8 @@ def register(app: typer.Typer) -> None:
         typer.echo("by relation: " + ", ".join(f"{k} {v}" for k, v in c["descriptions_by_relation"].items()))
         mix = c["sample_mix"]
         typer.echo(f"samples: {mix['instance']}, target {mix['target']}, anchor {mix['anchor']} "
-                   f"(change status {m.config.get('change_status')}, root realism {m.config.get('realism')})")
+                   f"(change status {m.config.get('change_status')}, root realism {m.config.get('realism')}, "
+                   f"protocol {m.config.get('protocol')})")
         dis = (m.diagnostics or {}).get("status_disagreements") or {}
         if dis:
             n_sm = sum(len(v["static_but_geometry_moved"]) for v in dis.values())
@@ -119,7 +135,8 @@ def register(app: typer.Typer) -> None:
                        f"whose boxes moved > 5 cm, {n_ms} moved objects whose boxes did not "
                        "(manifest.json diagnostics.status_disagreements)")
         want = c["composition"]["want"]
-        typer.echo("per relation (unique/multiple): "
+        per = "relation type" if (m.config.get("sampling") or {}).get("quota") == "type" else "relation"
+        typer.echo(f"per {per} (unique/multiple): "
                    + ", ".join(f"{r} {v['unique']}/{v['multiple']}" for r, v in want.items()))
         for where, miss in c["composition"]["short"].items():
             typer.secho(f"ran short ({where}): " + ", ".join(f"{k} {v} fewer than asked" for k, v in miss.items()),

@@ -63,9 +63,10 @@ def run_provenance(cfg: Any) -> dict[str, Any]:
 
 
 def bench_scenes(bench: str | Path) -> dict[str, str]:
-    """What the benchmark's scenes are: ``bench_realism`` (the root's scan model: ``scan``, ``clean``,
-    ``scan*`` with options, ``real``) and ``bench_change_status`` (``annotated`` / ``geometric``);
-    ``?`` for a benchmark built before they were recorded."""
+    """What the benchmark's scenes and samples are: ``bench_realism`` (the root's scan model:
+    ``scan``, ``clean``, ``scan*`` with options, ``real``), ``bench_change_status`` (``annotated`` /
+    ``geometric``) and ``bench_protocol`` (how samples were drawn: ``cgb``, ``paper``, ``paper
+    (targets moved)``, ``queries``); ``?`` for a benchmark built before they were recorded."""
     import json
 
     try:
@@ -73,7 +74,8 @@ def bench_scenes(bench: str | Path) -> dict[str, str]:
     except (OSError, ValueError, AttributeError):
         config = {}
     return {"bench_realism": str(config.get("realism", "?")),
-            "bench_change_status": str(config.get("change_status", "?"))}
+            "bench_change_status": str(config.get("change_status", "?")),
+            "bench_protocol": str(config.get("protocol", "?"))}
 
 
 LEGACY_COVERS = " of manifest.json and samples.jsonl only: built before file digests"
@@ -109,10 +111,11 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
 
 
 def _scenes_note(c: dict[str, Any]) -> str:
-    realism, status = c.get("bench_realism"), c.get("bench_change_status")
+    realism, status, protocol = c.get("bench_realism"), c.get("bench_change_status"), c.get("bench_protocol")
     if realism in (None, "?") and status in (None, "?"):
         return ""
-    return f"; scenes {realism or '?'}, change status {status or '?'}"
+    return (f"; scenes {realism or '?'}, change status {status or '?'}"
+            + (f", protocol {protocol}" if protocol not in (None, "?") else ""))
 
 
 def mixed_benchmarks(runs: Sequence[Any]) -> str | None:

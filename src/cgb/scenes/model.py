@@ -203,6 +203,8 @@ class SceneHistory:
     """What only a generator knows (synthetic scenes): per rescan id, its registration
     error and the objects nudged without an annotation. For diagnostics and tests; never
     for methods. Empty for real data."""
+    split: str = ""
+    """The scene's ``type`` in 3RScan.json (``train``, ``validation``, ``test``), or ''."""
 
     @property
     def id(self) -> str:

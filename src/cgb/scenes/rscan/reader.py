@@ -315,7 +315,7 @@ def _load_scene(root: Path, entry: SceneEntry, meta: dict, skip_bad: bool,
             _report(e, report)
             continue
         rescans.append(scan)
-    return SceneHistory(reference, rescans, annotated, motions)
+    return SceneHistory(reference, rescans, annotated, motions, split=entry.split)
 
 
 def _report(e: DatasetError, report: list | None) -> None:

@@ -211,7 +211,7 @@ def write_root(root: Path, scenes: list[SceneHistory], *, splits: dict[str, str]
     """Write ``scenes`` as a 3RScan-layout root at ``root`` (created if needed).
 
     ``splits``: reference scan id -> ``type`` (train / validation / test);
-    scenes not listed get ``"train"``.
+    scenes not listed get their ``split``, else ``"train"``.
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -229,7 +229,7 @@ def write_root(root: Path, scenes: list[SceneHistory], *, splits: dict[str, str]
             objects.append(_objects_entry(rescan))
             t = np.linalg.inv(ref.to_standard) @ rescan.to_standard
             entries.append(_rescan_entry(scene, rescan, t))
-        index.append({"reference": ref.id, "type": splits.get(ref.id, "train"), "scans": entries,
+        index.append({"reference": ref.id, "type": splits.get(ref.id, scene.split or "train"), "scans": entries,
                       "ambiguity": []})
     truths = {scene.id: scene.truth for scene in scenes if scene.truth}
     if truths:
