@@ -57,7 +57,6 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
         """Build the benchmark from ROOT into --out (resumable)."""
-        from cgb.benchmark.protocol import PROTOCOLS, SPLITS, TARGETS, preset
         from cgb.benchmark.build import (
             MEMORY_MODES,
             build_benchmark,
@@ -65,6 +64,7 @@ def register(app: typer.Typer) -> None:
             parse_size,
         )
         from cgb.benchmark.descriptions import DEFAULT_STYLE
+        from cgb.benchmark.protocol import PROTOCOLS, SPLITS, TARGETS, preset
         from cgb.benchmark.utterances import STYLES
         from cgb.geometry import Intrinsics
         from cgb.scenes.errors import DatasetError
