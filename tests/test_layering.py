@@ -97,16 +97,28 @@ def resolve(target: str, known: set[str]) -> str:
     return target
 
 
+def ancestors(module: str) -> list[str]:
+    """The packages above a module (``cgb.a.b`` -> ``cgb.a``, ``cgb``)."""
+    parts = module.split(".")
+    return [".".join(parts[:i]) for i in range(len(parts) - 1, 0, -1)]
+
+
 def graph(src: Path = SRC) -> dict[str, dict[str, int]]:
-    """module -> {module it imports: line of the first such import}."""
+    """module -> {module it imports: line of the first such import}.
+
+    Importing ``cgb.a.b`` runs the face ``cgb/a/__init__.py`` first, so the importer also imports
+    each package above the target that is not above the importer itself (those already run).
+    """
     mods = modules(src)
     g: dict[str, dict[str, int]] = {}
     for name, path in mods.items():
         deps = g.setdefault(name, {})
+        own = {name, *ancestors(name)}
         for target, line in imports(name, path, mods):
             t = resolve(target, set(mods))
-            if t != name:
-                deps.setdefault(t, line)
+            for m in (t, *ancestors(t)):
+                if m not in own and m in mods:
+                    deps.setdefault(m, line)
     return g
 
 
@@ -188,9 +200,10 @@ def test_methods_never_reach_truth_scenes_or_the_evaluator():
 
 
 def test_the_checks_can_fail(tmp_path):
-    """A tree with a circle, an arrow back up and a method importing the scenes fails each check."""
+    """A tree with a circle, an arrow back up, a method importing the scenes and a circle through a
+    package face (``s/__init__.py`` importing a module that imports a sibling of ``s``) fails each check."""
     pkg = tmp_path / "cgb"
-    for sub in ("geometry", "methods", "scenes"):
+    for sub in ("geometry", "methods", "scenes", "scenes/syn"):
         (pkg / sub).mkdir(parents=True)
         (pkg / sub / "__init__.py").write_text("")
     (pkg / "__init__.py").write_text("")
@@ -198,9 +211,14 @@ def test_the_checks_can_fail(tmp_path):
     (pkg / "geometry" / "b.py").write_text("def f():\n    from cgb.geometry.a import x\n    from cgb.scenes import c\n")
     (pkg / "scenes" / "c.py").write_text("")
     (pkg / "methods" / "m.py").write_text("from cgb.scenes.c import y\n")
+    (pkg / "scenes" / "syn" / "__init__.py").write_text("from cgb.scenes.syn.gen import g\n")
+    (pkg / "scenes" / "syn" / "gen.py").write_text("from cgb.scenes.writer import w\n")
+    (pkg / "scenes" / "syn" / "real.py").write_text("")
+    (pkg / "scenes" / "writer.py").write_text("from cgb.scenes.syn.real import r\n")
     g = graph(tmp_path)
-    assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"]]
-    assert arrows_back_up(g) == ["cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry"]
+    assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"],
+                          ["cgb.scenes.syn", "cgb.scenes.syn.gen", "cgb.scenes.writer"]]
+    assert "cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry" in arrows_back_up(g)
     with pytest.raises(AssertionError, match="no floor"):
         arrows_back_up({"cgb.nowhere.x": {"cgb.geometry": 1}})
     assert any(b.startswith(METHODS_NEVER) for b in g["cgb.methods.m"])

@@ -10,7 +10,7 @@ from cgb.cli._common import at_least, check_out_dir, choice, fail, one_of_old_ne
 
 
 def print_summary(summary: dict, root: Path | None = None) -> None:
-    """Rich tables of ``cgb.scenes.synthetic.summarize``: overview, categories, changes."""
+    """Rich tables of ``cgb.scenes.synthetic.generator.summarize``: overview, categories, changes."""
     from rich.console import Console
     from rich.table import Table
 
