@@ -33,7 +33,7 @@ def bench(tmp_path_factory) -> cgb.Benchmark:
 
 def test_benchmark_and_a_hand_driven_episode(bench):
     assert len(bench.samples) == 6 and bench.samples[0].utterance == "the chair closest to the table"
-    env = bench.make_env("s0000", perception="oracle")
+    env = bench.make_env("s0000", perception="oracle/none")
     frame = env.observe(env.start_pose.yawed(1.2))
     assert frame.truth is None  # sealed, as in `cgb run`
     dets = env.perception.detector.detect(frame, ["chair"])

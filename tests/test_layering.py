@@ -42,6 +42,14 @@ FLOORS: list[set[str]] = [
 ROOT = "cgb"
 """The package face (``cgb/__init__.py``): it loads ``cgb.api`` on first use of an API name."""
 
+LAZY = {
+    "cgb": "the package face: `import cgb` stays light, the API loads on the first use of an API name",
+    "cgb.render": "the package face: `import cgb.render` loads moderngl only when a Renderer is asked for",
+    "cgb.scenes": "the package face: importing the scene model does not load the 3RScan reader (load_root does)",
+    "cgb.cli.*": "each command imports its machinery when it runs, so `cgb --help` and light commands stay fast",
+}
+"""The only modules (``pkg.*``: a package and all it holds) that import ``cgb`` modules inside functions, and why."""
+
 METHODS_NEVER = ("cgb.scenes", "cgb.render", "cgb.memory", "cgb.truth", "cgb.benchmark.samples",
                  "cgb.benchmark.build", "cgb.benchmark.scene_loading", "cgb.run", "cgb.report", "cgb.api",
                  "cgb.cli")
@@ -58,12 +66,19 @@ def modules(src: Path = SRC) -> dict[str, Path]:
     return out
 
 
-def imports(name: str, path: Path, known: Iterable[str]) -> list[tuple[str, int]]:
-    """(imported cgb module, line) of every import in the file; ``from pkg import mod`` names ``pkg.mod``."""
+def imports(name: str, path: Path, known: Iterable[str], *, lazy: bool = False) -> list[tuple[str, int]]:
+    """(imported cgb module, line) of every import in the file; ``from pkg import mod`` names ``pkg.mod``.
+
+    ``lazy``: only the imports made inside functions."""
     known = set(known)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    inside = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+              for n in ast.walk(f)}
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(tree):
+        if lazy and id(node) not in inside:
+            continue
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -192,6 +207,19 @@ def test_no_import_circle():
     assert not found, "import circles: " + "; ".join(" <-> ".join(c) for c in found)
 
 
+def lazy_imports(src: Path = SRC) -> list[str]:
+    """``module:line imports target`` for each import of a ``cgb`` module inside a function, outside ``LAZY``."""
+    mods = modules(src)
+    return [f"{name}:{line} imports {target} inside a function" for name, path in mods.items()
+            if not any(name == k or (k.endswith(".*") and (name + ".").startswith(k[:-1])) for k in LAZY)
+            for target, line in imports(name, path, mods, lazy=True)]
+
+
+def test_imports_inside_functions_only_where_they_keep_something_lazy():
+    bad = lazy_imports()
+    assert not bad, "move these to the top of their module (or say in LAZY why not):\n" + "\n".join(bad)
+
+
 def test_methods_never_reach_truth_scenes_or_the_evaluator():
     g = graph()
     bad = [f"{a}:{line} imports {b}" for a, deps in g.items() if a.startswith("cgb.methods")
@@ -222,3 +250,5 @@ def test_the_checks_can_fail(tmp_path):
     with pytest.raises(AssertionError, match="no floor"):
         arrows_back_up({"cgb.nowhere.x": {"cgb.geometry": 1}})
     assert any(b.startswith(METHODS_NEVER) for b in g["cgb.methods.m"])
+    assert lazy_imports(tmp_path) == ["cgb.geometry.b:2 imports cgb.geometry.a inside a function",
+                                      "cgb.geometry.b:3 imports cgb.scenes.c inside a function"]

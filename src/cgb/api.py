@@ -3,24 +3,31 @@
     import cgb
     bench = cgb.load_benchmark("out/demo/bench")
     bench.samples[0].utterance                      # the benchmark's samples (cgb.benchmark.record.Sample)
-    env = bench.make_env(bench.samples[0].sample_id, perception="oracle")
+    env = bench.make_env(bench.samples[0].sample_id, perception="oracle/vlm")
     frame = env.observe(env.start_pose)             # one paid look: a Frame without the instance layer
     dets = env.perception.detector.detect(frame, ["chair"])
     env.submit(None)
     bench.score(env)                                # {'iou': ..., 'acc25': ..., 'actions': ..., ...}
+    bench.score(env, MyMethod(env.perception).run(env))   # a method's answer, scored as `cgb run` scores it
     results = cgb.evaluate(MyMethod, bench, limit=20)
     results.summary()                               # Acc@0.25 / Acc@0.5 / costs, as in `cgb report`
     results.to_pandas()                             # one row per sample (needs pandas)
 
 ``evaluate`` runs through the same runner as ``cgb run`` (same scoring,
 same SQLite results, resumable when given ``out=``); its results table is
-the rows of ``cgb export``. Episodes made by ``make_env`` are sealed exactly
-as in ``cgb run``: frames without ``truth``, a perception behind stand-ins.
+the rows of ``cgb export``. ``make_env`` opens an episode with the runner's own
+function (``cgb.run.episode.open_episode``: the benchmark's category table,
+the per-sample seed, the observation size) and ``score`` measures it with the
+runner's measures (``cgb.run.measures``), so a sample gives the same numbers
+either way. Episodes made by ``make_env`` are sealed exactly as in ``cgb
+run``: frames without ``truth``, a perception behind stand-ins. A perception
+is spelled as everywhere else (``cgb.perception.config``).
 """
 
 from __future__ import annotations
 
 import tempfile
+import warnings
 import weakref
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -30,29 +37,35 @@ from typing import Any
 from cgb.benchmark.manifest import read_manifest
 from cgb.benchmark.record import Sample
 from cgb.env import GroundingEnv
-from cgb.env.sealed import seal_perception
-from cgb.geometry import Intrinsics, scored_box
-from cgb.perception.factory import PerceptionConfig, build_perception
+from cgb.methods.base import Prediction, Trace
+from cgb.perception.config import PerceptionConfig, perception_config
 from cgb.report.export import flat_rows
 from cgb.report.tables import load_run, report_json, summaries
-from cgb.run.measures import iou_of
+from cgb.run.episode import Evaluation, open_episode
+from cgb.run.measures import hits, measure_answer, measure_costs, usage_measures
 from cgb.run.preflight import check_run
 from cgb.run.runner import RunConfig, read_samples, run, select
-from cgb.run.tasks import _labels, sample_seed
 from cgb.run.worker_cache import WorkerCache
 
-_SAMPLES: weakref.WeakKeyDictionary[GroundingEnv, Sample] = weakref.WeakKeyDictionary()
+_EPISODES: weakref.WeakKeyDictionary[GroundingEnv, Evaluation] = weakref.WeakKeyDictionary()
 
 
-def _perception_config(perception: Any) -> Any:
-    """``None`` / ``"oracle"`` / ``"oracle/paper"`` / ``"openai:MODEL"`` / dict / PerceptionConfig."""
+def _perception_config(perception: Any) -> PerceptionConfig:
+    """A spelling (``"oracle/paper"``, ``"openai:MODEL"``, what results name: ``cgb.perception.config``),
+    a dict of ``PerceptionConfig`` fields, a ``PerceptionConfig``, or None (the default, ``oracle/vlm``)."""
     if perception is None or isinstance(perception, PerceptionConfig):
         return (perception or PerceptionConfig()).validate()
     if isinstance(perception, dict):
         return PerceptionConfig.from_dict(perception).validate()
     if isinstance(perception, str):
-        vlm, _, noise = perception.partition("/")
-        return PerceptionConfig(vlm=vlm, noise=noise or "none").validate()
+        cfg = perception_config(perception)
+        if "/" not in perception and "=" not in perception:  # the API read these without noise before
+            old = perception_config(perception, noise="none").name
+            warnings.warn(f"perception={perception!r} means {cfg.name!r}, as in `cgb run` and every result "
+                          f"(noise preset {cfg.noise!r} wherever an oracle is used); before this release the "
+                          f"Python API read it as {old!r}: write that for the noise-free oracle. This note goes "
+                          "away in the next release.", FutureWarning, stacklevel=3)
+        return cfg
     raise TypeError(f"perception: expected a name, a dict or a PerceptionConfig, got {type(perception).__name__}")
 
 
@@ -72,31 +85,26 @@ class Benchmark:
 
     def make_env(self, sample_id: str, perception: Any = None, *, budget: int | None = None,
                  size: tuple[int, int] | None = None, seed: int = 0) -> GroundingEnv:
-        """An episode of one sample, as ``cgb run`` sets it up; ``env.perception`` is its perception."""
-        s = self.sample(sample_id)
-        cache = _cache()
-        bench = str(self.path)
-        history = cache.scene(cache.scene_root(bench), s.scene_id)
-        current = history.scan(s.current_scan)
-        sequence = cache.store(bench, s.current_scan, required=False)
-        memory = cache.store(bench, s.previous_scan)
-        intr = Intrinsics.scannet().scaled(*size) if size else (sequence or memory).intrinsics
-        raw = build_perception(_perception_config(perception),
-                               labels=_labels(history, s.current_scan, s.previous_scan),
-                               seed=sample_seed(seed, s.sample_id))
-        env = GroundingEnv(s, memory=memory, renderer=lambda: cache.renderer(current, intr), sequence=sequence,
-                           budget=budget, intrinsics=intr, perception=seal_perception(raw))
-        _SAMPLES[env] = s
+        """An episode of one sample, opened as ``cgb run`` opens it; ``env.perception`` is its perception."""
+        env, ev = open_episode(self.path, self.sample(sample_id), _perception_config(perception), size=size,
+                               seed=seed, budget=budget, cache=_cache(), by_hand=True)
+        ev.memory()  # a missing memory folder fails here, not at the first look
+        _EPISODES[env] = ev
         return env
 
-    def score(self, env: GroundingEnv) -> dict[str, Any]:
-        """IoU of the submitted box with the ground truth, hits and costs of an episode from ``make_env``."""
-        s = _SAMPLES.get(env)
-        if s is None:
+    def score(self, env: GroundingEnv, prediction: Prediction | None = None) -> dict[str, Any]:
+        """The measures of an episode from ``make_env``, as ``cgb run`` records them: the predicted box
+        (``prediction``'s, else the one given to ``env.submit``), its IoU with the ground truth and the
+        hits, costs and trajectory, module outcomes and VLM usage (a method's trace, else every call
+        made through ``env.perception``)."""
+        ev = _EPISODES.get(env)
+        if ev is None:
             raise ValueError("score: this environment was not made by Benchmark.make_env")
-        iou = iou_of(scored_box(env.submitted), s.gt_box)  # from the numbers, as `cgb run` scores
-        return {"sample_id": s.sample_id, "iou": iou, "acc25": iou >= 0.25, "acc50": iou >= 0.5,
-                **env.cost.to_dict()}
+        out = measure_answer(env, ev, prediction if prediction is not None else Prediction(None, Trace()))
+        if prediction is None:
+            out.update(usage_measures(ev.meter.usage()))
+        return {"sample_id": ev.sample.sample_id, "perception": ev.perception.name, **out, **hits(out["iou"]),
+                **measure_costs(env)}
 
 
 _WORKER_CACHE: list[Any] = []

@@ -45,7 +45,7 @@ def test_errors():
         make_method("nosuch", _P(), {})
     with pytest.raises(MethodError, match="cannot import"):
         make_method("nosuch_pkg.mod:X", _P(), {})
-    with pytest.raises(MethodError, match="no class"):
+    with pytest.raises(MethodError, match="has no .Nope."):
         make_method("cgb.methods.reference:Nope", _P(), {})
     with pytest.raises(MethodError, match="bad options"):
         make_method("noop", _P(), {"x": 1})

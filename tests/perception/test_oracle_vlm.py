@@ -225,3 +225,13 @@ def test_box_choice_follows_the_description_of_the_chosen_image(rooms, vlm):
     assert pick("") == best  # no help: the best-shown chair (visible fraction x size)
     assert pick("The chair is in the middle right of image 3, centred at 92% of the width and 50% of the height.") == 12
     assert pick("The chair is in the middle left of image 3, centred at 8% of the width and 50% of the height.") == 11
+
+
+def test_usage_adds_up():
+    from cgb.perception.questions import NO_USAGE, Usage
+
+    a = Usage(prompt_tokens=3, completion_tokens=1, cost_usd=0.5)
+    b = Usage(prompt_tokens=2, cost_usd=0.25, cached=True, calls=2)
+    assert a + b == Usage(prompt_tokens=5, completion_tokens=1, cost_usd=0.75, cached=True, calls=3)
+    assert sum([a, b], NO_USAGE) == a + b and NO_USAGE + a == a
+    assert Usage.of(object()) == Usage() and Usage.of(type("A", (), {"usage": b})()) is b

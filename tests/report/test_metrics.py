@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 
 from cgb.report.metrics import summarize
-from cgb.run.measures import anchor_group, row_iou
+from cgb.run.rows import anchor_group, row_iou
 
 
 def _row(sid, iou, *, status="ok", unique=True, relation="closest", ts="static", an="static",

@@ -15,6 +15,7 @@ from cgb.benchmark.record import Sample
 from cgb.geometry import Box3D
 from cgb.methods.base import Prediction, Trace
 from cgb.perception.base import Perception
+from cgb.perception.questions import Usage
 from cgb.scenes import load_root
 from cgb.scenes.rscan.writer import write_root
 from tests.conftest import make_history
@@ -287,7 +288,7 @@ class Answer:
         if self.via == "submit":
             env.submit(box)
             return Prediction(None, Trace())
-        return Prediction(box, Trace(cost_usd=self.cost))
+        return Prediction(box, Trace(usage=Usage(cost_usd=self.cost, calls=0)))
 
 
 class Spawner:

@@ -1,10 +1,14 @@
 """The perception options every command that runs a method shares.
 
 ``@with_perception_options`` on a command whose signature ends in
-``**perception_params`` adds ``--vlm --base-url --image-detail --detector
---segmenter --noise --vlm-cache`` to it; the command turns what it receives
-into a ``PerceptionConfig`` with ``config_from_options(**perception_params)``
-(a ``ValueError`` naming the option when a value is bad)::
+``**perception_params`` adds ``--perception --vlm --base-url --image-detail
+--detector --segmenter --noise --vlm-cache`` to it; the command turns what it
+receives into a ``PerceptionConfig`` with
+``config_from_options(**perception_params)`` (a ``ValueError`` naming the
+option when a value is bad). ``--perception`` takes the whole spelling
+(``cgb.perception.config``: ``oracle/paper``,
+``vlm=openai:MODEL/high,det=oracle/vlm,seg=oracle/vlm``, what results
+record); ``--vlm``, ``--detector`` and ``--segmenter`` one part of it each::
 
     @app.command("demo")
     @with_perception_options
@@ -22,10 +26,11 @@ from typing import Any
 import typer
 
 if typing.TYPE_CHECKING:
-    from cgb.perception.factory import PerceptionConfig
+    from cgb.perception.config import PerceptionConfig
 
 #: The shared options' parameter names, in help order (``detail``: the old spelling of ``image_detail``).
-PERCEPTION_OPTIONS = ("vlm", "base_url", "image_detail", "detector", "segmenter", "noise", "vlm_cache", "detail")
+PERCEPTION_OPTIONS = ("perception", "vlm", "base_url", "image_detail", "detector", "segmenter", "noise", "vlm_cache",
+                      "detail")
 DETAILS = ("low", "high")
 NOISE_HELP = "none | paper | vlm"
 """The oracle's noise presets as listed in --help (a test keeps it equal to the presets)."""
@@ -34,16 +39,21 @@ NOISE_HELP = "none | paper | vlm"
 def _options() -> dict[str, tuple[Any, Any]]:
     """name -> (type, a fresh typer.Option) of the shared options."""
     return {
-        "vlm": (str, typer.Option(
-            "oracle", "--vlm", help="Vision-language model: oracle | openai[:MODEL] (default model gpt-4.1).")),
+        "perception": (str | None, typer.Option(
+            None, "--perception", help="The whole perception in one string, as results name it: oracle/paper, "
+            "openai:MODEL/low, vlm=openai:MODEL,det=gdino (README: Perception spelling).")),
+        "vlm": (str | None, typer.Option(
+            None, "--vlm", help="Vision-language model: oracle, oracle/NOISE, oracle/NOISE/DETAIL | "
+            "openai[:MODEL], openai:MODEL/DETAIL (default oracle; default model gpt-4.1).")),
         "base_url": (str | None, typer.Option(
             None, "--base-url", help="OpenAI-compatible server URL (vLLM, Ollama); default api.openai.com.")),
         "image_detail": (str | None, typer.Option(
             None, "--image-detail", help="Image detail sent to the VLM: low | high (default high).")),
-        "detector": (str, typer.Option(
-            "oracle", "--detector", help="2D detector: oracle | gdino[:PATH] (GroundingDINO, needs the hf extra).")),
-        "segmenter": (str, typer.Option(
-            "oracle", "--segmenter", help="Segmenter: oracle | sam[:PATH] (SAM, needs the hf extra).")),
+        "detector": (str | None, typer.Option(
+            None, "--detector", help="2D detector: oracle | gdino[:PATH] (GroundingDINO, needs the hf extra; "
+            "default oracle).")),
+        "segmenter": (str | None, typer.Option(
+            None, "--segmenter", help="Segmenter: oracle | sam[:PATH] (SAM, needs the hf extra; default oracle).")),
         "noise": (str | None, typer.Option(
             None, "--noise", help=f"Oracle noise preset: {NOISE_HELP} (default vlm with any oracle component).")),
         "vlm_cache": (str | None, typer.Option(
@@ -53,11 +63,12 @@ def _options() -> dict[str, tuple[Any, Any]]:
 
 
 def config_from_options(
-    vlm: str = "oracle",
+    perception: str | None = None,
+    vlm: str | None = None,
     base_url: str | None = None,
     image_detail: str | None = None,
-    detector: str = "oracle",
-    segmenter: str = "oracle",
+    detector: str | None = None,
+    segmenter: str | None = None,
     noise: str | None = None,
     vlm_cache: str | None = None,
     detail: str | None = None,
@@ -68,22 +79,21 @@ def config_from_options(
     ``detail`` is the old spelling of ``image_detail`` (works for one release, with a warning).
     """
     from cgb.cli._common import deprecated
-    from cgb.perception.factory import PerceptionConfig, PerceptionConfigError
+    from cgb.perception.config import PerceptionConfigError, perception_config
 
     if detail is not None:
         if image_detail is not None and image_detail != detail:
             raise PerceptionConfigError("--image-detail: given twice (also as its old spelling --detail)")
         deprecated("--detail", "--image-detail")
         image_detail = detail
-    cfg = PerceptionConfig(
-        vlm=vlm, base_url=base_url or None, detail=image_detail or "high", detector=detector,
-        segmenter=segmenter, noise=noise, cache=vlm_cache or None, seed=seed,
-    )
     try:
-        return cfg.validate()
+        return perception_config(perception, vlm=vlm, detector=detector, segmenter=segmenter, noise=noise,
+                                 detail=image_detail, base_url=base_url or None, cache=vlm_cache or None, seed=seed)
     except PerceptionConfigError as exc:
         field, sep, rest = str(exc).partition(": ")
         flag = {"cache": "vlm-cache", "base_url": "base-url", "detail": "image-detail"}.get(field, field)
+        if field.startswith("perception"):  # perception 'SPELLING': ...
+            raise PerceptionConfigError(f"--{field}: {rest}") from exc
         raise PerceptionConfigError(f"--{flag}: {rest}" if sep else str(exc)) from exc
 
 

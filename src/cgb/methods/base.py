@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from cgb.geometry import Box3D
+from cgb.perception.questions import NO_USAGE, Usage
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -40,10 +41,8 @@ class Trace:
     events: list[dict[str, Any]] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     """Wall seconds per module, summed."""
-    vlm_calls: int = 0
-    prompt_tokens: int = 0
-    completion_tokens: int = 0
-    cost_usd: float = 0.0
+    usage: Usage = NO_USAGE
+    """VLM calls, tokens and USD of the answers counted (``add_usage``)."""
 
     def log(self, module: str, **data: Any) -> None:
         self.events.append({"module": module, **data})
@@ -57,15 +56,24 @@ class Trace:
             self.timings[module] = self.timings.get(module, 0.0) + time.perf_counter() - t0
 
     def add_usage(self, answer: Any) -> None:
-        """Count a perception ``Answer``'s usage (calls, tokens, USD)."""
-        u = getattr(answer, "usage", None)
-        if u is None:
-            self.vlm_calls += 1
-            return
-        self.vlm_calls += u.calls
-        self.prompt_tokens += u.prompt_tokens
-        self.completion_tokens += u.completion_tokens
-        self.cost_usd += u.cost_usd
+        """Count a perception ``Answer``'s usage (calls, tokens, USD; one call when it carries none)."""
+        self.usage = self.usage + Usage.of(answer)
+
+    @property
+    def vlm_calls(self) -> int:
+        return self.usage.calls
+
+    @property
+    def prompt_tokens(self) -> int:
+        return self.usage.prompt_tokens
+
+    @property
+    def completion_tokens(self) -> int:
+        return self.usage.completion_tokens
+
+    @property
+    def cost_usd(self) -> float:
+        return self.usage.cost_usd
 
     def to_dict(self) -> dict[str, Any]:
         return {

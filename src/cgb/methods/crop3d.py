@@ -18,7 +18,6 @@ None``); the default applies the benchmark's relation predicates
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +26,7 @@ import numpy as np
 from cgb.benchmark.record import RELATION_PHRASES
 from cgb.benchmark.relations import resolve
 from cgb.frame import Frame
+from cgb.loading import LoadError, load_object
 from cgb.methods import projection as proj
 from cgb.methods.base import Prediction, Trace
 from cgb.methods.baselines import central_rotation_poses
@@ -81,10 +81,10 @@ def _default_grounder(relation: str, candidates: dict[int, np.ndarray], anchors:
 
 
 def _load_callable(spec: str) -> Callable[..., int | None]:
-    module, _, attr = spec.partition(":")
-    if not module or not attr:
-        raise ValueError(f"grounder3d: expected 'module:function', got {spec!r}")
-    return getattr(importlib.import_module(module), attr)
+    try:
+        return load_object(spec)
+    except LoadError as e:
+        raise ValueError(f"grounder3d: {e}") from e
 
 
 class MemoryCropped3DGrounding:

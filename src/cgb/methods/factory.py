@@ -7,13 +7,9 @@ method that needs it. Methods are constructed as ``Class(perception, **options)`
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Any
 
+from cgb.loading import LoadError, load_object
 from cgb.methods.base import Method
 from cgb.perception.base import Perception
 
@@ -46,31 +42,10 @@ def resolve_method_class(name: str) -> type:
             f"unknown method {name!r}; built-in methods: {', '.join(method_names())} "
             "(or give 'package.module:Class' or 'path/to/file.py:Class')"
         )
-    module_name, _, class_name = spec.rpartition(":")
     try:
-        if module_name.endswith(".py"):
-            path = Path(module_name)
-            if not path.is_file():
-                raise MethodError(f"method {name!r}: file {path} not found")
-            # Keyed by the file's content too: a file edited since it was imported is imported again.
-            key = hashlib.sha256(str(path.resolve()).encode() + b"\0" + path.read_bytes()).hexdigest()[:16]
-            mod_id = f"cgb_user_method_{key}"
-            if mod_id in sys.modules:
-                module = sys.modules[mod_id]
-            else:
-                spec_ = importlib.util.spec_from_file_location(mod_id, path)
-                assert spec_ is not None and spec_.loader is not None
-                module = importlib.util.module_from_spec(spec_)
-                sys.modules[mod_id] = module
-                spec_.loader.exec_module(module)
-        else:
-            module = importlib.import_module(module_name)
-    except ImportError as e:
-        raise MethodError(f"method {name!r}: cannot import {module_name} ({e})") from e
-    cls = getattr(module, class_name, None)
-    if cls is None:
-        raise MethodError(f"method {name!r}: {module_name} has no class {class_name!r}")
-    return cls
+        return load_object(spec)
+    except LoadError as e:
+        raise MethodError(f"method {name!r}: {e}") from e
 
 
 def make_method(name: str, perception: Perception, options: dict[str, Any] | None = None) -> Method:

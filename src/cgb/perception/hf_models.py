@@ -180,7 +180,7 @@ class GroundingDinoDetector:
         self.text_threshold = float(text_threshold)
         self.device = device
         self._net, self._proc = model_obj, processor
-        self.name = f"gdino:{Path(self.model).name or self.model}"
+        self.name = f"gdino:{self.model}"  # as spelled: the same string means this model everywhere
 
     def _ready(self) -> tuple[Any, Any]:
         if self._net is None:
@@ -246,7 +246,7 @@ class SamSegmenter:
         self._net, self._proc = model_obj, processor
         self._cache: OrderedDict[bytes, Any] = OrderedDict()
         self._cache_size = int(cache_images)
-        self.name = f"sam:{Path(self.model).name or self.model}"
+        self.name = f"sam:{self.model}"  # as spelled: the same string means this model everywhere
 
     def _ready(self) -> tuple[Any, Any]:
         if self._net is None:

@@ -62,7 +62,7 @@ from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, i
 from cgb.perception.parsing import parse_reply
 from cgb.perception.pricing import call_cost
 from cgb.perception.prompts import PromptConfig, PromptSpec, render_prompt
-from cgb.perception.questions import Answer, Question, Usage, VLMError
+from cgb.perception.questions import NO_USAGE, Answer, Question, Usage, VLMError
 from cgb.perception.schemas import MODES, refuses_format, response_format
 from cgb.perception.transport import deadline_client, request_deadline
 
@@ -214,10 +214,10 @@ class OpenAIVLM:
                 self.cache = ResponseCache(cache)
             except (sqlite3.Error, OSError) as exc:
                 self._cache_broken(Path(cache), exc)
-        self.total = Usage(calls=0)
+        self.total = NO_USAGE
         """Usage summed over every ``ask`` of this instance (cached calls count 0 USD), plus the
         tokens and USD of billed replies that were rejected (``unanswered``)."""
-        self.unanswered = Usage(calls=0)
+        self.unanswered = NO_USAGE
         """Tokens and USD of replies the server billed but that gave no answer (malformed)."""
         self.response_formats: Counter[str] = Counter()
         """Answered requests per response format sent (``json_schema``, ``json_object``, ``none``)."""
@@ -286,13 +286,9 @@ class OpenAIVLM:
             self._cache_broken(self.cache.path, exc)
 
     def _count(self, answer: Answer) -> Answer:
-        u = answer.usage
-        assert u is not None
+        assert answer.usage is not None
         with self._lock:
-            self.total.calls += 1
-            self.total.prompt_tokens += u.prompt_tokens
-            self.total.completion_tokens += u.completion_tokens
-            self.total.cost_usd += u.cost_usd
+            self.total = self.total + answer.usage
         return answer
 
     def __getstate__(self) -> dict[str, Any]:
@@ -465,11 +461,10 @@ class OpenAIVLM:
     def _bill_unanswered(self, prompt: int, completion: int) -> None:
         if prompt or completion:
             cost, _ = call_cost(self.model, prompt, completion)
+            bill = Usage(prompt_tokens=prompt, completion_tokens=completion, cost_usd=cost, calls=0)
             with self._lock:
-                for u in (self.unanswered, self.total):
-                    u.prompt_tokens += prompt
-                    u.completion_tokens += completion
-                    u.cost_usd += cost
+                self.unanswered = self.unanswered + bill
+                self.total = self.total + bill
 
     def _read(self, resp: Any) -> tuple[str, int, int]:
         """(text, tokens) of a chat completion; ``_BadReply`` for anything else (an HTML page ...)."""

@@ -22,16 +22,34 @@ Direction = Literal["up", "down", "near", "far", "between"]
 DIRECTIONS: tuple[str, ...] = ("up", "down", "near", "far", "between")
 
 
-@dataclass(kw_only=True)
+@dataclass(frozen=True, kw_only=True)
 class Usage:
-    """Token usage and price of one VLM call."""
+    """Token usage and price of one VLM call, or of several summed with ``+`` (``sum`` starts from
+    ``NO_USAGE``)."""
 
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cost_usd: float = 0.0
     cached: bool = False
-    """True when the answer came from the response cache (no request sent)."""
+    """True when the answer came from the response cache (no request sent); of a sum: the last one's."""
     calls: int = 1
+
+    def __add__(self, other: Usage) -> Usage:
+        if not isinstance(other, Usage):
+            return NotImplemented
+        return Usage(prompt_tokens=self.prompt_tokens + other.prompt_tokens,
+                     completion_tokens=self.completion_tokens + other.completion_tokens,
+                     cost_usd=self.cost_usd + other.cost_usd, cached=other.cached, calls=self.calls + other.calls)
+
+    @staticmethod
+    def of(answer: object) -> Usage:
+        """What an answer cost: its ``usage``, or one call of unknown tokens when it carries none."""
+        u = getattr(answer, "usage", None)
+        return u if isinstance(u, Usage) else Usage()
+
+
+NO_USAGE = Usage(calls=0)
+"""Nothing spent: the start of a sum."""
 
 
 @dataclass(kw_only=True)
@@ -369,17 +387,13 @@ def ask_with_feedback(vlm: VisionLanguageModel, question: Question, max_tries: i
     Returns the last answer (which may still be invalid). Usage is summed over tries.
     """
     answer = vlm.ask(question)
-    total = Usage(calls=0)
+    total = NO_USAGE
     for attempt in range(max_tries):
         if attempt:
             question = replace(question, feedback=answer.error)
             answer = vlm.ask(question)
         if answer.usage is not None:
-            total.prompt_tokens += answer.usage.prompt_tokens
-            total.completion_tokens += answer.usage.completion_tokens
-            total.cost_usd += answer.usage.cost_usd
-            total.calls += answer.usage.calls
-            total.cached = answer.usage.cached
+            total = total + answer.usage
         if answer.valid:
             break
     answer.usage = total

@@ -20,10 +20,10 @@ from pathlib import Path
 from typing import IO, Any
 
 from cgb.csvsafe import safe_row
-from cgb.report.metrics import row_iou
 from cgb.report.types import RunData
 from cgb.run.names import method_name, method_title
 from cgb.run.preflight import failure_kind, failure_where
+from cgb.run.rows import row_iou
 from cgb.run.store import finite_json
 from cgb.scenes.errors import atomic_open, clean_stale_temps
 

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from cgb.benchmark.record import COARSE_TYPE, RELATIONS
-from cgb.run.measures import anchor_group, row_iou
+from cgb.run.rows import anchor_group, row_iou
 
 THRESHOLDS = (0.25, 0.5)
 PAPER_COST_UNIT_S = 1000.0

@@ -23,7 +23,8 @@ import traceback
 from typing import Any
 
 from cgb.run import tasks as _tasks
-from cgb.run.tasks import Task, failure_row, failure_text, run_one
+from cgb.run.rows import ResultRow, failure_text
+from cgb.run.tasks import Task, run_one
 from cgb.run.worker_cache import WorkerCache
 
 GRACE_S = 10.0
@@ -73,7 +74,7 @@ class EpisodeRunner:
             row: Any = run_one(task, self.cache, live)
         except BaseException as e:  # run_one returns failed rows; this is a bug, MemoryError, or an
             # exit / interrupt raised where run_one does not catch it (its limits, its renderer lease)
-            row = failure_row(task, failure_text(e), traceback.format_exc())
+            row = ResultRow.failed(task, failure_text(e), traceback.format_exc()).to_dict()
         self._done.put((token, row))
 
     def collect(self, timeout: float | None = None) -> list[tuple[Any, dict[str, Any]]]:
@@ -118,10 +119,9 @@ class EpisodeRunner:
             for tok, _ in overdue:
                 del self._running[tok]
         for _, (key, task, _started, live) in overdue:
-            row = failure_row(task, f"SampleTimeout: sample exceeded its time budget of {task.sample_timeout:g} s "
-                                    f"(given up {self.grace:g} s later, still running)")
             meter = live.get("vlm")
-            if meter is not None:
-                row.update(meter.usage())
-            out.append((key, row))
+            row = ResultRow.failed(task, f"SampleTimeout: sample exceeded its time budget of {task.sample_timeout:g} s "
+                                         f"(given up {self.grace:g} s later, still running)",
+                                   usage=None if meter is None else meter.usage())
+            out.append((key, row.to_dict()))
         return out

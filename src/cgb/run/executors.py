@@ -44,11 +44,13 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any, Protocol
 
+from cgb.loading import is_file_spec, split_spec
 from cgb.perception.ratelimit import BucketActor
 from cgb.render.threads import limit_render_threads, render_threads_per_worker
 from cgb.run.episode_runner import GRACE_S, EpisodeRunner
 from cgb.run.reaper import ChildReaper, end_children, end_group, end_own_group, lead_group
-from cgb.run.tasks import Task, failure_row
+from cgb.run.rows import ResultRow
+from cgb.run.tasks import Task
 
 __all__ = [
     "Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "make_executor", "ray_env_vars",
@@ -128,7 +130,7 @@ def _worker_main(tasks_in: Connection, rows_out: Connection, parent_pid: int, co
             except (BrokenPipeError, EOFError, OSError):
                 _exit_worker(0)
             except Exception as e:  # a row that cannot be pickled
-                rows_out.send((key, {**failure_row(row_task(row), f"result not sendable: {e}")}))
+                rows_out.send((key, ResultRow.failed(row_task(row), f"result not sendable: {e}").to_dict()))
     end_children()  # what methods started and left running
     os._exit(0)  # episode threads given up on must not keep the process alive
 
@@ -147,7 +149,7 @@ def _idle(stop: threading.Event) -> list:
 
 
 def row_task(row: dict[str, Any]) -> Task:
-    """A stand-in task carrying a row's key fields (for ``failure_row``)."""
+    """A stand-in task carrying a row's key fields (for ``ResultRow.failed``)."""
     return Task(bench="", sample={"sample_id": row.get("sample_id", "?")}, method=str(row.get("method", "?")),
                 config_hash=str(row.get("config_hash", "")))
 
@@ -258,8 +260,8 @@ class LocalExecutor:
                     for i, _ in lost:
                         losses[i] += 1
                         if losses[i] > self.retries:
-                            yield failure_row(tasks[i], f"worker process died while running this sample "
-                                                        f"({why}; tried {losses[i]} times)")
+                            yield ResultRow.failed(tasks[i], f"worker process died while running this sample "
+                                                             f"({why}; tried {losses[i]} times)").to_dict()
                         else:
                             retry.append(i)
                     _close(w)
@@ -349,9 +351,9 @@ def ray_env_vars(cpus: float = 1) -> dict[str, str]:
 
 def method_file(method: str) -> tuple[Path, str] | None:
     """(the file, the class) of a ``path/to/file.py:Class`` method spec; None for other specs."""
-    module, sep, cls = method.rpartition(":")
-    if not sep or not module.endswith(".py"):
+    if not is_file_spec(method):
         return None
+    module, cls = split_spec(method)
     return Path(module), cls
 
 
@@ -518,7 +520,7 @@ class RayExecutor:
                             retried.add(i)
                             pending.put_back(a, i)
                         else:
-                            yield failure_row(tasks[i], f"{type(e).__name__}: {e}")
+                            yield ResultRow.failed(tasks[i], f"{type(e).__name__}: {e}").to_dict()
         finally:
             for a in actors + ([bucket] if bucket is not None else []):  # ends their processes
                 ray.kill(a, no_restart=True)

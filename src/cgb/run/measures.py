@@ -41,18 +41,24 @@ report's (``cgb.report.diagnostics.module_table``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from cgb.benchmark.record import Sample
+from cgb.env.cost import trajectory_cost
 from cgb.env.environment import GroundingEnv
 from cgb.frame import Frame
 from cgb.geometry import Box3D, InvalidBox, iou_3d, scored_box
 from cgb.methods.base import Prediction, Trace
+from cgb.perception.questions import Usage
+from cgb.run.episode import Evaluation
 from cgb.scenes import categories
 from cgb.truth import with_truth
+
+THRESHOLDS = (0.25, 0.5)
+"""The IoU a hit needs: Acc@0.25 and Acc@0.5 (as ScanRefer, ReferIt3D and VLM-Grounder score)."""
 
 #: Per-episode module outcomes, in pipeline order.
 MODULES = (
@@ -97,24 +103,51 @@ def iou_of(box: Box3D | None, gt: Box3D) -> float:
     return iou
 
 
-def row_iou(row: Mapping[str, Any]) -> float:
-    """IoU of a row; 0 for a failed sample, a missing prediction or a stored value that is no IoU
-    (not a finite number in [0, 1]: a row of a store written before scores were checked)."""
-    if row.get("status", "ok") != "ok":
-        return 0.0
+def hits(iou: float) -> dict[str, bool]:
+    """``acc25`` / ``acc50``: whether ``iou`` reaches each threshold."""
+    return {"acc25": iou >= THRESHOLDS[0], "acc50": iou >= THRESHOLDS[1]}
+
+
+def usage_measures(u: Usage) -> dict[str, Any]:
+    """The VLM calls, tokens and USD of an episode, as row fields."""
+    return {"vlm_calls": u.calls, "prompt_tokens": u.prompt_tokens, "completion_tokens": u.completion_tokens,
+            "cost_usd": u.cost_usd}
+
+
+def measure_costs(env: GroundingEnv | None) -> dict[str, Any]:
+    """Actions, translation and rotation seconds (``trans3d_s``: translation on 3D distance, the
+    authors' code variant) and the trajectory (start pose first, 4x4 row-major) of an episode;
+    zero for an episode that never opened (``env`` None)."""
+    if env is None:
+        return {"actions": 0, "trans_s": 0.0, "rot_s": 0.0, "total_s": 0.0, "trans3d_s": 0.0, "trajectory": []}
+    traj = env.trajectory
+    return {**env.cost.to_dict(), "trans3d_s": trajectory_cost(traj[0], traj[1:], horizontal=False).trans_s,
+            "trajectory": [p.to_list() for p in traj]}
+
+
+def measure_answer(env: GroundingEnv, ev: Evaluation, prediction: Any) -> dict[str, Any]:
+    """The predicted box, its IoU, the trace, the module outcomes and the VLM usage of an episode's answer.
+
+    The usage is what the method's trace counted plus what the backend was billed for replies that
+    never became an answer. ``InvalidAnswer`` when the answer cannot be scored (``answer_box``).
+    """
+    box = answer_box(prediction, env.submitted)  # a fresh Box3D of the numbers
+    out: dict[str, Any] = {"pred_box": None if box is None else box.to_list(), "iou": iou_of(box, ev.sample.gt_box),
+                           "trace": prediction.trace.to_dict(),
+                           **usage_measures(prediction.trace.usage + ev.meter.unanswered())}
+    if info := ev.meter.info():
+        out["trace"]["vlm"] = info  # e.g. {"response_formats": {"json_object": 2}, "format_note": ...}
+    out["modules"] = module_outcomes(ev.sample, out["trace"], out["iou"], env, ev.memory)
+    return out
+
+
+def module_outcomes(sample: Sample, trace: dict[str, Any], iou: float, env: GroundingEnv,
+                    memory: Callable[[], Any]) -> dict[str, Any]:
+    """``diagnose`` of a finished episode; ``{"error": ...}`` instead of failing the sample."""
     try:
-        v = float(row.get("iou") or 0.0)
-    except (TypeError, ValueError):
-        return 0.0
-    return v if 0.0 <= v <= 1.0 else 0.0  # NaN fails both comparisons
-
-
-def anchor_group(status: Any) -> str:
-    """One change label for a sample's anchors: ``static`` if all are static, else the first change."""
-    if isinstance(status, str):
-        return status or "static"
-    changed = [s for s in (status or []) if s != "static"]
-    return changed[0] if changed else "static"
+        return diagnose(sample, trace, frame_lookup(sample, env, memory), iou)
+    except Exception as e:  # diagnostics must never fail a finished sample
+        return {"error": f"{type(e).__name__}: {e}"}
 
 
 def frame_lookup(sample: Sample, env: GroundingEnv, memory: Any) -> Any:

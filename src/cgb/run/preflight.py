@@ -28,10 +28,10 @@ from typing import Any
 
 from cgb.benchmark.manifest import ManifestError, read_manifest, scene_root
 from cgb.env.sealed import seal_perception
+from cgb.loading import LoadError, load_object
 from cgb.memory.index import MemoryStoreError, frame_path, read_index
 from cgb.methods.factory import MethodError, make_method
-from cgb.perception.factory import DEFAULT_OPENAI_MODEL
-from cgb.run.tasks import import_object
+from cgb.perception.config import DEFAULT_OPENAI_MODEL, split_spec
 
 SERVER_TIMEOUT_S = 10.0
 """Seconds the one request to a named VLM server may take."""
@@ -61,18 +61,13 @@ def check_method(name: str, options: dict[str, Any], perception: Any) -> str:
 def build_test_perception(cfg: Any, factory: str) -> Any:
     """The run's perception built once in this process (oracle parts with an empty label map)."""
     try:
-        make = import_object(factory)
-    except (ValueError, ImportError, AttributeError) as e:
+        make = load_object(factory)
+    except LoadError as e:
         raise PreflightError(f"--perception-factory {factory}: {e}") from None
     try:
         return make(cfg, labels={}, seed=0)
     except Exception as e:
         raise PreflightError(f"perception: {type(e).__name__}: {e}") from None
-
-
-def _spec_arg(spec: str) -> tuple[str, str | None]:
-    name, sep, arg = str(spec).partition(":")
-    return name.strip().lower(), (arg.strip() or None) if sep else None
 
 
 def looks_like_path(text: str) -> bool:
@@ -119,7 +114,7 @@ def check_perception(cfg: Any, environ: Mapping[str, str] | None = None) -> None
     if cfg is None:
         return
     environ = os.environ if environ is None else environ
-    vlm, arg = _spec_arg(cfg.vlm)
+    vlm, arg = split_spec(cfg.vlm)
     if vlm == "openai":
         model = arg or DEFAULT_OPENAI_MODEL
         key = environ.get("OPENAI_API_KEY", "").strip() or None
@@ -128,7 +123,7 @@ def check_perception(cfg: Any, environ: Mapping[str, str] | None = None) -> None
         if cfg.base_url is not None:
             check_server(cfg.base_url, model, key)
     for flag, spec in (("--detector", cfg.detector), ("--segmenter", cfg.segmenter)):
-        name, arg = _spec_arg(spec)
+        name, arg = split_spec(spec)
         if name != "oracle" and arg is not None:
             check_model_folder(f"{flag} {spec}", arg)
 

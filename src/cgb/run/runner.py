@@ -26,9 +26,9 @@ from cgb.perception.ratelimit import RateLimit
 from cgb.run import identity
 from cgb.run.executors import Executor, make_executor
 from cgb.run.identity import code_version  # noqa: F401 (re-exported: runner.code_version)
-from cgb.run.measures import row_iou
 from cgb.run.provenance import run_provenance
-from cgb.run.store import IDENTITY_COLUMNS, ResultStore, StoreError, dumps
+from cgb.run.rows import ResultRow, row_iou
+from cgb.run.store import ResultStore, StoreError, dumps
 from cgb.run.tasks import DEFAULT_PERCEPTION_FACTORY, Task, config_dict, config_hash
 from cgb.run.worker_cache import WorkerCache
 from cgb.scenes.errors import atomic_write, clean_stale_temps
@@ -98,6 +98,7 @@ class RunConfig:
             "method": self.method,
             "method_options": config_dict(self.method_options),
             "perception": config_dict(self.perception),
+            "perception_name": getattr(self.perception, "name", None),
             "perception_factory": self.perception_factory,
             "seed": self.seed,
             "budget": self.budget,
@@ -314,12 +315,7 @@ def _store(store: ResultStore, row: dict[str, Any]) -> dict[str, Any]:
     except StoreError:
         raise  # the store itself failed (disk full, read-only): no row can be stored, stop
     except (TypeError, ValueError, OverflowError) as e:
-        keep = ("sample_id", "method", "perception", "config_hash", "scene_id", "current_scan",
-                "previous_scan", "relation", "coarse_type", "unique_target", "target_label",
-                "target_status", "anchor_status", "worker", "started", "finished", *IDENTITY_COLUMNS)
-        failed = {k: row.get(k) for k in keep}
-        failed.update(status="failed", iou=0.0, error=f"could not store the result row: {e}")
-        failed["perception"] = failed["perception"] or "unknown"
+        failed = ResultRow.unstorable(row, str(e)).to_dict()
         store.put(failed)
         return failed
 

@@ -20,52 +20,8 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-#: Column name -> SQL type. JSON columns hold text; booleans are 0/1.
-COLUMNS: dict[str, str] = {
-    "sample_id": "TEXT NOT NULL",
-    "method": "TEXT NOT NULL",
-    "perception": "TEXT NOT NULL",
-    "config_hash": "TEXT NOT NULL",
-    "status": "TEXT NOT NULL",  # ok | failed
-    "scene_id": "TEXT",
-    "current_scan": "TEXT",
-    "previous_scan": "TEXT",
-    "relation": "TEXT",
-    "coarse_type": "TEXT",
-    "unique_target": "INTEGER",
-    "target_label": "TEXT",
-    "target_status": "TEXT",
-    "anchor_status": "TEXT",  # aggregated: static unless an anchor changed
-    "anchor_statuses": "TEXT",  # JSON list, one per anchor
-    "pred_box": "TEXT",  # JSON [cx, cy, cz, sx, sy, sz] or NULL
-    "gt_box": "TEXT",  # JSON
-    "iou": "REAL",
-    "actions": "INTEGER",
-    "trans_s": "REAL",
-    "rot_s": "REAL",
-    "total_s": "REAL",
-    "trans3d_s": "REAL",  # translation time with 3D distance (the authors' code variant)
-    "trajectory": "TEXT",  # JSON list of 4x4 row-major poses, start pose first
-    "trace": "TEXT",  # JSON Trace.to_dict()
-    "modules": "TEXT",  # JSON module diagnostics {module: true|false|null} (cgb.report.diagnostics)
-    "timings": "TEXT",  # JSON {phase: seconds}
-    "vlm_calls": "INTEGER",
-    "prompt_tokens": "INTEGER",
-    "completion_tokens": "INTEGER",
-    "cost_usd": "REAL",
-    "error": "TEXT",
-    "traceback": "TEXT",
-    "worker": "TEXT",
-    "started": "REAL",  # unix seconds
-    "finished": "REAL",
-    # What the row's result depends on beyond its config (cgb.run.identity); NULL in older stores.
-    "bench_hash": "TEXT",
-    "method_version": "TEXT",  # digest of the user's method file, or "cgb <code version>"
-    "code_version": "TEXT",  # cgb version + git commit of the process that ran the sample
-    "packages": "TEXT",  # JSON {distribution: version}
-    "allow_mixed": "INTEGER",  # the run was allowed to add to a folder of another identity
-}
-IDENTITY_COLUMNS = ("bench_hash", "method_version", "code_version", "packages", "allow_mixed")
+from cgb.run.rows import COLUMNS, IDENTITY_COLUMNS  # noqa: F401 (IDENTITY_COLUMNS re-exported)
+
 KEY = ("sample_id", "method", "perception", "config_hash")
 JSON_COLUMNS = ("anchor_statuses", "pred_box", "gt_box", "trajectory", "trace", "modules", "timings", "packages")
 NUMBER_COLUMNS = tuple(k for k, t in COLUMNS.items() if t in ("REAL", "INTEGER"))
