@@ -42,6 +42,14 @@ FLOORS: list[set[str]] = [
 ROOT = "cgb"
 """The package face (``cgb/__init__.py``): it loads ``cgb.api`` on first use of an API name."""
 
+LAZY = {
+    "cgb": "the package face: `import cgb` stays light, the API loads on the first use of an API name",
+    "cgb.render": "the package face: `import cgb.render` loads moderngl only when a Renderer is asked for",
+    "cgb.scenes": "the package face: importing the scene model does not load the 3RScan reader (load_root does)",
+    "cgb.cli.*": "each command imports its machinery when it runs, so `cgb --help` and light commands stay fast",
+}
+"""The only modules (``pkg.*``: a package and all it holds) that import ``cgb`` modules inside functions, and why."""
+
 METHODS_NEVER = ("cgb.scenes", "cgb.render", "cgb.memory", "cgb.truth", "cgb.benchmark.samples",
                  "cgb.benchmark.build", "cgb.benchmark.scene_loading", "cgb.run", "cgb.report", "cgb.api",
                  "cgb.cli")
@@ -58,12 +66,19 @@ def modules(src: Path = SRC) -> dict[str, Path]:
     return out
 
 
-def imports(name: str, path: Path, known: Iterable[str]) -> list[tuple[str, int]]:
-    """(imported cgb module, line) of every import in the file; ``from pkg import mod`` names ``pkg.mod``."""
+def imports(name: str, path: Path, known: Iterable[str], *, lazy: bool = False) -> list[tuple[str, int]]:
+    """(imported cgb module, line) of every import in the file; ``from pkg import mod`` names ``pkg.mod``.
+
+    ``lazy``: only the imports made inside functions."""
     known = set(known)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    inside = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+              for n in ast.walk(f)}
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(tree):
+        if lazy and id(node) not in inside:
+            continue
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -97,23 +112,28 @@ def resolve(target: str, known: set[str]) -> str:
     return target
 
 
+def ancestors(module: str) -> list[str]:
+    """The packages above a module (``cgb.a.b`` -> ``cgb.a``, ``cgb``)."""
+    parts = module.split(".")
+    return [".".join(parts[:i]) for i in range(len(parts) - 1, 0, -1)]
+
+
 def graph(src: Path = SRC) -> dict[str, dict[str, int]]:
-    """module -> {module it imports: line of the first such import}."""
+    """module -> {module it imports: line of the first such import}.
+
+    Importing ``cgb.a.b`` runs the face ``cgb/a/__init__.py`` first, so the importer also imports
+    each package above the target that is not above the importer itself (those already run).
+    """
     mods = modules(src)
     g: dict[str, dict[str, int]] = {}
     for name, path in mods.items():
         deps = g.setdefault(name, {})
+        own = {name, *ancestors(name)}
         for target, line in imports(name, path, mods):
             t = resolve(target, set(mods))
-            if t != name:
-                deps.setdefault(t, line)
-            # Importing a.b.c runs a/b/__init__.py first: an arrow to every package above the target,
-            # but for the packages this module is itself inside (those are already being imported).
-            up = t.rpartition(".")[0]
-            while up in mods and up != ROOT:
-                if not name.startswith(up + "."):
-                    deps.setdefault(up, line)
-                up = up.rpartition(".")[0]
+            for m in (t, *ancestors(t)):
+                if m not in own and m in mods:
+                    deps.setdefault(m, line)
     return g
 
 
@@ -187,6 +207,19 @@ def test_no_import_circle():
     assert not found, "import circles: " + "; ".join(" <-> ".join(c) for c in found)
 
 
+def lazy_imports(src: Path = SRC) -> list[str]:
+    """``module:line imports target`` for each import of a ``cgb`` module inside a function, outside ``LAZY``."""
+    mods = modules(src)
+    return [f"{name}:{line} imports {target} inside a function" for name, path in mods.items()
+            if not any(name == k or (k.endswith(".*") and (name + ".").startswith(k[:-1])) for k in LAZY)
+            for target, line in imports(name, path, mods, lazy=True)]
+
+
+def test_imports_inside_functions_only_where_they_keep_something_lazy():
+    bad = lazy_imports()
+    assert not bad, "move these to the top of their module (or say in LAZY why not):\n" + "\n".join(bad)
+
+
 def test_methods_never_reach_truth_scenes_or_the_evaluator():
     g = graph()
     bad = [f"{a}:{line} imports {b}" for a, deps in g.items() if a.startswith("cgb.methods")
@@ -195,9 +228,10 @@ def test_methods_never_reach_truth_scenes_or_the_evaluator():
 
 
 def test_the_checks_can_fail(tmp_path):
-    """A tree with a circle, an arrow back up and a method importing the scenes fails each check."""
+    """A tree with a circle, an arrow back up, a method importing the scenes and a circle through a
+    package face (``s/__init__.py`` importing a module that imports a sibling of ``s``) fails each check."""
     pkg = tmp_path / "cgb"
-    for sub in ("geometry", "methods", "scenes"):
+    for sub in ("geometry", "methods", "scenes", "scenes/syn"):
         (pkg / sub).mkdir(parents=True)
         (pkg / sub / "__init__.py").write_text("")
     (pkg / "__init__.py").write_text("")
@@ -205,18 +239,16 @@ def test_the_checks_can_fail(tmp_path):
     (pkg / "geometry" / "b.py").write_text("def f():\n    from cgb.geometry.a import x\n    from cgb.scenes import c\n")
     (pkg / "scenes" / "c.py").write_text("")
     (pkg / "methods" / "m.py").write_text("from cgb.scenes.c import y\n")
+    (pkg / "scenes" / "syn" / "__init__.py").write_text("from cgb.scenes.syn.gen import g\n")
+    (pkg / "scenes" / "syn" / "gen.py").write_text("from cgb.scenes.writer import w\n")
+    (pkg / "scenes" / "syn" / "real.py").write_text("")
+    (pkg / "scenes" / "writer.py").write_text("from cgb.scenes.syn.real import r\n")
     g = graph(tmp_path)
-    assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"]]
-    assert sorted(arrows_back_up(g)) == ["cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry",
-                                         "cgb.geometry.b:3 imports cgb.scenes: cgb.scenes is not below cgb.geometry"]
+    assert circles(g) == [["cgb.geometry.a", "cgb.geometry.b"],
+                          ["cgb.scenes.syn", "cgb.scenes.syn.gen", "cgb.scenes.writer"]]
+    assert "cgb.geometry.b:3 imports cgb.scenes.c: cgb.scenes is not below cgb.geometry" in arrows_back_up(g)
     with pytest.raises(AssertionError, match="no floor"):
         arrows_back_up({"cgb.nowhere.x": {"cgb.geometry": 1}})
     assert any(b.startswith(METHODS_NEVER) for b in g["cgb.methods.m"])
-    # A circle through a package's __init__: importing cgb.scenes.sub.r runs sub/__init__.py, which
-    # imports gen, which imports w, which imported r (the scan model's file name once did this).
-    (pkg / "scenes" / "sub").mkdir()
-    (pkg / "scenes" / "sub" / "__init__.py").write_text("from cgb.scenes.sub.gen import g\n")
-    (pkg / "scenes" / "sub" / "gen.py").write_text("from cgb.scenes.w import write\n")
-    (pkg / "scenes" / "sub" / "r.py").write_text("NAME = 'x'\n")
-    (pkg / "scenes" / "w.py").write_text("from cgb.scenes.sub.r import NAME\n")
-    assert ["cgb.scenes.sub", "cgb.scenes.sub.gen", "cgb.scenes.w"] in circles(graph(tmp_path))
+    assert lazy_imports(tmp_path) == ["cgb.geometry.b:2 imports cgb.geometry.a inside a function",
+                                      "cgb.geometry.b:3 imports cgb.scenes.c inside a function"]
