@@ -175,12 +175,15 @@ def _method_spec(method: Any) -> str:
 def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = None, samples: list[str] | None = None,
              limit: int | None = None, out: str | Path | None = None, workers: int = 0,
              method_options: dict[str, Any] | None = None, seed: int = 0, budget: int | None = None,
-             size: tuple[int, int] | None = None, progress: bool = False, allow_mixed: bool = False) -> Results:
+             size: tuple[int, int] | None = None, progress: bool = False, allow_mixed: bool = False,
+             subset: int | None = None, subset_seed: int | None = None) -> Results:
     """Run ``method`` (a class taking ``(perception, **options)``, or a ``cgb run --method`` name) on
     ``bench`` and return its results table. Checks the setup first (``cgb.run.preflight``); ``out``
     keeps the run folder (resumable; default: a temporary folder; one holding results of another
     benchmark, method source or code version raises ``MixedRun`` unless ``allow_mixed``);
-    ``workers=0`` runs in this process, which a class defined in a notebook needs."""
+    ``workers=0`` runs in this process, which a class defined in a notebook needs. ``subset``
+    draws that many samples at random (stable for the benchmark and ``subset_seed``, default
+    ``seed``), as ``cgb run --subset``."""
     b = bench if isinstance(bench, Benchmark) else load_benchmark(bench)
     spec = _method_spec(method)
     if spec.startswith("__main__:") and workers:
@@ -188,8 +191,9 @@ def evaluate(method: Any, bench: Benchmark | str | Path, *, perception: Any = No
     folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="cgb-run-"))
     cfg = RunConfig(bench=b.path, out=folder, method=spec, method_options=dict(method_options or {}),
                     perception=_perception_config(perception), seed=seed, workers=workers, limit=limit,
-                    samples=samples, budget=budget, render_size=size, allow_mixed=allow_mixed)
-    check_run(cfg, select(b.samples, samples, limit))
+                    samples=samples, budget=budget, render_size=size, allow_mixed=allow_mixed,
+                    subset=subset, subset_seed=subset_seed)
+    check_run(cfg, select(b.samples, samples, limit, subset, cfg.subset_seed_used))
     run(cfg, progress=progress)
     data = load_run(folder)
     data.rows = [r for r in data.rows if r["method"] == spec and r["config_hash"] == cfg.hash]

@@ -106,6 +106,10 @@ def register(app: typer.Typer) -> None:
         ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (ray executor)."),
         limit: int = typer.Option(None, "--limit", help="At most this many samples (file order)."),
         sample_ids: str = typer.Option(None, "--sample-ids", help="Comma-separated sample ids."),
+        subset: int = typer.Option(None, "--subset", help="A random subset of N samples, stable for the "
+                                   "benchmark and --subset-seed (the paper's 50-sample experiments); recorded "
+                                   "in config.json and named in reports."),
+        subset_seed: int = typer.Option(None, "--subset-seed", help="Seed of the --subset draw (default: --seed)."),
         samples_old: str = typer.Option(None, "--samples", hidden=True, help="Old spelling of --sample-ids."),
         method_option: list[str] = typer.Option(
             [], "--method-option", "-O", help="Method option key=value (repeatable)."),
@@ -146,6 +150,7 @@ def register(app: typer.Typer) -> None:
         choice("--executor", executor, ("local", "ray"))
         at_least("--workers", workers, 0)
         at_least("--limit", limit, 1)
+        at_least("--subset", subset, 1)
         at_least("--budget", budget, 0)
         at_least("--concurrency", concurrency, 1)
         if sample_timeout < 0:
@@ -171,6 +176,7 @@ def register(app: typer.Typer) -> None:
         cfg = RunConfig(
             bench=bench, out=out, method=method, method_options=options, perception=perception,
             seed=seed, workers=workers, executor=executor, ray_address=ray_address, limit=limit,
+            subset=subset, subset_seed=subset_seed,
             samples=ids, budget=budget, render_size=render_size, concurrency=concurrency,
             sample_timeout=sample_timeout or None, request_timeout=request_timeout,
             rpm=rpm, tpm=tpm, gpus_per_worker=gpus_per_worker, allow_mixed=allow_mixed,

@@ -105,9 +105,17 @@ def report_provenance(runs: Sequence[Any], items: Sequence[Any] = ()) -> list[st
             f"{_scenes_note(c)}), "
             f"code {c.get('code_version', '?')}, config {c.get('config_hash', '?')}, "
             f"perception {', '.join(perceptions) or '?'}, run {_date_range(run.rows)}"
-            + (f"; MIXED: {mixed}" if mixed else "")
+            + subset_note(c) + (f"; MIXED: {mixed}" if mixed else "")
         )
     return lines
+
+
+def subset_note(c: dict[str, Any]) -> str:
+    """``; subset 50 (seed 3, ids 1a2b3c4d5e6f)`` for a run of ``--subset``, else ''."""
+    sub = c.get("subset")
+    if not isinstance(sub, dict):
+        return ""
+    return f"; subset {sub.get('n', '?')} (seed {sub.get('seed', '?')}, ids {sub.get('ids', '?')})"
 
 
 def _scenes_note(c: dict[str, Any]) -> str:

@@ -10,7 +10,9 @@ fail the same way) is stored and stops the run at once (``RunAborted``).
 
 from __future__ import annotations
 
+import hashlib
 import json
+import random
 import signal
 import threading
 import time
@@ -58,6 +60,11 @@ class RunConfig:
     """Run at most this many samples (the first ones in file order)."""
     samples: list[str] | None = None
     """Only these sample ids."""
+    subset: int | None = None
+    """Run a random subset of this many samples (``draw_subset``: stable for a benchmark and
+    ``subset_seed``), as the paper's 50-sample experiments."""
+    subset_seed: int | None = None
+    """Seed of the subset draw (None = ``seed``)."""
     budget: int | None = None
     """Observation budget per episode."""
     render_size: tuple[int, int] | None = None
@@ -90,6 +97,10 @@ class RunConfig:
             perception_factory=self.perception_factory,
         )
 
+    @property
+    def subset_seed_used(self) -> int:
+        return self.seed if self.subset_seed is None else int(self.subset_seed)
+
     def resolved(self) -> dict[str, Any]:
         """What ``config.json`` holds."""
         return {
@@ -113,6 +124,7 @@ class RunConfig:
             "gpus_per_worker": self.gpus_per_worker,
             "limit": self.limit,
             "samples": self.samples,
+            "subset": None if self.subset is None else {"n": self.subset, "seed": self.subset_seed_used},
             "code_version": identity.code_version(),
             "allow_mixed": self.allow_mixed,
         }
@@ -155,7 +167,30 @@ def read_samples(bench: Path) -> list[Sample]:
     return samples
 
 
-def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> list[Sample]:
+def draw_subset(samples: list[Sample], n: int, seed: int) -> list[Sample]:
+    """``n`` samples drawn at random, in file order; the same for the same sample ids and seed.
+
+    The draw depends only on the sorted sample ids and the seed, so it is stable for a
+    benchmark whatever its file order or the Python version.
+    """
+    if n < 1:
+        raise ValueError(f"subset must be >= 1, got {n}")
+    if n > len(samples):
+        raise ValueError(f"subset of {n} asked, but the selection holds {len(samples)} samples")
+    ids = sorted(s.sample_id for s in samples)
+    key = hashlib.sha256("\n".join(ids).encode()).hexdigest()[:16]
+    chosen = set(random.Random(f"subset|{seed}|{key}").sample(ids, n))
+    return [s for s in samples if s.sample_id in chosen]
+
+
+def subset_digest(samples: list[Sample]) -> str:
+    """12 hex digits naming a set of sample ids (what a report compares runs' subsets by)."""
+    return hashlib.sha256("\n".join(sorted(s.sample_id for s in samples)).encode()).hexdigest()[:12]
+
+
+def select(samples: list[Sample], ids: list[str] | None, limit: int | None, subset: int | None = None,
+           subset_seed: int = 0) -> list[Sample]:
+    """The samples a run takes: ``ids`` (in file order), then a random ``subset``, then ``limit``."""
     if ids is not None:
         known = {s.sample_id for s in samples}
         unknown = [i for i in ids if i not in known]
@@ -163,12 +198,14 @@ def select(samples: list[Sample], ids: list[str] | None, limit: int | None) -> l
             raise KeyError(f"unknown sample id(s): {', '.join(unknown[:5])}")
         wanted = set(ids)
         samples = [s for s in samples if s.sample_id in wanted]
+    if subset is not None:
+        samples = draw_subset(samples, subset, subset_seed)
     if limit is not None and limit < 0:
         raise ValueError(f"limit must be >= 0, got {limit}")
     return samples[:limit] if limit is not None else samples
 
 
-def write_config(cfg: RunConfig) -> dict[str, Any]:
+def write_config(cfg: RunConfig, selected: list[Sample] | None = None) -> dict[str, Any]:
     """Write ``RUN/config.json`` and return what it holds; refuse a run folder that holds another
     config, or results of another benchmark, method version or code version (``MixedRun``, unless
     ``cfg.allow_mixed``: then the earlier identities are kept in its ``mixed`` list)."""
@@ -190,6 +227,8 @@ def write_config(cfg: RunConfig) -> dict[str, Any]:
                 f"{path}: the run folder holds config {old.get('config_hash')} "
                 f"(method {old.get('method')!r}), not {new['config_hash']}; use another --out"
             )
+    if cfg.subset is not None and selected is not None:  # which samples the draw gave, by digest
+        new["subset"] = {**new["subset"], "ids": subset_digest(selected)}
     new["mixed"] = identity.mixed_history(old, identity.check_identity(path, old, new, cfg.allow_mixed))
     new["code_versions"] = identity.code_history(old, new)
     atomic_write(path, dumps(new, default=str, indent=2, sort_keys=True))
@@ -238,11 +277,11 @@ def run(cfg: RunConfig, *, executor: Executor | None = None, progress: bool = Tr
     first failure there); returning False stops the run (``outcome.stopped``).
     """
     t0 = time.time()
-    samples = select(read_samples(Path(cfg.bench)), cfg.samples, cfg.limit)
+    samples = select(read_samples(Path(cfg.bench)), cfg.samples, cfg.limit, cfg.subset, cfg.subset_seed_used)
     root = WorkerCache().scene_root(str(Path(cfg.bench).resolve()))
     if not root.is_dir():  # fail once here rather than once per sample in the workers
         raise FileNotFoundError(f"{Path(cfg.bench) / 'manifest.json'}: scene root {root} not found")
-    resolved = write_config(cfg)
+    resolved = write_config(cfg, samples)
     outcome = RunOutcome(selected=len(samples))
     with ResultStore(Path(cfg.out) / "results.sqlite") as store:
         done = store.completed(cfg.method, cfg.hash)
