@@ -227,6 +227,15 @@ def test_methods_never_reach_truth_scenes_or_the_evaluator():
     assert not bad, "\n".join(bad)
 
 
+def test_the_agents_share_common_code_not_each_other():
+    """MCG and CAG both build on ``cgb.methods`` (context, free space, policies, scans); neither imports the other."""
+    g = graph()
+    for a, b in (("cgb.methods.cag", "cgb.methods.mcg"), ("cgb.methods.mcg", "cgb.methods.cag")):
+        bad = [f"{m}:{line} imports {d}" for m, deps in g.items() if m.startswith(a) for d, line in deps.items()
+               if d.startswith(b)]
+        assert not bad, "\n".join(bad)
+
+
 def test_the_checks_can_fail(tmp_path):
     """A tree with a circle, an arrow back up, a method importing the scenes and a circle through a
     package face (``s/__init__.py`` importing a module that imports a sibling of ``s``) fails each check."""

@@ -47,7 +47,7 @@ from cgb.run.preflight import check_run
 from cgb.run.runner import RunConfig, read_samples, run, select
 from cgb.run.worker_cache import WorkerCache
 
-_EPISODES: weakref.WeakKeyDictionary[GroundingEnv, Evaluation] = weakref.WeakKeyDictionary()
+_EVALUATIONS: weakref.WeakKeyDictionary[GroundingEnv, Evaluation] = weakref.WeakKeyDictionary()
 
 
 def _perception_config(perception: Any) -> PerceptionConfig:
@@ -89,7 +89,7 @@ class Benchmark:
         env, ev = open_episode(self.path, self.sample(sample_id), _perception_config(perception), size=size,
                                seed=seed, budget=budget, cache=_cache(), by_hand=True)
         ev.memory()  # a missing memory folder fails here, not at the first look
-        _EPISODES[env] = ev
+        _EVALUATIONS[env] = ev
         return env
 
     def score(self, env: GroundingEnv, prediction: Prediction | None = None) -> dict[str, Any]:
@@ -97,7 +97,7 @@ class Benchmark:
         (``prediction``'s, else the one given to ``env.submit``), its IoU with the ground truth and the
         hits, costs and trajectory, module outcomes and VLM usage (a method's trace, else every call
         made through ``env.perception``)."""
-        ev = _EPISODES.get(env)
+        ev = _EVALUATIONS.get(env)
         if ev is None:
             raise ValueError("score: this environment was not made by Benchmark.make_env")
         out = measure_answer(env, ev, prediction if prediction is not None else Prediction(None, Trace()))

@@ -19,7 +19,7 @@ from cgb.methods.cag.coverage import (
     ring_candidates,
     select_views,
 )
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.space import FreeSpace
 
 K = Intrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
 BOX = Box3D([0.0, 0.0, 0.5], [0.4, 0.4, 0.4])

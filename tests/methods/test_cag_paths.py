@@ -122,7 +122,7 @@ def test_extra_view_modes(views, monkeypatch):
     def no_room(frames):  # an open room: every ring pose is reachable
         raise ValueError("no room")
 
-    monkeypatch.setattr("cgb.methods.cag.agent.FreeSpace.from_frames", no_room)
+    monkeypatch.setattr("cgb.methods.space.FreeSpace.from_frames", no_room)
     pred, _, _ = _run(views=views, coverage_target=1.0)
     extra = _observed(pred).get("extra_views", 0)
     if views == "coverage":

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from cgb.methods.mcg.agent import MemChangingGrounder
-from cgb.methods.mcg.policies import sras_vertical_poses
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.policies import sras_vertical_poses
+from cgb.methods.space import FreeSpace
 from tests.methods.fakes import FakeEnv, ScriptedVLM, base_script, perception
 
 

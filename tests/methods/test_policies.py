@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cgb.geometry import pose_from_yaw_pitch, rotation_angle
-from cgb.methods.mcg import policies as pol
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods import policies as pol
+from cgb.methods.space import FreeSpace
 
 
 def _space() -> FreeSpace:

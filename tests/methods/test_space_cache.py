@@ -7,8 +7,8 @@ import pytest
 
 from cgb.env.memory_view import MemoryView
 from cgb.geometry import pose_from_yaw_pitch
-from cgb.methods.mcg import space as space_mod
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods import space as space_mod
+from cgb.methods.space import FreeSpace
 from tests.methods.fakes import flat_frame
 
 

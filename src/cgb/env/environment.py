@@ -9,7 +9,7 @@ layer: the environment object has no attributes of its own (``__slots__``);
 its state sits in a table of this module keyed by the environment, frames
 are handed out sealed (``cgb.truth``: no ``truth``, the instance image
 filed for the oracle and the evaluator), and scoring happens outside
-(``cgb.run.tasks``). The cost meter and the budget are out of the method's
+(``cgb.run.measures``). The cost meter and the budget are out of the method's
 reach too, so it cannot rewrite what it paid.
 """
 
@@ -102,7 +102,7 @@ def _sequence_lookup(get_sequence: Callable[[], MemoryStore | None]) -> Callable
 
 
 @dataclass
-class _Episode:
+class _EnvState:
     """Everything a ``GroundingEnv`` knows, kept where the method does not look."""
 
     query: str
@@ -117,7 +117,7 @@ class _Episode:
     submitted: list[Box3D | None] = field(default_factory=list)
 
 
-_EPISODES: weakref.WeakKeyDictionary[GroundingEnv, _Episode] = weakref.WeakKeyDictionary()
+_STATES: weakref.WeakKeyDictionary[GroundingEnv, _EnvState] = weakref.WeakKeyDictionary()
 
 
 class GroundingEnv:
@@ -165,7 +165,7 @@ class GroundingEnv:
                 view.append(MemoryView(get_store()))
             return view[0]
 
-        _EPISODES[self] = _Episode(
+        _STATES[self] = _EnvState(
             query=query, start_pose=start, budget=budget, memory=get_memory, sequence=get_sequence,
             render=_make_render(_lazy(renderer, "render"), get_sequence, intrinsics),
             meter=CostMeter(start, horizontal=horizontal_cost), perception=perception,
@@ -175,64 +175,64 @@ class GroundingEnv:
     @property
     def query(self) -> str:
         """The description D_c of the target."""
-        return _EPISODES[self].query
+        return _STATES[self].query
 
     @property
     def start_pose(self) -> Pose:
         """Where the robot stands when the episode begins."""
-        return _EPISODES[self].start_pose
+        return _STATES[self].start_pose
 
     @property
     def budget(self) -> int | None:
         """Maximum number of observations, or None for no limit."""
-        return _EPISODES[self].budget
+        return _STATES[self].budget
 
     @property
     def perception(self) -> Perception | None:
         """The perception bundle for driving the episode by hand (None inside ``cgb run``)."""
-        return _EPISODES[self].perception
+        return _STATES[self].perception
 
     @property
     def memory(self) -> MemoryView:
         """Frames of the previous scan S_p with their poses; reading them is free."""
-        return _EPISODES[self].memory()
+        return _STATES[self].memory()
 
     @property
     def sequence_poses(self) -> list[Pose]:
         """Camera poses of S_c's own scan sequence (poses only; observe them to see)."""
-        seq = _EPISODES[self].sequence()
+        seq = _STATES[self].sequence()
         return [] if seq is None else list(seq.poses)
 
     @property
     def observations(self) -> list[Frame]:
         """Frames observed so far, in order."""
-        return list(_EPISODES[self].observations)
+        return list(_STATES[self].observations)
 
     @property
     def trajectory(self) -> list[Pose]:
         """Start pose followed by every observation pose."""
-        ep = _EPISODES[self]
+        ep = _STATES[self]
         return [ep.start_pose, *(f.pose for f in ep.observations)]
 
     @property
     def cost(self) -> Cost:
         """Exploration cost so far."""
-        return _EPISODES[self].meter.cost
+        return _STATES[self].meter.cost
 
     @property
     def submitted(self) -> Box3D | None:
         """The box given to ``submit``, if any."""
-        ep = _EPISODES[self]
+        ep = _STATES[self]
         return ep.submitted[0] if ep.submitted else None
 
     @property
     def done(self) -> bool:
-        return bool(_EPISODES[self].submitted)
+        return bool(_STATES[self].submitted)
 
     # -- what a method does ---------------------------------------------------
     def observe(self, pose: Pose | np.ndarray) -> Frame:
         """Look from ``pose`` in the current scan: one action, paid for by the move."""
-        ep = _EPISODES[self]
+        ep = _STATES[self]
         if ep.submitted:
             raise EpisodeOver("observe: the episode is over (a box was submitted)")
         pose = validate_pose(pose)
@@ -249,7 +249,7 @@ class GroundingEnv:
         What is kept is a fresh ``Box3D`` of the box's numbers (``scored_box``); a box
         that is not a ``Box3D`` or has non-finite or negative numbers raises ``InvalidBox``.
         """
-        ep = _EPISODES[self]
+        ep = _STATES[self]
         if ep.submitted:
             raise EpisodeOver("submit: a box was already submitted")
         try:
@@ -259,7 +259,7 @@ class GroundingEnv:
         ep.submitted.append(fresh)
 
     def __repr__(self) -> str:
-        ep = _EPISODES[self]
+        ep = _STATES[self]
         return f"GroundingEnv(query={ep.query!r}, observations={len(ep.observations)})"
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from cgb.frame import Frame
 from cgb.perception.base import Perception
 from cgb.perception.detections import Detections2D
-from cgb.perception.questions import Answer, Question
+from cgb.perception.questions import A, Question
 
 _BEHIND: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
 
@@ -47,7 +47,7 @@ class SealedVLM(_Sealed):
 
     __slots__ = ()
 
-    def ask(self, question: Question) -> Answer:
+    def ask(self, question: Question[A]) -> A:
         return _BEHIND[self].ask(question)
 
 

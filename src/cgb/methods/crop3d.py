@@ -122,7 +122,7 @@ class MemoryCropped3DGrounding:
         )
         ans = ask_with_feedback(self.perception.vlm, q, self.cfg.max_tries)
         trace.add_usage(ans)
-        ids = ans.anchor_image_ids if ans.valid else []  # type: ignore[attr-defined]
+        ids = ans.anchor_image_ids if ans.valid else []
         anchor_mem = next((f for f in cands if ids and f.frame_id == ids[0]), None)
         trace.log("retrieval", anchor_image_ids=ids)
         start = anchor_mem.pose if anchor_mem is not None else env.start_pose

@@ -88,7 +88,7 @@ def analyse_query(perception: Perception, query: str, trace: Trace) -> QueryAnal
     )
     if not ans.valid or not ans.target_class:
         return None
-    return ans  # type: ignore[return-value]
+    return ans
 
 
 def filter_detections(dets: Detections2D, frame: Frame, cfg: GrounderConfig) -> Detections2D:
@@ -201,7 +201,7 @@ def select_image(
     with trace.timed("image_selection"):
         ans = ask_with_feedback(perception.vlm, q, cfg.max_tries)
     trace.add_usage(ans)
-    chosen = ans.image_id if ans.valid else None  # type: ignore[attr-defined]
+    chosen = ans.image_id if ans.valid else None
     index = ids.index(chosen) if chosen is not None and chosen in ids else None
     trace.log(
         "image_selection", valid=ans.valid, image_id=chosen, n_candidates=len(ids),
@@ -222,7 +222,7 @@ def choose_box(
         if len(dets) == 0:
             trace.log(module, n_boxes=0, frame=frame_key(frame), box=None)
             return None
-        index = 0
+        index: int | None = 0
         if len(dets) > 1:
             ans = ask_with_feedback(
                 perception.vlm,
@@ -233,7 +233,7 @@ def choose_box(
                 cfg.max_tries,
             )
             trace.add_usage(ans)
-            index = ans.box_index if ans.valid else None  # type: ignore[attr-defined]
+            index = ans.box_index if ans.valid else None
             if index is None or not 0 <= index < len(dets):
                 trace.log(module, n_boxes=len(dets), frame=frame_key(frame), box=None,
                           boxes=dets.xyxy.round(1).tolist())

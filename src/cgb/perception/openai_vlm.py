@@ -50,7 +50,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from PIL import Image
 
@@ -62,7 +62,7 @@ from cgb.perception.cache import ResponseCache, cache_key, default_cache_path, i
 from cgb.perception.parsing import parse_reply
 from cgb.perception.pricing import call_cost
 from cgb.perception.prompts import PromptConfig, PromptSpec, render_prompt
-from cgb.perception.questions import NO_USAGE, Answer, Question, Usage, VLMError
+from cgb.perception.questions import NO_USAGE, A, Answer, Question, Usage, VLMError
 from cgb.perception.schemas import MODES, refuses_format, response_format
 from cgb.perception.transport import deadline_client, request_deadline
 
@@ -232,7 +232,7 @@ class OpenAIVLM:
 
     # -- public ----------------------------------------------------------------
 
-    def ask(self, question: Question) -> Answer:
+    def ask(self, question: Question[A]) -> A:
         """Render, look up the cache, else call the server (with retries); parse into the typed answer."""
         spec = render_prompt(question, self.prompt_config)
         key = cache_key(
@@ -249,7 +249,7 @@ class OpenAIVLM:
             if answer.valid:  # an entry that does not parse (an older version kept it) is asked again
                 answer.usage = Usage(prompt_tokens=hit.prompt_tokens, completion_tokens=hit.completion_tokens,
                                      cost_usd=0.0, cached=True)
-                return self._count(answer)
+                return cast(A, self._count(answer))
         urls = [encode_image(im, self.image_format) for im in spec.images]
         answer, prompt_tokens, completion_tokens = self._complete(question, spec, urls)
         if answer.valid:
@@ -259,7 +259,7 @@ class OpenAIVLM:
             log.warning("%s", note)
             self._warned_price = True
         answer.usage = Usage(prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, cost_usd=cost)
-        return self._count(answer)
+        return cast(A, self._count(answer))  # parsed into the question's answer type
 
     # A broken, locked or read-only cache must not lose a paid answer or stop a run: warn once
     # (per file and process) and go on without it.

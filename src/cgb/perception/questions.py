@@ -11,7 +11,7 @@ answer (unparseable JSON, an id that was not shown) carries ``error``, which
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import ClassVar, Literal, Protocol, runtime_checkable
+from typing import ClassVar, Generic, Literal, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -65,9 +65,13 @@ class Answer:
     usage: Usage | None = None
 
 
+A = TypeVar("A", bound=Answer)
+"""The answer type of a question: ``Question[A]`` is answered by an ``A`` (``ask(q)`` returns one)."""
+
+
 @dataclass(kw_only=True)
-class Question:
-    """Base of every question."""
+class Question(Generic[A]):
+    """Base of every question; ``Question[SomeAnswer]`` is answered by a ``SomeAnswer``."""
 
     kind: ClassVar[str] = "question"
     answer_type: ClassVar[type[Answer]] = Answer
@@ -79,7 +83,7 @@ class Question:
 
 
 @dataclass(kw_only=True)
-class ImageQuestion(Question):
+class ImageQuestion(Question[A]):
     """A question over a set of frames, each shown with an integer id."""
 
     images: list[Frame]
@@ -140,7 +144,7 @@ class ImageChoiceAnswer(Answer):
 
 @dataclass(kw_only=True)
 class RelationParsingAnswer(Answer):
-    direction: str = "near"
+    direction: Direction = "near"
     """One of ``DIRECTIONS``."""
 
 
@@ -187,7 +191,7 @@ class CategoryJudgeAnswer(Answer):
 
 
 @dataclass(kw_only=True)
-class QueryAnalysis(Question):
+class QueryAnalysis(Question[QueryAnalysisAnswer]):
     """Split the query into target class, anchor class(es), relation and conditions."""
 
     kind: ClassVar[str] = "query_analysis"
@@ -196,7 +200,7 @@ class QueryAnalysis(Question):
 
 
 @dataclass(kw_only=True)
-class QueryClassification(Question):
+class QueryClassification(Question[ClassificationAnswer]):
     """Verifiable (support, vertical: checkable in one view) or not (proximity, between)."""
 
     kind: ClassVar[str] = "query_classification"
@@ -205,7 +209,7 @@ class QueryClassification(Question):
 
 
 @dataclass(kw_only=True)
-class UnverifiableRetrieval(ImageQuestion):
+class UnverifiableRetrieval(ImageQuestion[UnverifiableRetrievalAnswer]):
     """Memory retrieval for unverifiable queries: best anchor images + clearest target-class image."""
 
     kind: ClassVar[str] = "memory_retrieval_unverifiable"
@@ -216,7 +220,7 @@ class UnverifiableRetrieval(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class VerifiableRetrieval(ImageQuestion):
+class VerifiableRetrieval(ImageQuestion[VerifiableRetrievalAnswer]):
     """Memory retrieval for verifiable queries: an image satisfying the query, target and anchor images."""
 
     kind: ClassVar[str] = "memory_retrieval_verifiable"
@@ -227,7 +231,7 @@ class VerifiableRetrieval(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class OSSSelection(ImageQuestion):
+class OSSSelection(ImageQuestion[ImageChoiceAnswer]):
     """Choose among OSS views: the target fitting the query, or the anchor (``seek``)."""
 
     kind: ClassVar[str] = "oss_selection"
@@ -239,7 +243,7 @@ class OSSSelection(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class RelationParsing(Question):
+class RelationParsing(Question[RelationParsingAnswer]):
     """Map the query's relation to a search direction: up, down, near, far, between."""
 
     kind: ClassVar[str] = "relation_parsing"
@@ -248,7 +252,7 @@ class RelationParsing(Question):
 
 
 @dataclass(kw_only=True)
-class SRASTargetChoice(ImageQuestion):
+class SRASTargetChoice(ImageQuestion[ImageChoiceAnswer]):
     """Choose the SRAS view that shows the target as the query describes it."""
 
     kind: ClassVar[str] = "sras_target_choice"
@@ -259,7 +263,7 @@ class SRASTargetChoice(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class Compare(Question):
+class Compare(Question[CompareAnswer]):
     """Is the object at the same position in two images taken from one pose?"""
 
     kind: ClassVar[str] = "compare"
@@ -272,7 +276,7 @@ class Compare(Question):
 
 
 @dataclass(kw_only=True)
-class FallbackChoice(ImageQuestion):
+class FallbackChoice(ImageQuestion[FallbackAnswer]):
     """Fallback: an image fitting the query, else one showing the target class."""
 
     kind: ClassVar[str] = "fallback"
@@ -282,7 +286,7 @@ class FallbackChoice(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class GoodViews(ImageQuestion):
+class GoodViews(ImageQuestion[GoodViewsAnswer]):
     """Pick up to 4 views that show the object at ``target_point`` well."""
 
     kind: ClassVar[str] = "good_views"
@@ -298,7 +302,7 @@ class GoodViews(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class BoxChoice(Question):
+class BoxChoice(Question[BoxChoiceAnswer]):
     """Which numbered detection box on the image is the target?"""
 
     kind: ClassVar[str] = "box_choice"
@@ -313,7 +317,7 @@ class BoxChoice(Question):
 
 
 @dataclass(kw_only=True)
-class SizeLimit(Question):
+class SizeLimit(Question[SizeLimitAnswer]):
     """Is the boxed object large, or cut off by the image border?"""
 
     kind: ClassVar[str] = "size_limit"
@@ -325,7 +329,7 @@ class SizeLimit(Question):
 
 
 @dataclass(kw_only=True)
-class ImageSelection(ImageQuestion):
+class ImageSelection(ImageQuestion[ImageChoiceAnswer]):
     """VLM-Grounder: the image in which the query's target is seen best."""
 
     kind: ClassVar[str] = "image_selection"
@@ -336,7 +340,7 @@ class ImageSelection(ImageQuestion):
 
 
 @dataclass(kw_only=True)
-class CategoryJudge(Question):
+class CategoryJudge(Question[CategoryJudgeAnswer]):
     """Which candidate labels (e.g. detector phrases) name the query's class?"""
 
     kind: ClassVar[str] = "category_judge"
@@ -378,10 +382,10 @@ class VisionLanguageModel(Protocol):
     name: str
     """Names the model and its settings in results (e.g. ``openai:gpt-4.1/high``)."""
 
-    def ask(self, question: Question) -> Answer: ...
+    def ask(self, question: Question[A]) -> A: ...
 
 
-def ask_with_feedback(vlm: VisionLanguageModel, question: Question, max_tries: int = 3) -> Answer:
+def ask_with_feedback(vlm: VisionLanguageModel, question: Question[A], max_tries: int = 3) -> A:
     """Ask; while the answer is invalid, re-ask with its error as feedback (at most ``max_tries``).
 
     Returns the last answer (which may still be invalid). Usage is summed over tries.

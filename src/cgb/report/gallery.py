@@ -28,7 +28,7 @@ PRED_COLOUR = (230, 40, 40)
 
 
 @dataclass
-class Episode:
+class EpisodePictures:
     """Pictures and facts of one result row."""
 
     sample_id: str
@@ -95,13 +95,13 @@ def _target_key(events: list[dict[str, Any]]) -> str | None:
 
 
 def episode(row: dict[str, Any], bench: Path, *, thumb: tuple[int, int] = (160, 120),
-            final: tuple[int, int] = (480, 360), max_thumbs: int = 24, cache: Any = None) -> Episode:
+            final: tuple[int, int] = (480, 360), max_thumbs: int = 24, cache: Any = None) -> EpisodePictures:
     """Pictures of one result row (re-rendered at small sizes); ``cache`` shares scenes between rows."""
     cache = cache or WorkerCache()
     trace = row.get("trace") or {}
     events = trace.get("events", []) if isinstance(trace, dict) else []
     poses = [Pose.from_matrix(m) for m in (row.get("trajectory") or [])]
-    ep = Episode(
+    ep = EpisodePictures(
         sample_id=row["sample_id"], method=row["method"], query=row.get("utterance", ""),
         iou=float(row.get("iou") or 0.0), status=row.get("status", ""), trajectory=poses,
         n_observations=max(0, len(poses) - 1),

@@ -32,7 +32,7 @@ from cgb.geometry import Intrinsics
 from cgb.loading import load_object
 from cgb.memory.reader import MemoryStore
 from cgb.perception.base import Perception
-from cgb.perception.questions import NO_USAGE, Answer, Question, Usage
+from cgb.perception.questions import NO_USAGE, A, Question, Usage
 from cgb.run.worker_cache import WorkerCache
 from cgb.scenes.categories import CategoryTable
 from cgb.scenes.model import SceneHistory
@@ -73,7 +73,7 @@ class MeteredVLM:
         """The answers' usage (a call whose answer carries none counts as one call)."""
         self._lock = threading.Lock()
 
-    def ask(self, question: Question) -> Answer:
+    def ask(self, question: Question[A]) -> A:
         t0 = time.perf_counter()
         try:
             answer = self.inner.ask(question)

@@ -31,19 +31,18 @@ from cgb.methods.cag.memory import MemoryView, recall
 from cgb.methods.cag.search import Scanner
 from cgb.methods.cag.tolerance import Tolerance
 from cgb.methods.cag.verify import Verdict, Verifier
-from cgb.methods.grounder import analyse_query, detect_class, segment_target, split_grounder_options
-from cgb.methods.mcg.context import Episode, MCGConfig
-from cgb.methods.mcg.retrieval import fallback, oss_search
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.context import EpisodeContext, open_context
+from cgb.methods.grounder import detect_class, segment_target, split_grounder_options
+from cgb.methods.scans import fallback, oss_search
 from cgb.perception.base import Perception
 
 if TYPE_CHECKING:
     from cgb.env.environment import GroundingEnv
 
 
-def anchor_cloud(ep: Episode, frame: Frame) -> list:
+def anchor_cloud(ep: EpisodeContext, frame: Frame) -> list:
     """The anchor's cloud in today's ``frame`` (its largest detection, segmented), as a one-item list."""
-    dets = detect_class(ep.perception, frame, ep.anchor_class, ep.cfg.grounder)
+    dets = detect_class(ep.perception, frame, ep.anchor_class, ep.grounder)
     if len(dets) == 0:
         return []
     pts = segment_target(ep.perception, frame, dets.xyxy[int(dets.area.argmax())]).points
@@ -61,7 +60,7 @@ class ChangeAwareGrounder:
         self.perception = perception
         self.name = "cag" + "".join(f"[{t}]" for t in self.cfg.ablation_tags())
 
-    def _search(self, ep: Episode, mem: MemoryView, scanner: Scanner, anchor_states: list[str],
+    def _search(self, ep: EpisodeContext, mem: MemoryView, scanner: Scanner, anchor_states: list[str],
                 tol: Tolerance) -> Frame | None:
         """MCG's search with early stop: SRAS from a staying anchor; else, for a verifiable query, find
         the anchor (OSS at the room centre, stopping once seen) and SRAS from there; otherwise (or
@@ -84,22 +83,11 @@ class ChangeAwareGrounder:
     # -- the episode ---------------------------------------------------------------
     def run(self, env: GroundingEnv) -> Prediction:
         trace = Trace()
-        analysis = analyse_query(self.perception, env.query, trace)
-        if analysis is None:
-            return Prediction(None, trace)
-        memory = [env.memory[i] for i in range(len(env.memory))]
-        try:
-            space = FreeSpace.of_memory(env.memory)  # the view carries the token that shares the map
-        except ValueError:
-            space = None
         cfg = self.cfg
-        ep = Episode(
-            env=env, perception=self.perception, trace=trace, memory=memory, space=space, query=env.query,
-            cfg=MCGConfig(grounder=cfg.grounder, oss_early_stop_every=cfg.scan_batch),
-            target_class=analysis.target_class, anchor_class=(analysis.anchor_classes or [""])[0],
-            anchor_classes=list(analysis.anchor_classes),
-        )
-        ep.classify()
+        ep = open_context(env, self.perception, cfg.grounder, trace, scan_batch=cfg.scan_batch)
+        if ep is None:
+            return Prediction(None, trace)
+        analysis = ep.analysis
         mem = recall(ep, analysis, check=cfg.relation_check, retries=cfg.relation_retries, limit=cfg.memory_views)
         scanner = Scanner(ep, cfg, verifiable=ep.verifiable, remembered_instances=mem.target_instances)
         verifier = Verifier(ep, cfg, mem)
@@ -129,9 +117,8 @@ class ChangeAwareGrounder:
                   frame=None if frame is None else frame_key(frame))
         if frame is None:
             return Prediction(None, trace)
-        if path == "memory" and cfg.memory_fusion and today is not None:
-            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame, today, verifier.tol),  # type: ignore[arg-type]
-                              trace)
+        if path == "memory" and cfg.memory_fusion and today is not None and mem.target is not None:
+            return Prediction(boxes.from_memory(ep, cfg, mem.target, frame, today, verifier.tol), trace)
         if view is None or view.frame is not frame:
             view = boxes.locate(ep, frame, description)
         return Prediction(None if view is None else boxes.from_today(ep, cfg, view, verifier.tol), trace)

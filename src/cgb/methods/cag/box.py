@@ -29,19 +29,19 @@ from cgb.methods.cag.change import DEFAULT, compare_depth
 from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.memory import Remembered
 from cgb.methods.cag.tolerance import Tolerance
+from cgb.methods.context import EpisodeContext
 from cgb.methods.grounder import TargetView, choose_box, detect_class, segment_target
-from cgb.methods.mcg.context import Episode
-from cgb.methods.mcg.policies import ring_poses
+from cgb.methods.policies import ring_poses
 
 
-def _here(ep: Episode):
+def _here(ep: EpisodeContext):
     obs = ep.env.observations
     return obs[-1].pose if obs else ep.env.start_pose
 
 
-def _mask_cloud(ep: Episode, frame: Frame, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+def _mask_cloud(ep: EpisodeContext, frame: Frame, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The cloud, xyxy box and mask of the detection in ``frame`` whose mask covers ``ref`` best."""
-    g = ep.cfg.grounder
+    g = ep.grounder
     got = proj.match_mask(frame, ref, ep.perception.detector, ep.perception.segmenter, ep.target_class,
                           min_score=g.score_threshold, max_box_share=g.max_box_fraction)
     if got is None:
@@ -87,7 +87,7 @@ def extend_to_contact(box: Box3D, frame: Frame, mask: np.ndarray, *, thin: float
     return Box3D.from_min_max(lo, hi)
 
 
-def _extra_views(ep: Episode, cfg: CAGConfig, cloud: np.ndarray, seen_frames: list[Frame]) -> list[np.ndarray]:
+def _extra_views(ep: EpisodeContext, cfg: CAGConfig, cloud: np.ndarray, seen_frames: list[Frame]) -> list[np.ndarray]:
     """Observe the extra views ``cfg.views`` asks for; the target's cloud in each."""
     box = proj.box_of(cloud)
     if box is None or cfg.views == "none":
@@ -117,11 +117,11 @@ def _extra_views(ep: Episode, cfg: CAGConfig, cloud: np.ndarray, seen_frames: li
         for f in frames:
             pts, _, _ = _mask_cloud(ep, f, cloud)
             if len(pts):
-                clouds.append(proj.clean_cloud(pts, seed=ep.cfg.grounder.seed))
+                clouds.append(proj.clean_cloud(pts, seed=ep.grounder.seed))
     return clouds
 
 
-def _finish(ep: Episode, clouds: list[np.ndarray], stage: str, contact: tuple[Frame, np.ndarray] | None,
+def _finish(ep: EpisodeContext, clouds: list[np.ndarray], stage: str, contact: tuple[Frame, np.ndarray] | None,
             **log) -> Box3D | None:
     """Box of the union of the (each already cleaned) clouds, grown to a contact surface when thin."""
     clouds = [c for c in clouds if len(c)]
@@ -137,27 +137,27 @@ def _finish(ep: Episode, clouds: list[np.ndarray], stage: str, contact: tuple[Fr
     return box
 
 
-def seen_today(ep: Episode, target: Remembered, now: Frame, tol: Tolerance = DEFAULT,
+def seen_today(ep: EpisodeContext, target: Remembered, now: Frame, tol: Tolerance = DEFAULT,
                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The remembered target in today's revisit view: (cloud, xyxy box, mask) of the target-class
     detection that covers the remembered cloud (no VLM question), or an empty cloud and Nones.
     ``tol.to_today`` brings the remembered cloud to where today's frames have it."""
     with ep.trace.timed("projection"):
         today, box2d, mask = _mask_cloud(ep, now, tol.today(target.points))
-        dets = detect_class(ep.perception, now, ep.target_class, ep.cfg.grounder)
+        dets = detect_class(ep.perception, now, ep.target_class, ep.grounder)
     ep.trace.log("box_choice", n_boxes=len(dets), frame=frame_key(now),
                  box=None if box2d is None else [float(v) for v in box2d], boxes=dets.xyxy.round(1).tolist(),
                  how="remembered cloud")
     return today, box2d, mask
 
 
-def from_memory(ep: Episode, cfg: CAGConfig, target: Remembered, now: Frame,
+def from_memory(ep: EpisodeContext, cfg: CAGConfig, target: Remembered, now: Frame,
                 today: tuple[np.ndarray, np.ndarray | None, np.ndarray | None],
                 tol: Tolerance = DEFAULT) -> Box3D | None:
     """Box of a target verified unchanged: remembered views (aligned to today by ``tol.to_today``)
     + today's revisit (``seen_today``) + extra views."""
     today_pts, _, mask = today
-    clouds = [tol.today(target.points), proj.clean_cloud(today_pts, seed=ep.cfg.grounder.seed)]
+    clouds = [tol.today(target.points), proj.clean_cloud(today_pts, seed=ep.grounder.seed)]
     cloud = np.concatenate([c for c in clouds if len(c)])
     clouds += _extra_views(ep, cfg, cloud, [*target.views, now])
     contact = None if mask is None else (now, mask)
@@ -181,9 +181,9 @@ def stood_there(points: np.ndarray, now: Frame, memory: list[Frame], tol: Tolera
     return out
 
 
-def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
+def locate(ep: EpisodeContext, frame: Frame, description: str) -> TargetView | None:
     """The target in today's ``frame``: the VLM's box choice (given ``description``) and its mask and cloud."""
-    box2d = choose_box(ep.perception, ep.query, ep.target_class, frame, ep.cfg.grounder, ep.trace,
+    box2d = choose_box(ep.perception, ep.query, ep.target_class, frame, ep.grounder, ep.trace,
                        anchor_class=ep.anchor_class, description=description)
     if box2d is None:
         return None
@@ -192,7 +192,7 @@ def locate(ep: Episode, frame: Frame, description: str) -> TargetView | None:
     return view if len(view.points) else None
 
 
-def from_today(ep: Episode, cfg: CAGConfig, view: TargetView, tol: Tolerance = DEFAULT) -> Box3D | None:
+def from_today(ep: EpisodeContext, cfg: CAGConfig, view: TargetView, tol: Tolerance = DEFAULT) -> Box3D | None:
     """Box of a target located in today's ``view``: its cloud, the views that see it (+ extra views).
 
     ``tol``: the change checks' tolerances (as the episode measured them).
@@ -201,7 +201,7 @@ def from_today(ep: Episode, cfg: CAGConfig, view: TargetView, tol: Tolerance = D
     frames that show the object where it stands today (``stood_there``: found
     by a search, yet unchanged), which cost nothing.
     """
-    g, frame = ep.cfg.grounder, view.frame
+    g, frame = ep.grounder, view.frame
     with ep.trace.timed("projection"):
         others = [f for f in ep.env.observations if f is not frame]
         if cfg.memory_fusion:

@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from typing import Literal, get_args
 
 from cgb.methods.grounder import GrounderConfig
 
-CHANGE_CHECKS = ("depth", "compare", "both", "off")
-VIEW_MODES = ("coverage", "ring", "none")
-TOLERANCES = ("measured", "fixed")
+ChangeCheck = Literal["depth", "compare", "both", "off"]
+ViewMode = Literal["coverage", "ring", "none"]
+Tolerances = Literal["measured", "fixed"]
+CHANGE_CHECKS: tuple[str, ...] = get_args(ChangeCheck)
+VIEW_MODES: tuple[str, ...] = get_args(ViewMode)
+TOLERANCES: tuple[str, ...] = get_args(Tolerances)
 
 
 @dataclass
 class CAGConfig:
     """Change-aware grounder (``cag``) settings; each is a ``--method-option``."""
 
-    change_check: str = "depth"
+    change_check: ChangeCheck = "depth"
     """How a revisited memory view is judged: 'depth' (today's depth against the memory
     frame's on the object's remembered surface), 'compare' (MCG's VLM Compare question),
     'both' (unchanged only when both agree) or 'off' (never trust memory: search as MCG does)."""
     memory_fusion: bool = True
     """Target verified unchanged: build its box from the remembered views (free) plus today's
     revisit. False: build it from today's views only, as for a moved target."""
-    views: str = "coverage"
+    views: ViewMode = "coverage"
     """Extra views for the box: 'coverage' (few views chosen by the coverage they add to the
     faces not yet seen, per second of motion), 'ring' (MCG's 16-view ring in free space),
     'none' (no extra views)."""
@@ -53,7 +57,7 @@ class CAGConfig:
     relation's scope for newcomers (0 = the verification view only)."""
     use_fallback: bool = True
     """No target image found: MCG's fallback (OSS at the clearest remembered target-class view)."""
-    tolerance: str = "measured"
+    tolerance: Tolerances = "measured"
     """Change-check tolerances: 'measured' at the first revisit on what cannot move (floor and walls
     above the furniture: depth residual and colour gain between memory and today, ``cag.tolerance``),
     never below ``depth_tol`` / ``colour_tol``; 'fixed': ``depth_tol`` / ``colour_tol`` as they are."""

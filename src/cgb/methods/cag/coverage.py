@@ -29,8 +29,8 @@ import numpy as np
 from cgb.env.cost import ROTATION_SPEED, TRANSLATION_SPEED, step_cost
 from cgb.frame import Frame
 from cgb.geometry import Box3D, Intrinsics, Pose, look_at
-from cgb.methods.mcg.policies import ring_radius
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.policies import ring_radius
+from cgb.methods.space import FreeSpace
 
 #: Faces sampled: (axis, sign); the bottom face (z, -1) is left out.
 FACES = ((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0), (2, 1.0))

@@ -30,8 +30,8 @@ from cgb.methods import projection as proj
 from cgb.methods.base import frame_key
 from cgb.methods.cag.coverage import motion_seconds
 from cgb.methods.cag.relation import plausible
+from cgb.methods.context import EpisodeContext, frame_by_id, ids_of
 from cgb.methods.grounder import choose_box, detect_views, segment_target, select_image, subsample
-from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.perception.detections import Detections2D
 from cgb.perception.questions import QueryAnalysisAnswer, UnverifiableRetrieval
 
@@ -156,14 +156,14 @@ def supported(clusters: list[Cluster], min_support: int = 2) -> list[Cluster]:
     return keep or clusters
 
 
-def _fused(ep: Episode, frame: Frame, box2d: np.ndarray, phrase: str, pool: list[Frame],
+def _fused(ep: EpisodeContext, frame: Frame, box2d: np.ndarray, phrase: str, pool: list[Frame],
            max_frames: int) -> tuple[np.ndarray, list[Frame]]:
     """The object of ``box2d`` in ``frame``: its cloud fused over the ``pool`` frames that see it."""
     ref = segment_target(ep.perception, frame, box2d)
     if len(ref.points) == 0:
         return ref.points, []
     others = [f for f in pool if f is not frame]
-    g = ep.cfg.grounder
+    g = ep.grounder
     ens = proj.fuse_ensemble(
         ref.points, others, ep.perception.detector, ep.perception.segmenter, phrase, max_frames=max_frames,
         min_score=g.score_threshold, max_box_share=g.max_box_fraction, seed=g.seed,
@@ -195,7 +195,7 @@ def _box_list(points: np.ndarray) -> list[float] | None:
     return None if box is None else [round(v, 3) for v in box.to_list()]
 
 
-def find_target(ep: Episode, analysis: QueryAnalysisAnswer, dets: list[Detections2D],
+def find_target(ep: EpisodeContext, analysis: QueryAnalysisAnswer, dets: list[Detections2D],
                 clusters: list[Cluster], anchors: list[Remembered], *, retries: int = 1,
                 check: bool = True, limit: int = 24) -> tuple[Remembered | None, bool]:
     """The query's target in memory (VLM image choice + box choice + fused cloud) and whether it
@@ -211,22 +211,22 @@ def find_target(ep: Episode, analysis: QueryAnalysisAnswer, dets: list[Detection
         pool = shortlist(clusters, dets, ep.anchor_classes, limit=limit, excluded=excluded)
         if not pool:
             break
-        cands = [ep.memory[i] for i in subsample(pool, ep.cfg.grounder.max_views)]
-        chosen, description = select_image(ep.perception, ep.query, analysis, cands, ep.cfg.grounder, ep.trace)
+        cands = [ep.memory[i] for i in subsample(pool, ep.grounder.max_views)]
+        chosen, description = select_image(ep.perception, ep.query, analysis, cands, ep.grounder, ep.trace)
         if chosen is None:
             break
         frame = cands[chosen]
         excluded.add(ep.memory.index(frame))
         mine = dets[ep.memory.index(frame)]
         box2d = choose_box(
-            ep.perception, ep.query, ep.target_class, frame, ep.cfg.grounder, ep.trace, "memory_box_choice",
+            ep.perception, ep.query, ep.target_class, frame, ep.grounder, ep.trace, "memory_box_choice",
             anchor_class=ep.anchor_class, description=description,
             detections=mine.filter(np.array([lab == ep.target_class for lab in mine.labels], bool)),
         )
         if box2d is None:
             continue
         with ep.trace.timed("memory_projection"):
-            pts, views = _fused(ep, frame, box2d, ep.target_class, cands, ep.cfg.grounder.ensemble - 1)
+            pts, views = _fused(ep, frame, box2d, ep.target_class, cands, ep.grounder.ensemble - 1)
         if len(pts) == 0:
             continue
         found = Remembered(frame, box2d, pts, views, description)
@@ -242,7 +242,7 @@ def find_target(ep: Episode, analysis: QueryAnalysisAnswer, dets: list[Detection
     return found, False
 
 
-def find_anchor(ep: Episode, name: str, dets: list[Detections2D], *, limit: int = 24) -> Remembered | None:
+def find_anchor(ep: EpisodeContext, name: str, dets: list[Detections2D], *, limit: int = 24) -> Remembered | None:
     """The anchor of class ``name`` in memory.
 
     The VLM names the memory images that show it best (MCG's unverifiable
@@ -257,11 +257,11 @@ def find_anchor(ep: Episode, name: str, dets: list[Detections2D], *, limit: int 
     with_class = shortlist(clusters, dets, [ep.target_class], limit=limit)
     if not with_class:
         return None
-    cands = [ep.memory[i] for i in subsample(with_class, ep.cfg.grounder.max_views)]
+    cands = [ep.memory[i] for i in subsample(with_class, ep.grounder.max_views)]
     q = UnverifiableRetrieval(images=cands, image_ids=ids_of(cands), query=ep.query,
                               target_class=ep.target_class, anchor_class=name)
     ans = ep.ask(q, "anchor_retrieval")
-    named = [frame_by_id(q, i) for i in (ans.anchor_image_ids if ans.valid else [])]  # type: ignore[attr-defined]
+    named = [frame_by_id(q, i) for i in (ans.anchor_image_ids if ans.valid else [])]
     shown = {ep.memory.index(f) for f in named if f is not None}
     votes = [(sum(i in shown for i, _, _ in c.members), c.support, k) for k, c in enumerate(clusters)]
     best_votes, _, k = max(votes)
@@ -280,12 +280,12 @@ def find_anchor(ep: Episode, name: str, dets: list[Detections2D], *, limit: int 
     return Remembered(frame, dets[i].xyxy[j], pts, views)
 
 
-def recall(ep: Episode, analysis: QueryAnalysisAnswer, *, check: bool = True, retries: int = 1,
+def recall(ep: EpisodeContext, analysis: QueryAnalysisAnswer, *, check: bool = True, retries: int = 1,
            limit: int = 24) -> MemoryView:
     """Everything memory says about the query (see the module docstring)."""
     phrases = list(dict.fromkeys([ep.target_class, *ep.anchor_classes]))
     with ep.trace.timed("memory_preselection"):
-        dets = detect_views(ep.perception, ep.memory, [p for p in phrases if p], ep.cfg.grounder, ep.trace)
+        dets = detect_views(ep.perception, ep.memory, [p for p in phrases if p], ep.grounder, ep.trace)
     view = MemoryView(dets)
     targets = supported(cluster_detections(ep.memory, dets, ep.target_class))
     view.target_instances = len(targets)
@@ -306,7 +306,7 @@ def recall(ep: Episode, analysis: QueryAnalysisAnswer, *, check: bool = True, re
     return view
 
 
-def verification_frame(ep: Episode, view: MemoryView, here, *, seconds_per_view: float = 20.0) -> Frame | None:
+def verification_frame(ep: EpisodeContext, view: MemoryView, here, *, seconds_per_view: float = 20.0) -> Frame | None:
     """The memory frame that shows the target and the anchors best, per second of motion from ``here``."""
     if view.target is None:
         return None

@@ -1,6 +1,6 @@
 """MCG's scans (SRAS from the anchor, OSS from a standpoint) with an early stop, a short route and a checked pick.
 
-The poses are MCG's (``mcg.policies``). Two changes:
+The poses are MCG's (``cgb.methods.policies``). Two changes:
 
 * order: with ``route`` the views are visited in an order of least motion,
   starting from the one facing the way the generating pose faced (the anchor
@@ -32,9 +32,9 @@ from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.coverage import order_poses
 from cgb.methods.cag.memory import cluster_detections
 from cgb.methods.cag.relation import plausible
+from cgb.methods.context import EpisodeContext, frame_by_id, ids_of
 from cgb.methods.grounder import TargetView, detect_class, segment_target
-from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
-from cgb.methods.mcg.policies import oss_poses, sras_poses
+from cgb.methods.policies import oss_poses, sras_poses
 from cgb.perception.detections import Detections2D
 from cgb.perception.questions import ImageQuestion, OSSSelection, SRASTargetChoice
 
@@ -42,7 +42,7 @@ from cgb.perception.questions import ImageQuestion, OSSSelection, SRASTargetChoi
 class Scanner:
     """Runs scans for one episode; counts target-class objects seen today for the early stop."""
 
-    def __init__(self, ep: Episode, cfg: CAGConfig, *, verifiable: bool, remembered_instances: int) -> None:
+    def __init__(self, ep: EpisodeContext, cfg: CAGConfig, *, verifiable: bool, remembered_instances: int) -> None:
         self.ep, self.cfg = ep, cfg
         self.verifiable = verifiable
         self.remembered = remembered_instances
@@ -61,7 +61,7 @@ class Scanner:
             if any(f is g for g in self._frames):
                 continue
             self._frames.append(f)
-            d = detect_class(self.ep.perception, f, self.ep.target_class, self.ep.cfg.grounder)
+            d = detect_class(self.ep.perception, f, self.ep.target_class, self.ep.grounder)
             self._dets.append(Detections2D(d.xyxy, d.scores, [self.ep.target_class] * len(d)))
         clusters = cluster_detections(self._frames, self._dets, self.ep.target_class)
         return sum(c.support >= 2 for c in clusters)
@@ -73,7 +73,7 @@ class Scanner:
         for name in ep.anchor_classes[: 2 if ep.direction == "between" else 1]:
             dets = []
             for f in frames:
-                d = detect_class(ep.perception, f, name, ep.cfg.grounder)
+                d = detect_class(ep.perception, f, name, ep.grounder)
                 dets.append(Detections2D(d.xyxy, d.scores, [name] * len(d)))
             clusters = [c for c in cluster_detections(frames, dets, name) if c.support >= 2]
             if not clusters:
@@ -112,8 +112,8 @@ class Scanner:
             q = question(frames)
             ans = ep.ask(q, f"{module}_choice")
             asked += 1
-            chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
-            found = bool(ans.valid and ans.found)  # type: ignore[attr-defined]
+            chosen = frame_by_id(q, ans.image_id if ans.valid else None)
+            found = bool(ans.valid and ans.found)
             self.description = (getattr(ans, "description", "") or "") if chosen is not None else ""
             if chosen is not None and found and k + step < len(poses) and self.trusted(frames):
                 break
@@ -140,7 +140,7 @@ class Scanner:
             rejected += 1
             q = question(pool)
             ans = ep.ask(q, f"{module}_choice")
-            chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
+            chosen = frame_by_id(q, ans.image_id if ans.valid else None)
             self.description = (getattr(ans, "description", "") or "") if chosen is not None else ""
             self.view = None if chosen is None else locate(ep, chosen, self.description)
         return chosen, rejected

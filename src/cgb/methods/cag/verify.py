@@ -31,8 +31,8 @@ from cgb.methods.cag.config import CAGConfig
 from cgb.methods.cag.coverage import motion_seconds, order_poses
 from cgb.methods.cag.memory import MemoryView, Remembered, verification_frame
 from cgb.methods.cag.tolerance import Tolerance, calibrate
+from cgb.methods.context import EpisodeContext, frame_by_id, ids_of
 from cgb.methods.grounder import choose_box, detect_class, segment_target
-from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
 from cgb.perception.detections import box_iou_2d
 from cgb.perception.questions import Compare, SRASTargetChoice
 
@@ -53,7 +53,7 @@ class Verdict:
     """Each anchor's state."""
 
 
-def _here(ep: Episode):
+def _here(ep: EpisodeContext):
     obs = ep.env.observations
     return obs[-1].pose if obs else ep.env.start_pose
 
@@ -61,7 +61,7 @@ def _here(ep: Episode):
 class Verifier:
     """Revisits, change checks and the arrival check for one episode."""
 
-    def __init__(self, ep: Episode, cfg: CAGConfig, mem: MemoryView) -> None:
+    def __init__(self, ep: EpisodeContext, cfg: CAGConfig, mem: MemoryView) -> None:
         self.ep, self.cfg, self.mem = ep, cfg, mem
         self.tol = Tolerance(depth_abs=cfg.depth_tol, colour=cfg.colour_tol)
         """The change checks' tolerances: the configured ones until a revisit measures them."""
@@ -88,7 +88,7 @@ class Verifier:
                          **check.to_dict())
         if mode in ("compare", "both") and verdict in (None, UNCHANGED):
             ans = ep.ask(Compare(object_class=name, before=before, after=now), "compare")
-            same = bool(ans.valid and ans.same_position)  # type: ignore[attr-defined]
+            same = bool(ans.valid and ans.same_position)
             ep.trace.log("compare", object_class=name, memory=frame_key(before), now=frame_key(now), same=same)
             verdict = UNCHANGED if same else CHANGED
         return verdict or CHANGED
@@ -203,7 +203,7 @@ class Verifier:
 
     def arrival(self, v: Verdict) -> tuple[Frame, str] | None:
         """A target-class newcomer the VLM picks for the query, as (today's frame, description), or None."""
-        ep, g = self.ep, self.ep.cfg.grounder
+        ep, g = self.ep, self.ep.grounder
         pairs = self.scope_views(v) if ep.verifiable is False else [(v.now, v.before)]
         arrived: dict[int, list[np.ndarray]] = {}
         for k, (now, before) in enumerate(pairs):
@@ -218,8 +218,8 @@ class Verifier:
         q = SRASTargetChoice(images=frames, image_ids=ids_of(frames), query=ep.query,
                              target_class=ep.target_class, anchor_class=ep.anchor_class)
         ans = ep.ask(q, "joint_check_choice")
-        chosen = frame_by_id(q, ans.image_id if ans.valid else None)  # type: ignore[attr-defined]
-        if chosen is None or not ans.found:  # type: ignore[attr-defined]
+        chosen = frame_by_id(q, ans.image_id if ans.valid else None)
+        if chosen is None or not ans.found:
             return None
         k = next(i for i, f in enumerate(frames) if f is chosen)
         description = getattr(ans, "description", "") or ""

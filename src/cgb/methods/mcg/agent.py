@@ -7,11 +7,12 @@ from typing import TYPE_CHECKING, Any
 
 from cgb.methods.base import Prediction, Trace, frame_key
 from cgb.methods.baselines import wandering_route
-from cgb.methods.grounder import analyse_query, split_grounder_options
-from cgb.methods.mcg.context import Episode, MCGConfig
+from cgb.methods.context import open_context
+from cgb.methods.grounder import split_grounder_options
+from cgb.methods.mcg.config import MCGConfig
 from cgb.methods.mcg.multiview import project_target
-from cgb.methods.mcg.retrieval import fallback, ground_unverifiable, ground_verifiable
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.mcg.retrieval import ground_unverifiable, ground_verifiable
+from cgb.methods.scans import fallback
 from cgb.perception.base import Perception
 
 if TYPE_CHECKING:
@@ -43,9 +44,8 @@ class MemChangingGrounder:
             suffix.append(f"ring-{self.cfg.ring}")
         self.name = "mcg" + "".join(f"[{s}]" for s in suffix)
 
-    def _memory(self, env: GroundingEnv, trace: Trace) -> list:
-        if self.cfg.use_memory:
-            return [env.memory[i] for i in range(len(env.memory))]
+    def _wandering_memory(self, env: GroundingEnv, trace: Trace) -> list:
+        """The "without memory" ablation's memory: views taken along Wandering's route (paid)."""
         route = _wandering_order(env)[:: self.cfg.no_memory_stride]
         with trace.timed("observe:no_memory"):
             frames = [env.observe(p) for p in route]
@@ -54,20 +54,10 @@ class MemChangingGrounder:
 
     def run(self, env: GroundingEnv) -> Prediction:
         trace = Trace()
-        analysis = analyse_query(self.perception, env.query, trace)
-        if analysis is None:
+        ep = open_context(env, self.perception, self.cfg.grounder, trace, scan_batch=self.cfg.oss_early_stop_every,
+                          memory=None if self.cfg.use_memory else lambda: self._wandering_memory(env, trace))
+        if ep is None:
             return Prediction(None, trace)
-        memory = self._memory(env, trace)
-        try:  # the stored memory's view (not the list) carries the token that shares the map
-            space = FreeSpace.of_memory(env.memory if self.cfg.use_memory else memory)
-        except ValueError:
-            space = None
-        ep = Episode(
-            env=env, perception=self.perception, cfg=self.cfg, trace=trace, memory=memory, space=space,
-            query=env.query, target_class=analysis.target_class,
-            anchor_class=(analysis.anchor_classes or [""])[0], anchor_classes=list(analysis.anchor_classes),
-        )
-        ep.classify()
         if not ep.anchor_class:
             target, clear_id = None, None
         elif ep.verifiable:
@@ -84,4 +74,4 @@ class MemChangingGrounder:
         )
         if target is None:
             return Prediction(None, trace)
-        return Prediction(project_target(ep, target), trace)
+        return Prediction(project_target(ep, self.cfg, target), trace)

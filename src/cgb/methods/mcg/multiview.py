@@ -30,15 +30,16 @@ from cgb.frame import Frame
 from cgb.geometry import Box3D
 from cgb.methods import projection as proj
 from cgb.methods.base import frame_key
+from cgb.methods.context import EpisodeContext, frame_by_id, ids_of
 from cgb.methods.grounder import choose_box, detect_class, segment_target
-from cgb.methods.mcg.context import Episode, frame_by_id, ids_of
-from cgb.methods.mcg.policies import ring_poses
+from cgb.methods.mcg.config import MCGConfig
+from cgb.methods.policies import ring_poses
 from cgb.perception.questions import GoodViews, SizeLimit
 
 
-def nearest_cloud(ep: Episode, frame: Frame, centre: np.ndarray) -> tuple[np.ndarray, float] | None:
+def nearest_cloud(ep: EpisodeContext, frame: Frame, centre: np.ndarray) -> tuple[np.ndarray, float] | None:
     """Among the target-class detections in ``frame``, the cloud whose centroid is nearest ``centre``."""
-    dets = detect_class(ep.perception, frame, ep.target_class, ep.cfg.grounder)
+    dets = detect_class(ep.perception, frame, ep.target_class, ep.grounder)
     best: tuple[np.ndarray, float] | None = None
     for box in dets.xyxy:
         pts = segment_target(ep.perception, frame, box).points
@@ -50,10 +51,10 @@ def nearest_cloud(ep: Episode, frame: Frame, centre: np.ndarray) -> tuple[np.nda
     return best
 
 
-def project_target(ep: Episode, target: Frame) -> Box3D | None:
+def project_target(ep: EpisodeContext, cfg: MCGConfig, target: Frame) -> Box3D | None:
     """Box of the target seen in ``target`` (a current-scene frame), refined by the surround scan."""
     box2d = choose_box(
-        ep.perception, ep.query, ep.target_class, target, ep.cfg.grounder, ep.trace, anchor_class=ep.anchor_class,
+        ep.perception, ep.query, ep.target_class, target, ep.grounder, ep.trace, anchor_class=ep.anchor_class,
         description=ep.description,
     )
     if box2d is None:
@@ -66,12 +67,12 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
     ref_box = proj.box_of(ref.points)
     ep.trace.log("projection", stage="reference", frame=frame_key(target), points=int(len(ref.points)),
                  box=None if ref_box is None else ref_box.to_list())
-    mode = ep.cfg.projection
+    mode = cfg.projection
     if mode == "single" or ref_box is None:
         return ref_box
     centre = ref_box.center
     diagonal = float(np.linalg.norm(ref_box.size))
-    space = ep.space if ep.cfg.ring == "free-space" else None  # 'paper': all 16 poses as given
+    space = ep.space if cfg.ring == "free-space" else None  # 'paper': all 16 poses as given
     frames = ep.look(ring_poses(centre, diagonal, space), "ring")
     if mode == "ring+filter" and frames:
         q = GoodViews(
@@ -79,10 +80,10 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
             reference=target, reference_box=box2d,
         )
         ans = ep.ask(q, "good_views")
-        chosen = [frame_by_id(q, i) for i in (ans.image_ids if ans.valid else [])][:4]  # type: ignore[attr-defined]
+        chosen = [frame_by_id(q, i) for i in (ans.image_ids if ans.valid else [])][:4]
         views = [f for f in chosen if f is not None]
         lim = ep.ask(SizeLimit(target_class=ep.target_class, image=target, box=box2d), "size_limit")
-        unlimited = bool(lim.valid and (lim.large or lim.cut_off))  # type: ignore[attr-defined]
+        unlimited = bool(lim.valid and (lim.large or lim.cut_off))
     else:
         views, unlimited = frames, True
     clouds: list[np.ndarray] = []
@@ -92,11 +93,11 @@ def project_target(ep: Episode, target: Frame) -> Box3D | None:
             if got is None:
                 continue
             pts, dist = got
-            if mode == "ring+filter" and not unlimited and dist > ep.cfg.gate_distance:
+            if mode == "ring+filter" and not unlimited and dist > cfg.gate_distance:
                 continue
-            clouds.append(proj.clean_cloud(pts, seed=ep.cfg.grounder.seed) if mode == "ring+filter" else pts)
+            clouds.append(proj.clean_cloud(pts, seed=ep.grounder.seed) if mode == "ring+filter" else pts)
         if mode == "ring+filter":
-            clouds = proj.volume_filter([c for c in clouds if len(c)], ratio=ep.cfg.volume_ratio)
+            clouds = proj.volume_filter([c for c in clouds if len(c)], ratio=cfg.volume_ratio)
         fused = np.concatenate([ref.points, *clouds]) if clouds else ref.points
         box = proj.box_of(fused)
     ep.trace.log(

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from dataclasses import fields, is_dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -109,14 +109,14 @@ class OracleVLM:
         }
 
     # -- entry point ---------------------------------------------------------
-    def ask(self, question: q.Question) -> q.Answer:
+    def ask(self, question: q.Question[q.A]) -> q.A:
         """Answer ``question`` (usage: one call, no tokens)."""
         handler = self._handlers.get(type(question))
         if handler is None:
             raise TypeError(f"OracleVLM cannot answer {type(question).__name__}")
         answer = handler(question)
         answer.usage = q.Usage(calls=1)
-        return answer
+        return cast(q.A, answer)  # the handler of this question's type answers it
 
     # -- helpers -----------------------------------------------------------------
     def _rng(self, question: q.Question) -> np.random.Generator:

@@ -27,7 +27,8 @@ import math
 import numpy as np
 
 from cgb.geometry import Pose, look_at, pose_from_yaw_pitch
-from cgb.methods.mcg.space import FreeSpace
+from cgb.methods.space import FreeSpace
+from cgb.perception.questions import Direction
 
 OSS_STEPS = 20
 OSS_YAW_DEG = 18.0
@@ -63,7 +64,7 @@ def oss_poses(pose: Pose, space: FreeSpace | None = None) -> list[Pose]:
     return _valid(poses, space)
 
 
-def sras_vertical_poses(anchor_pose: Pose, direction: str, space: FreeSpace | None = None) -> list[Pose]:
+def sras_vertical_poses(anchor_pose: Pose, direction: Direction, space: FreeSpace | None = None) -> list[Pose]:
     """SRAS for 'up' / 'down': back off 0.45 m, 5 turns x 4 tilts (20 poses)."""
     if direction not in ("up", "down"):
         raise ValueError(f"sras_vertical_poses: direction must be 'up' or 'down', got {direction!r}")
@@ -96,7 +97,7 @@ def sras_horizontal_poses(anchor_pose: Pose, room_centre: np.ndarray | None, spa
     ]
 
 
-def sras_poses(anchor_pose: Pose, direction: str, room_centre: np.ndarray | None, space: FreeSpace | None = None) -> list[Pose]:
+def sras_poses(anchor_pose: Pose, direction: Direction, room_centre: np.ndarray | None, space: FreeSpace | None = None) -> list[Pose]:
     """SRAS poses for a parsed direction (up, down, near, far, between)."""
     if direction in ("up", "down"):
         return sras_vertical_poses(anchor_pose, direction, space)
