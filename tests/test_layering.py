@@ -236,6 +236,18 @@ def test_the_agents_share_common_code_not_each_other():
         assert not bad, "\n".join(bad)
 
 
+def test_the_architecture_doc_draws_these_floors():
+    """docs/architecture.md lists the floors top down, parts of one floor separated by ', ' or ' | '."""
+    doc = (SRC.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    block = doc.split("## Floors", 1)[1].split("```", 2)[1]
+    drawn = [line.split("  ")[0].replace(" | ", ", ").split(", ") for line in block.strip().splitlines()]
+    order = {n: i for i, f in enumerate(FLOORS) for n in f}
+    flat = [n for f in drawn[::-1] for n in f]
+    assert sorted(flat) == sorted(order), "the doc's floors name other parts than FLOORS"
+    levels = [sorted(order[n] for n in f) for f in drawn[::-1]]  # a line may hold adjacent floors
+    assert all(a[-1] < b[0] for a, b in zip(levels, levels[1:], strict=False)), f"the doc's floors are out of order: {drawn}"
+
+
 def test_the_checks_can_fail(tmp_path):
     """A tree with a circle, an arrow back up, a method importing the scenes and a circle through a
     package face (``s/__init__.py`` importing a module that imports a sibling of ``s``) fails each check."""
